@@ -1,0 +1,1 @@
+"""jaxtalk: image-based talking heads in JAX."""

@@ -1,0 +1,105 @@
+"""Argument checks shared by the public functions.
+
+Every public function validates its inputs *before* anything is traced, so that bad input gives a
+`ValueError` naming the argument instead of a traceback from inside JAX or a NaN. Value checks
+(finiteness, coincident points, ranges) run only on concrete arrays: under `jax.jit`, `vmap` or
+`grad` the values are tracers and only shapes can be checked.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+def is_concrete(*xs: Any) -> bool:
+    """True when none of `xs` is a JAX tracer, i.e. their values can be inspected."""
+    return not any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(xs))
+
+
+def float_array(x: Any, name: str) -> jax.Array:
+    """`x` as a floating JAX array; integers become float32, floats keep their precision."""
+    try:
+        arr = jnp.asarray(x)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{name}: expected a numeric array, got {type(x).__name__}") from err
+    if jnp.issubdtype(arr.dtype, jnp.floating):
+        return arr
+    if jnp.issubdtype(arr.dtype, jnp.integer) or arr.dtype == jnp.bool_:
+        return arr.astype(jnp.float32)
+    raise ValueError(f"{name}: expected a real-valued array, got dtype {arr.dtype}")
+
+
+def check_finite(x: jax.Array, name: str) -> None:
+    if is_concrete(x) and not bool(np.all(np.isfinite(np.asarray(x)))):
+        bad = np.argwhere(~np.isfinite(np.asarray(x)))
+        raise ValueError(f"{name}: expected finite values, found NaN or infinity at index {tuple(bad[0])}")
+
+
+def points(x: Any, name: str, *, n: int | None = None, dim: int | None = 2) -> jax.Array:
+    """Validate an (n, dim) array of points and return it as a float array."""
+    arr = float_array(x, name)
+    if arr.ndim != 2 or (dim is not None and arr.shape[1] != dim):
+        want = f"(n, {dim})" if dim is not None else "(n, d)"
+        raise ValueError(f"{name}: expected an array of shape {want}, got shape {tuple(arr.shape)}")
+    if n is not None and arr.shape[0] != n:
+        raise ValueError(f"{name}: expected {n} points to match the other point set, got {arr.shape[0]}")
+    check_finite(arr, name)
+    return arr
+
+
+def distinct(x: jax.Array, name: str) -> None:
+    """Reject coincident points: they make paper eq. 3 give a zero radius and the system singular."""
+    if not is_concrete(x) or x.shape[0] < 2:
+        return
+    p = np.asarray(x, dtype=np.float64)
+    d2 = ((p[:, None, :] - p[None, :, :]) ** 2).sum(-1)
+    np.fill_diagonal(d2, np.inf)
+    i, j = np.unravel_index(np.argmin(d2), d2.shape)
+    scale = max(1.0, float(np.abs(p).max()))
+    if d2[i, j] <= (1e-6 * scale) ** 2:
+        raise ValueError(
+            f"{name}: points {min(i, j)} and {max(i, j)} coincide at {p[i].tolist()}; "
+            "control points must be distinct (paper eq. 3 would give a zero radius)"
+        )
+
+
+def image(x: Any, name: str) -> jax.Array:
+    """Validate an H×W×C image with H, W ≥ 2 and return it as a float array."""
+    arr = float_array(x, name)
+    if arr.ndim != 3:
+        raise ValueError(f"{name}: expected an image of shape (H, W, C), got shape {tuple(arr.shape)}")
+    if arr.shape[0] < 2 or arr.shape[1] < 2 or arr.shape[2] < 1:
+        raise ValueError(f"{name}: expected H ≥ 2, W ≥ 2 and C ≥ 1, got shape {tuple(arr.shape)}")
+    check_finite(arr, name)
+    return arr
+
+
+def unit_interval(t: Any, name: str) -> jax.Array:
+    arr = float_array(t, name)
+    if arr.ndim != 0:
+        raise ValueError(f"{name}: expected a scalar, got shape {tuple(arr.shape)}")
+    if is_concrete(arr):
+        v = float(arr)
+        if not (0.0 <= v <= 1.0):
+            raise ValueError(f"{name}: expected a value in [0, 1], got {v}")
+    return arr
+
+
+def positive(x: jax.Array, name: str) -> None:
+    if is_concrete(x):
+        a = np.asarray(x)
+        if not np.all(np.isfinite(a)) or not np.all(a > 0):
+            bad = np.argwhere(~(np.isfinite(a) & (a > 0)))[0]
+            raise ValueError(
+                f"{name}: expected finite values > 0, got {a[tuple(bad)]!r} at index {tuple(bad)}"
+            )
+
+
+def choice(value: Any, name: str, allowed: tuple[str, ...]) -> str:
+    if value not in allowed:
+        raise ValueError(f"{name}: expected one of {', '.join(map(repr, allowed))}, got {value!r}")
+    return value

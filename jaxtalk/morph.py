@@ -1,0 +1,206 @@
+"""Image metamorphosis between viseme images (paper §4, fig. 2) and the coarticulation warp (§6.1).
+
+Conventions as in `jaxtalk.warp`: images are (H, W, C) floats in [0, 1]; points are (n, 2) arrays
+of (x, y) pixel coordinates (x = column, y = row).
+
+- `morph` warps both images onto the intermediate shape (1 − t)·P₀ + t·P₁ and cross-dissolves
+  them (fig. 2e).
+- `morph_to_shape` warps both images directly onto any target shape (e.g. a coarticulated one)
+  and blends them: one resampling per image.
+- `correction_warp` is the paper's further warp of §6.1: from the linear shape of a linear morph
+  onto the coarticulated shape (a second resampling).
+- `cross_dissolve` is the plain colour interpolation the paper compares with (fig. 2f).
+
+The two warps of a morph are solved on the same centres (the target shape and the anchors), so
+one factorisation and one kernel evaluation over the grid serve both images.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+
+from jaxtalk import _checks
+from jaxtalk import warp as _warp
+
+
+def _two_maps(points0, points1, target, anchors, shape, kernel: str, stride: int, radii, patch):
+    """Backward maps (H, W, 2) of image 0 and image 1 onto `target`, from one shared solve."""
+    centres, values = target, jnp.concatenate([points0, points1], axis=1)
+    if anchors is not None:
+        centres = jnp.concatenate([target, anchors], axis=0)
+        values = jnp.concatenate([values, jnp.tile(anchors, (1, 2))], axis=0)
+    rbf = _warp._fit(centres, values, radii, kernel, _warp._default_polynomial(kernel))
+    height, width = shape
+    both = _warp._pixel_coords(height, width, values.dtype)[..., None, :] + _warp._displacements(
+        rbf, height, width, stride, patch, target
+    ).reshape(height, width, 2, 2)
+    return both[..., 0, :], both[..., 1, :]
+
+
+_two_maps_jit = jax.jit(_two_maps, static_argnums=(4, 5, 6, 8))
+
+
+def _blend_warped(image0, image1, map0, map1, weight1):
+    a = _warp.sample_bilinear(image0, map0.astype(image0.dtype))
+    b = _warp.sample_bilinear(image1, map1.astype(image1.dtype))
+    return (1 - weight1) * a + weight1 * b
+
+
+_blend_warped_jit = jax.jit(_blend_warped)
+
+
+def _pair_args(image0, image1, points0, points1, kernel, grid, anchors, radii, target=None):
+    image0 = _checks.image(image0, "image0")
+    image1 = _checks.image(image1, "image1")
+    if image0.shape != image1.shape:
+        raise ValueError(
+            f"image1: expected the shape of image0 {tuple(image0.shape)}, got {tuple(image1.shape)}"
+        )
+    p0 = _checks.points(points0, "points0")
+    p1 = _checks.points(points1, "points1", n=p0.shape[0])
+    kernel = _checks.choice(kernel, "kernel", _warp.KERNELS)
+    dtype = jnp.result_type(p0.dtype, p1.dtype)
+    if target is not None:
+        target = _checks.points(target, "target_points", n=p0.shape[0])
+        dtype = jnp.result_type(dtype, target.dtype)
+    if anchors is not None:
+        anchors = _checks.points(anchors, "anchors")
+        dtype = jnp.result_type(dtype, anchors.dtype)
+        anchors = anchors.astype(dtype)
+    if radii is not None:
+        radii = _checks.float_array(radii, "radii").astype(dtype)
+        if kernel != "tps":
+            _checks.positive(radii, "radii")
+    return image0, image1, p0.astype(dtype), p1.astype(dtype), kernel, anchors, radii, target
+
+
+def _layout(target, anchors, grid, patch, shape, kernel, radii):
+    centres = target if anchors is None else jnp.concatenate([target, anchors])
+    if centres.shape[0] < (3 if kernel == "tps" else 2):
+        raise ValueError(f"points0: too few control points ({centres.shape[0]}) for kernel {kernel!r}")
+    _checks.distinct(centres, "target shape" if anchors is None else "target shape + anchors")
+    if radii is not None:
+        radii = jnp.broadcast_to(radii, centres.shape[:1])
+    stride = _warp._resolve_grid(grid, shape[0], shape[1])
+    return stride, _warp._resolve_patch(patch, shape[0], shape[1], stride, target), radii
+
+
+def morph_to_shape(
+    image0: jax.Array,
+    image1: jax.Array,
+    points0: jax.Array,
+    points1: jax.Array,
+    target_points: jax.Array,
+    weight: jax.Array | float,
+    *,
+    kernel: _warp.Kernel = "imq",
+    grid: int | Literal["auto"] = "auto",
+    anchors: jax.Array | None = None,
+    radii: jax.Array | None = None,
+    patch: tuple[int, int] | Literal["auto"] | None = "auto",
+) -> jax.Array:
+    """Warp both images onto `target_points` and blend them, `weight` being image 1's share.
+
+    **Arguments:**
+
+    - `image0`, `image1`: (H, W, C) images of the same shape.
+    - `points0`, `points1`: (n, 2) feature points of each image.
+    - `target_points`: (n, 2) shape to warp both onto.
+    - `weight`: scalar in [0, 1], the colour weight of image 1.
+    - `kernel`, `grid`, `anchors`, `radii`, `patch`: as in `jaxtalk.warp.warp_image`.
+
+    **Returns:** the (H, W, C) blended image.
+    """
+    image0, image1, p0, p1, kernel, anchors, radii, target = _pair_args(
+        image0, image1, points0, points1, kernel, grid, anchors, radii, target_points
+    )
+    weight = _checks.unit_interval(weight, "weight")
+    target = target.astype(p0.dtype)
+    stride, patch, radii = _layout(target, anchors, grid, patch, image0.shape, kernel, radii)
+    map0, map1 = _two_maps_jit(p0, p1, target, anchors, image0.shape[:2], kernel, stride, radii, patch)
+    return _blend_warped_jit(image0, image1, map0, map1, weight.astype(image0.dtype))
+
+
+def morph(
+    image0: jax.Array,
+    image1: jax.Array,
+    points0: jax.Array,
+    points1: jax.Array,
+    t: jax.Array | float,
+    *,
+    kernel: _warp.Kernel = "imq",
+    grid: int | Literal["auto"] = "auto",
+    anchors: jax.Array | None = None,
+    radii: jax.Array | None = None,
+    patch: tuple[int, int] | Literal["auto"] | None = "auto",
+) -> jax.Array:
+    """Morph from `image0` (t = 0) to `image1` (t = 1) (paper §4, fig. 2e).
+
+    Both images are warped onto the intermediate shape Pₜ = (1 − t)·P₀ + t·P₁ and cross-dissolved
+    with weights (1 − t, t).
+
+    **Arguments:**
+
+    - `image0`, `image1`: (H, W, C) images of the same shape.
+    - `points0`, `points1`: (n, 2) matching feature points.
+    - `t`: scalar in [0, 1].
+    - `kernel`, `grid`, `anchors`, `radii`, `patch`: as in `jaxtalk.warp.warp_image`.
+
+    **Returns:** the (H, W, C) in-between image.
+    """
+    image0, image1, p0, p1, kernel, anchors, radii, _ = _pair_args(
+        image0, image1, points0, points1, kernel, grid, anchors, radii
+    )
+    t = _checks.unit_interval(t, "t").astype(p0.dtype)
+    target = (1 - t) * p0 + t * p1
+    stride, patch, radii = _layout(target, anchors, grid, patch, image0.shape, kernel, radii)
+    map0, map1 = _two_maps_jit(p0, p1, target, anchors, image0.shape[:2], kernel, stride, radii, patch)
+    return _blend_warped_jit(image0, image1, map0, map1, t.astype(image0.dtype))
+
+
+def cross_dissolve(image0: jax.Array, image1: jax.Array, t: jax.Array | float) -> jax.Array:
+    """Linear colour interpolation (1 − t)·I₀ + t·I₁, the double-exposure baseline (fig. 2f)."""
+    image0 = _checks.image(image0, "image0")
+    image1 = _checks.image(image1, "image1")
+    if image0.shape != image1.shape:
+        raise ValueError(
+            f"image1: expected the shape of image0 {tuple(image0.shape)}, got {tuple(image1.shape)}"
+        )
+    t = _checks.unit_interval(t, "t").astype(image0.dtype)
+    return (1 - t) * image0 + t * image1
+
+
+def correction_warp(
+    image: jax.Array,
+    linear_points: jax.Array,
+    target_points: jax.Array,
+    *,
+    kernel: _warp.Kernel = "imq",
+    grid: int | Literal["auto"] = "auto",
+    anchors: jax.Array | None = None,
+    radii: jax.Array | None = None,
+    patch: tuple[int, int] | Literal["auto"] | None = "auto",
+) -> jax.Array:
+    """The paper's §6.1 further warp: move a linear morph from its linear shape onto a target.
+
+    **Arguments:**
+
+    - `image`: (H, W, C) result of `morph` at some t.
+    - `linear_points`: (n, 2) its shape, (1 − t)·P₀ + t·P₁.
+    - `target_points`: (n, 2) the coarticulated shape (from the dominance blend of the PCs).
+
+    **Returns:** the (H, W, C) corrected image.
+    """
+    return _warp.warp_image(
+        image,
+        linear_points,
+        target_points,
+        kernel=kernel,
+        grid=grid,
+        anchors=anchors,
+        radii=radii,
+        patch=patch,
+    )

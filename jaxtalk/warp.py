@@ -1,0 +1,550 @@
+"""RBF scattered-data interpolation and image warping (paper §4.1).
+
+Conventions, for this module and the whole engine:
+
+- **Images** are float arrays of shape (H, W, C) with values in [0, 1]. Conversion to and from
+  uint8 happens only at the IO edge.
+- **Points** are (n, 2) arrays of (x, y) pixel coordinates: x is the column, y the row, and the
+  centre of pixel ``image[row, col]`` sits at (x, y) = (col, row).
+
+An RBF interpolant (paper eq. 1) is
+
+    f(x) = p(x) + Σᵢ wᵢ φ(‖x − cᵢ‖; rᵢ)
+
+with kernels
+
+- ``"imq"`` — inverse multiquadric φ(d) = 1/√(d² + r²) (paper eq. 2, the default),
+- ``"gaussian"`` — φ(d) = exp(−(d/r)²),
+- ``"tps"`` — thin-plate spline φ(d) = d² log d (no radius), always with its affine term,
+
+per-centre radii rᵢ = minⱼ≠ᵢ ‖cᵢ − cⱼ‖ (paper eq. 3) unless given, and a polynomial term p that is
+the identity p(x) = x for warps (as in the paper), a full affine map (TPS), or absent.
+
+Warps use backward mapping: for every output pixel we evaluate where to sample the source, so the
+result has no holes (the paper's forward warp with scanline fill is not needed). The sampling map
+may be evaluated on a coarse grid and bilinearly upsampled (paper §4.1, last paragraph).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxtalk import _checks
+
+Kernel = Literal["imq", "gaussian", "tps"]
+Polynomial = Literal["identity", "affine", "none"]
+KERNELS: tuple[str, ...] = ("imq", "gaussian", "tps")
+POLYNOMIALS: tuple[str, ...] = ("identity", "affine", "none")
+
+
+@functools.partial(
+    jax.tree_util.register_dataclass,
+    data_fields=["centres", "weights", "radii", "affine", "shift", "scale"],
+    meta_fields=["kernel", "polynomial"],
+)
+@dataclasses.dataclass(frozen=True)
+class RBF:
+    """A fitted RBF interpolant, a JAX pytree (so it can cross `jit`, `vmap` and `grad`).
+
+    **Fields:**
+
+    - `centres`: (n, d) centres cᵢ.
+    - `weights`: (n, k) weights wᵢ of the k output components.
+    - `radii`: (n,) radii rᵢ (unused by ``"tps"``).
+    - `affine`: (d + 1, k) coefficients of the affine term [1, x̂] (zero unless
+      ``polynomial == "affine"``).
+    - `shift`, `scale`: the kernel and the affine term see normalised coordinates
+      x̂ = (x − shift) / scale (radii scaled alike). The interpolant is the same for any choice
+      (every kernel here is scale-invariant up to terms the weights absorb), but in float32 the
+      solve is far better conditioned on unit-sized coordinates than on pixel coordinates.
+    - `kernel`, `polynomial`: static names, see the module docstring.
+    """
+
+    centres: jax.Array
+    weights: jax.Array
+    radii: jax.Array
+    affine: jax.Array
+    shift: jax.Array
+    scale: jax.Array
+    kernel: str
+    polynomial: str
+
+
+# --------------------------------------------------------------------------------------------
+# Kernels and radii
+
+
+def _sqdist(x: jax.Array, c: jax.Array) -> jax.Array:
+    """Squared distances (m, n) between points x (m, d) and centres c (n, d)."""
+    # One coordinate at a time: an (m, n, d) broadcast reduced over its short last axis is ~4×
+    # slower on XLA's CPU backend.
+    return sum((x[:, k, None] - c[None, :, k]) ** 2 for k in range(x.shape[1]))
+
+
+def _phi(d2: jax.Array, radii: jax.Array, kernel: str) -> jax.Array:
+    """The kernel as a function of the *squared* distance, so gradients stay finite at d = 0."""
+    if kernel == "imq":
+        return jax.lax.rsqrt(d2 + radii**2)
+    if kernel == "gaussian":
+        return jnp.exp(-d2 / radii**2)
+    if kernel == "tps":
+        safe = jnp.where(d2 > 0, d2, 1.0)
+        return jnp.where(d2 > 0, 0.5 * d2 * jnp.log(safe), 0.0)
+    raise ValueError(f"kernel: expected one of {KERNELS}, got {kernel!r}")
+
+
+def nearest_radii(centres: jax.Array) -> jax.Array:
+    """Per-centre radii rᵢ = minⱼ≠ᵢ ‖cᵢ − cⱼ‖ (paper eq. 3).
+
+    **Arguments:**
+
+    - `centres`: (n, d) points, n ≥ 2, all distinct.
+
+    **Returns:** (n,) radii, in the units of `centres`.
+    """
+    d2 = _sqdist(centres, centres)
+    n = centres.shape[0]
+    d2 = jnp.where(jnp.eye(n, dtype=bool), jnp.inf, d2)
+    return jnp.sqrt(jnp.min(d2, axis=1))
+
+
+# --------------------------------------------------------------------------------------------
+# Fitting and evaluation
+
+
+def _solve(centres: jax.Array, values: jax.Array, radii: jax.Array, kernel: str, affine: bool):
+    """Weights (and affine coefficients) of the interpolant of `values` at `centres`."""
+    n, d = centres.shape
+    a = _phi(_sqdist(centres, centres), radii[None, :], kernel)
+    if not affine:
+        return jnp.linalg.solve(a, values), jnp.zeros((d + 1, values.shape[1]), values.dtype)
+    p = jnp.concatenate([jnp.ones((n, 1), centres.dtype), centres], axis=1)
+    top = jnp.concatenate([a, p], axis=1)
+    bottom = jnp.concatenate([p.T, jnp.zeros((d + 1, d + 1), centres.dtype)], axis=1)
+    rhs = jnp.concatenate([values, jnp.zeros((d + 1, values.shape[1]), values.dtype)], axis=0)
+    sol = jnp.linalg.solve(jnp.concatenate([top, bottom], axis=0), rhs)
+    return sol[:n], sol[n:]
+
+
+def _fit(centres, values, radii, kernel: str, polynomial: str) -> RBF:
+    if radii is None:
+        radii = nearest_radii(centres)
+    shift = jnp.mean(centres, axis=0)
+    scale = jnp.maximum(jnp.max(jnp.abs(centres - shift)), 1e-12)
+    rhs = values - _tile(centres, values.shape[1]) if _offset(polynomial, values, centres) else values
+    weights, affine = _solve((centres - shift) / scale, rhs, radii / scale, kernel, polynomial == "affine")
+    return RBF(centres, weights, radii, affine, shift, scale, kernel, polynomial)
+
+
+def _tile(x: jax.Array, k: int) -> jax.Array:
+    """x (m, d) repeated side by side to k columns: the identity term of k/d stacked warps."""
+    return jnp.tile(x, (1, k // x.shape[1]))
+
+
+def _offset(polynomial: str, values: jax.Array, centres: jax.Array) -> bool:
+    """Whether the fit works on values − x (the identity term) rather than on the values.
+
+    Always for "identity"; also for "affine" when the values are points (or stacked points):
+    the affine term absorbs the identity, so the interpolant is unchanged, but small
+    displacements keep float32 from losing digits to the size of pixel coordinates.
+    """
+    k, d = values.shape[1], centres.shape[1]
+    return polynomial == "identity" or (polynomial == "affine" and k % d == 0)
+
+
+def _default_polynomial(kernel: str) -> str:
+    return "affine" if kernel == "tps" else "identity"
+
+
+def fit_rbf(
+    centres: jax.Array,
+    values: jax.Array,
+    *,
+    kernel: Kernel = "imq",
+    radii: jax.Array | None = None,
+    polynomial: Polynomial | None = None,
+) -> RBF:
+    """Fit an RBF interpolant through `values` at `centres` (paper eqs. 1–3).
+
+    **Arguments:**
+
+    - `centres`: (n, d) distinct centres cᵢ (for a warp, the (x, y) control points).
+    - `values`: (n, k) values to reproduce at the centres (for a warp, the matching points).
+    - `kernel`: ``"imq"`` (default), ``"gaussian"`` or ``"tps"``.
+    - `radii`: (n,) or scalar radii; default paper eq. 3, the distance to the nearest other
+      centre. Ignored by ``"tps"``.
+    - `polynomial`: ``"identity"`` (f(x) = x + Σ wᵢ φᵢ, the paper's choice; needs k = d, or
+      k = m·d for m warps on the same centres, the identity repeated),
+      ``"affine"`` (f(x) = a₀ + A x + Σ wᵢ φᵢ, with the usual side conditions) or ``"none"``.
+      Default: ``"affine"`` for ``"tps"`` (TPS as usually defined), ``"identity"`` otherwise.
+
+    **Returns:** an `RBF` pytree; `evaluate(rbf, centres)` reproduces `values`.
+
+    Example:
+    >>> import numpy as np
+    >>> src = np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0], [10.0, 10.0]])
+    >>> rbf = fit_rbf(src, src + [1.0, 2.0])
+    >>> np.allclose(evaluate(rbf, src), src + [1.0, 2.0], atol=1e-4)
+    True
+    """
+    kernel = _checks.choice(kernel, "kernel", KERNELS)
+    if polynomial is None:
+        polynomial = _default_polynomial(kernel)
+    polynomial = _checks.choice(polynomial, "polynomial", POLYNOMIALS)
+    centres = _checks.points(centres, "centres", dim=None)
+    values = _checks.float_array(values, "values")
+    if values.ndim == 1:
+        values = values[:, None]
+    if values.ndim != 2 or values.shape[0] != centres.shape[0]:
+        raise ValueError(
+            f"values: expected shape ({centres.shape[0]}, k) to match centres {tuple(centres.shape)}, "
+            f"got {tuple(values.shape)}"
+        )
+    _checks.check_finite(values, "values")
+    if centres.shape[0] < (centres.shape[1] + 1 if polynomial == "affine" else 2):
+        raise ValueError(f"centres: too few centres ({centres.shape[0]}) for kernel {kernel!r}")
+    if polynomial == "identity" and values.shape[1] % centres.shape[1]:
+        raise ValueError(
+            f"polynomial: 'identity' needs values of the centres' dimension {centres.shape[1]} "
+            "(or a multiple of it, for stacked warps), "
+            f"got {values.shape[1]}; use polynomial='none' or 'affine'"
+        )
+    _checks.distinct(centres, "centres")
+    dtype = jnp.result_type(centres.dtype, values.dtype)
+    centres, values = centres.astype(dtype), values.astype(dtype)
+    if radii is not None:
+        radii = jnp.broadcast_to(_checks.float_array(radii, "radii").astype(dtype), centres.shape[:1])
+        if kernel != "tps":
+            _checks.positive(radii, "radii")
+    return _fit_jit(centres, values, radii, kernel, polynomial)
+
+
+_fit_jit = jax.jit(_fit, static_argnums=(3, 4))
+
+
+def _evaluate(rbf: RBF, x: jax.Array) -> jax.Array:
+    xn = (x - rbf.shift) / rbf.scale
+    cn = (rbf.centres - rbf.shift) / rbf.scale
+    out = _phi(_sqdist(xn, cn), (rbf.radii / rbf.scale)[None, :], rbf.kernel) @ rbf.weights
+    if rbf.polynomial == "affine":
+        out = out + rbf.affine[0] + xn @ rbf.affine[1:]
+    if _offset(rbf.polynomial, out, x):
+        out = out + _tile(x, out.shape[1])
+    return out
+
+
+def evaluate(rbf: RBF, query_points: jax.Array) -> jax.Array:
+    """Evaluate a fitted interpolant.
+
+    **Arguments:**
+
+    - `rbf`: from `fit_rbf`.
+    - `query_points`: (m, d) points.
+
+    **Returns:** (m, k) values.
+    """
+    x = _checks.points(query_points, "query_points", dim=rbf.centres.shape[1])
+    return _evaluate_jit(rbf, x.astype(rbf.weights.dtype))
+
+
+_evaluate_jit = jax.jit(_evaluate)
+
+
+# --------------------------------------------------------------------------------------------
+# Coarse grids and sampling maps
+
+
+def grid_shape(height: int, width: int, grid: int) -> tuple[int, int]:
+    """Number of coarse-grid nodes (rows, cols) at stride `grid` covering an H×W image."""
+    return (math.ceil((height - 1) / grid) + 1, math.ceil((width - 1) / grid) + 1)
+
+
+def _upsample_rows(field: jax.Array, n: int, stride: int) -> jax.Array:
+    """Linear interpolation along axis 0 from nodes 0, s, 2s, … to rows 0 … n−1.
+
+    Node i covers rows i·s … i·s + s − 1 with weights (1 − a/s, a/s): a broadcast and a reshape,
+    no gather and no matmul.
+    """
+    shape = (1, stride) + (1,) * (field.ndim - 1)
+    frac = jnp.asarray(np.arange(stride) / stride, field.dtype).reshape(shape)
+    inner = field[:-1, None] * (1 - frac) + field[1:, None] * frac
+    return jnp.concatenate([inner.reshape((-1, *field.shape[1:])), field[-1:]], axis=0)[:n]
+
+
+def _upsample_cols(field: jax.Array, n: int, stride: int) -> jax.Array:
+    """As `_upsample_rows`, along axis 1 of an (h, m, k) field."""
+    frac = jnp.asarray(np.arange(stride) / stride, field.dtype).reshape(1, 1, stride, 1)
+    inner = field[:, :-1, None] * (1 - frac) + field[:, 1:, None] * frac
+    h, _, k = field.shape
+    return jnp.concatenate([inner.reshape(h, -1, k), field[:, -1:]], axis=1)[:, :n]
+
+
+def _grid_nodes(height: int, width: int, stride: int, dtype) -> jax.Array:
+    gh, gw = grid_shape(height, width, stride)
+    ys, xs = np.meshgrid(np.arange(gh) * stride, np.arange(gw) * stride, indexing="ij")
+    return jnp.asarray(np.stack([xs.ravel(), ys.ravel()], axis=1), dtype=dtype)
+
+
+def _upsample(field: jax.Array, height: int, width: int, stride: int) -> jax.Array:
+    """Bilinearly upsample a (gh, gw, k) node field to (H, W, k); separable, one axis at a time."""
+    if stride == 1:
+        return field
+    return _upsample_cols(_upsample_rows(field, height, stride), width, stride)
+
+
+def _pixel_coords(height: int, width: int, dtype) -> jax.Array:
+    ys, xs = np.meshgrid(np.arange(height), np.arange(width), indexing="ij")
+    return jnp.asarray(np.stack([xs, ys], axis=-1), dtype=dtype)
+
+
+def _patch_origin(focus: jax.Array, height: int, width: int, patch: tuple[int, int]) -> jax.Array:
+    """Top-left (row, col) of a patch of size `patch` centred on the bounding box of `focus`."""
+    lo, hi = jnp.min(focus, axis=0), jnp.max(focus, axis=0)
+    centre = 0.5 * (lo + hi)
+    col = jnp.clip(jnp.round(centre[0] - patch[1] / 2), 0, width - patch[1])
+    row = jnp.clip(jnp.round(centre[1] - patch[0] / 2), 0, height - patch[0])
+    return jnp.stack([row, col]).astype(jnp.int32)
+
+
+def _displacements(
+    rbf: RBF,
+    height: int,
+    width: int,
+    stride: int,
+    patch: tuple[int, int] | None = None,
+    focus: jax.Array | None = None,
+) -> jax.Array:
+    """Displacement f(x) − x of every pixel, (H, W, k).
+
+    Evaluated on the coarse grid of `stride` and bilinearly upsampled, then, inside a `patch`
+    (rows, cols) centred on the `focus` points, replaced by the exact (dense) displacement.
+    """
+    k = rbf.weights.shape[1]
+    nodes = _grid_nodes(height, width, stride, rbf.weights.dtype)
+    disp = _evaluate(rbf, nodes) - _tile(nodes, k)
+    gh, gw = grid_shape(height, width, stride)
+    disp = _upsample(disp.reshape(gh, gw, -1), height, width, stride)
+    if patch is None or stride == 1:
+        return disp
+    origin = _patch_origin(focus, height, width, patch)
+    local = _pixel_coords(patch[0], patch[1], rbf.weights.dtype).reshape(-1, 2)
+    pix = local + origin[::-1].astype(local.dtype)
+    exact = (_evaluate(rbf, pix) - _tile(pix, k)).reshape(patch[0], patch[1], k)
+    return jax.lax.dynamic_update_slice(disp, exact, (origin[0], origin[1], jnp.int32(0)))
+
+
+def _map_from(src, dst, anchors, shape, kernel, stride, radii, patch=None):
+    """Backward sampling map (H, W, 2): for each output pixel, where to read the source."""
+    centres, values = dst, src
+    if anchors is not None:
+        centres = jnp.concatenate([dst, anchors], axis=0)
+        values = jnp.concatenate([src, anchors], axis=0)
+    rbf = _fit(centres, values, radii, kernel, _default_polynomial(kernel))
+    height, width = shape
+    disp = _displacements(rbf, height, width, stride, patch, dst)
+    return _pixel_coords(height, width, rbf.weights.dtype) + disp
+
+
+_map_jit = jax.jit(_map_from, static_argnums=(3, 4, 5, 7))
+
+
+def sample_bilinear(image: jax.Array, coords: jax.Array) -> jax.Array:
+    """Sample `image` (H, W, C) at (x, y) `coords` (..., 2), clamping at the border.
+
+    Differentiable in both the pixels and the coordinates.
+    """
+    height, width = image.shape[:2]
+    x = jnp.clip(coords[..., 0], 0.0, width - 1)
+    y = jnp.clip(coords[..., 1], 0.0, height - 1)
+    x0 = jnp.minimum(jnp.floor(x), width - 2)
+    y0 = jnp.minimum(jnp.floor(y), height - 2)
+    fx = (x - x0)[..., None].astype(image.dtype)
+    fy = (y - y0)[..., None].astype(image.dtype)
+    idx = y0.astype(jnp.int32) * width + x0.astype(jnp.int32)
+    flat = image.reshape(height * width, image.shape[2])
+
+    def take(i):
+        return jnp.take(flat, i, axis=0, mode="clip")
+
+    top = take(idx) * (1 - fx) + take(idx + 1) * fx
+    bottom = take(idx + width) * (1 - fx) + take(idx + width + 1) * fx
+    return top * (1 - fy) + bottom * fy
+
+
+_sample_jit = jax.jit(sample_bilinear)
+
+
+# --------------------------------------------------------------------------------------------
+# Public warp API
+
+
+def auto_grid(height: int, width: int) -> int:
+    """The coarse-grid stride that ``grid="auto"`` picks for an H×W image: 8, or less below 128².
+
+    Stride 8 with the dense patch of `auto_patch` keeps the map within 0.35 px of the dense map on
+    face-like configurations (22 lip and chin points plus anchors, closed ↔ open mouths) from 128²
+    to 1024²; `tests/test_warp.py` checks the bound and `benchmarks/warp.py` prints the figures.
+    """
+    return max(1, min(8, min(height, width) // 16))
+
+
+def auto_patch(height: int, width: int, stride: int, focus) -> tuple[int, int] | None:
+    """The size (rows, cols) of the dense patch that ``patch="auto"`` puts around `focus` points.
+
+    The map is sharpest between nearby control points that move apart (closed lips opening), where
+    no coarse grid can follow it: the paper's plain coarse grid is off by several pixels there
+    (`benchmarks/warp.py`). Inside the bounding box of the moving points plus a margin of two grid
+    cells the map is therefore evaluated exactly; outside, the field is smooth and the coarse grid
+    is accurate. Sizes are rounded up to multiples of 8 so that shapes, and so compilations, repeat.
+    """
+    if stride == 1:
+        return None
+    if focus is None or not _checks.is_concrete(focus):
+        return (height, width)
+    f = np.asarray(focus, dtype=np.float64)
+    ext = f.max(axis=0) - f.min(axis=0) + 4 * stride
+    rows = min(height, int(math.ceil(ext[1] / 8) * 8))
+    cols = min(width, int(math.ceil(ext[0] / 8) * 8))
+    return (rows, cols)
+
+
+def _warp_args(image, src_points, dst_points, kernel, grid, anchors, radii, patch):
+    image = _checks.image(image, "image")
+    src = _checks.points(src_points, "src_points")
+    dst = _checks.points(dst_points, "dst_points", n=src.shape[0])
+    kernel = _checks.choice(kernel, "kernel", KERNELS)
+    dtype = jnp.result_type(src.dtype, dst.dtype)
+    if anchors is not None:
+        anchors = _checks.points(anchors, "anchors").astype(dtype)
+        dtype = jnp.result_type(dtype, anchors.dtype)
+    src, dst = src.astype(dtype), dst.astype(dtype)
+    centres = dst if anchors is None else jnp.concatenate([dst, anchors.astype(dtype)])
+    if centres.shape[0] < (3 if kernel == "tps" else 2):
+        raise ValueError(f"dst_points: too few control points ({centres.shape[0]}) for kernel {kernel!r}")
+    _checks.distinct(centres, "dst_points" if anchors is None else "dst_points + anchors")
+    grid = _resolve_grid(grid, image.shape[0], image.shape[1])
+    patch = _resolve_patch(patch, image.shape[0], image.shape[1], grid, dst)
+    if radii is not None:
+        radii = jnp.broadcast_to(_checks.float_array(radii, "radii").astype(dtype), centres.shape[:1])
+        if kernel != "tps":
+            _checks.positive(radii, "radii")
+    return image, src, dst, anchors, grid, radii, patch
+
+
+def _resolve_grid(grid, height: int, width: int) -> int:
+    if isinstance(grid, str) and grid == "auto":
+        return auto_grid(height, width)
+    if isinstance(grid, bool) or not isinstance(grid, (int, np.integer)) or grid < 1:
+        raise ValueError(f"grid: expected a positive integer stride or 'auto', got {grid!r}")
+    return int(grid)
+
+
+def _resolve_patch(patch, height: int, width: int, stride: int, focus) -> tuple[int, int] | None:
+    if patch is None:
+        return None
+    if isinstance(patch, str) and patch == "auto":
+        return auto_patch(height, width, stride, focus)
+    try:
+        rows, cols = (int(v) for v in patch)
+    except (TypeError, ValueError):
+        raise ValueError(f"patch: expected 'auto', None or (rows, cols), got {patch!r}") from None
+    if not (1 <= rows <= height and 1 <= cols <= width):
+        raise ValueError(f"patch: expected 1 ≤ rows ≤ {height} and 1 ≤ cols ≤ {width}, got {(rows, cols)}")
+    return None if stride == 1 else (rows, cols)
+
+
+def sampling_map(
+    shape: tuple[int, int],
+    src_points: jax.Array,
+    dst_points: jax.Array,
+    *,
+    kernel: Kernel = "imq",
+    grid: int | Literal["auto"] = "auto",
+    anchors: jax.Array | None = None,
+    radii: jax.Array | None = None,
+    patch: tuple[int, int] | Literal["auto"] | None = "auto",
+) -> jax.Array:
+    """The backward map of a warp: for each output pixel, the (x, y) source position to sample.
+
+    The RBF is solved from `dst_points` to `src_points` (plus fixed `anchors`) and evaluated on a
+    coarse grid of stride `grid`, then bilinearly upsampled, and exactly inside `patch`. Arguments
+    as in `warp_image`.
+
+    **Returns:** (H, W, 2) array of (x, y) source coordinates.
+    """
+    height, width = (int(s) for s in shape)
+    dummy = jnp.zeros((max(height, 2), max(width, 2), 1), jnp.float32)
+    _, src, dst, anchors, grid, radii, patch = _warp_args(
+        dummy, src_points, dst_points, kernel, grid, anchors, radii, patch
+    )
+    return _map_jit(src, dst, anchors, (height, width), kernel, grid, radii, patch)
+
+
+def warp_image(
+    image: jax.Array,
+    src_points: jax.Array,
+    dst_points: jax.Array,
+    *,
+    kernel: Kernel = "imq",
+    grid: int | Literal["auto"] = "auto",
+    anchors: jax.Array | None = None,
+    radii: jax.Array | None = None,
+    patch: tuple[int, int] | Literal["auto"] | None = "auto",
+) -> jax.Array:
+    """Warp `image` so that what sat at `src_points` now sits at `dst_points` (paper §4.1).
+
+    **Arguments:**
+
+    - `image`: (H, W, C) float image in [0, 1].
+    - `src_points`, `dst_points`: (n, 2) matching (x, y) control points.
+    - `kernel`: ``"imq"`` (default), ``"gaussian"`` or ``"tps"``.
+    - `grid`: stride of the coarse grid on which the map is evaluated and then bilinearly
+      upsampled (paper §4.1); ``1`` is dense; ``"auto"`` (default) is 8, less for small images
+      (`auto_grid`).
+    - `patch`: size (rows, cols) of a window around `dst_points` where the map is evaluated
+      exactly instead; ``"auto"`` (default) sizes it from their bounding box (`auto_patch`), which
+      keeps the map within 0.5 px of the dense one; ``None`` is the paper's plain coarse grid,
+      faster but off by pixels between nearby moving points such as the lips.
+    - `anchors`: optional (m, 2) points that stay fixed (image border, upper face), so the rest
+      of the head does not drift.
+    - `radii`: optional per-centre radii (paper eq. 3 by default).
+
+    **Returns:** the warped (H, W, C) image. Backward mapping with bilinear sampling clamped at
+    the border: no holes. Differentiable in the image and in the points.
+    """
+    image, src, dst, anchors, grid, radii, patch = _warp_args(
+        image, src_points, dst_points, kernel, grid, anchors, radii, patch
+    )
+    coords = _map_jit(src, dst, anchors, image.shape[:2], kernel, grid, radii, patch)
+    # Two separate programs on purpose: fused into one, XLA's CPU backend recomputes the map
+    # inside each of the four gathers (DESIGN.md, performance notes).
+    return _sample_jit(image, coords.astype(image.dtype))
+
+
+def border_anchors(height: int, width: int, *, per_side: int = 5, inset: float = 0.0) -> jax.Array:
+    """Fixed anchor points evenly spaced along the image border (corners included).
+
+    **Arguments:**
+
+    - `height`, `width`: image size in pixels.
+    - `per_side`: points on each side, corners included (≥ 2).
+    - `inset`: distance of the anchors from the border, in pixels.
+
+    **Returns:** (4·per_side − 4, 2) float32 (x, y) points.
+    """
+    if per_side < 2:
+        raise ValueError(f"per_side: expected at least 2, got {per_side}")
+    x0, y0, x1, y1 = inset, inset, width - 1 - inset, height - 1 - inset
+    t = np.linspace(0.0, 1.0, per_side)
+    top = np.stack([x0 + t * (x1 - x0), np.full_like(t, y0)], 1)
+    bottom = np.stack([x0 + t * (x1 - x0), np.full_like(t, y1)], 1)
+    left = np.stack([np.full_like(t, x0), y0 + t * (y1 - y0)], 1)[1:-1]
+    right = np.stack([np.full_like(t, x1), y0 + t * (y1 - y0)], 1)[1:-1]
+    return jnp.asarray(np.concatenate([top, bottom, left, right]), dtype=jnp.float32)
