@@ -11,7 +11,6 @@ from __future__ import annotations
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 
@@ -20,26 +19,53 @@ def is_concrete(*xs: Any) -> bool:
     return not any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(xs))
 
 
-def float_array(x: Any, name: str) -> jax.Array:
-    """`x` as a floating JAX array; integers become float32, floats keep their precision."""
-    try:
-        arr = jnp.asarray(x)
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"{name}: expected a numeric array, got {type(x).__name__}") from err
-    if jnp.issubdtype(arr.dtype, jnp.floating):
+def float_array(x: Any, name: str) -> Any:
+    """`x` as a floating array; integers become float32, floats keep their precision.
+
+    Concrete input stays on the host (a NumPy array, or the JAX array it was): the jitted
+    functions take either, and host checks cost no device dispatch. Tracers pass through.
+    """
+    if isinstance(x, jax.core.Tracer | jax.Array):
+        arr = x
+    else:
+        try:
+            arr = np.asarray(x)
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"{name}: expected a numeric array, got {type(x).__name__}") from err
+    dtype = np.dtype(arr.dtype)
+    if np.issubdtype(dtype, np.floating):
         return arr
-    if jnp.issubdtype(arr.dtype, jnp.integer) or arr.dtype == jnp.bool_:
-        return arr.astype(jnp.float32)
-    raise ValueError(f"{name}: expected a real-valued array, got dtype {arr.dtype}")
+    if np.issubdtype(dtype, np.integer) or dtype == np.bool_:
+        return arr.astype(np.float32)
+    raise ValueError(f"{name}: expected a real-valued array, got dtype {dtype}")
 
 
-def check_finite(x: jax.Array, name: str) -> None:
-    if is_concrete(x) and not bool(np.all(np.isfinite(np.asarray(x)))):
-        bad = np.argwhere(~np.isfinite(np.asarray(x)))
-        raise ValueError(f"{name}: expected finite values, found NaN or infinity at index {tuple(bad[0])}")
+def cast(x: Any, dtype: Any) -> Any:
+    """`x` in `dtype`, without a copy (or a device dispatch) when it already is."""
+    return x if np.dtype(x.dtype) == np.dtype(dtype) else x.astype(dtype)
 
 
-def points(x: Any, name: str, *, n: int | None = None, dim: int | None = 2) -> jax.Array:
+def join(*xs: Any) -> Any:
+    """Concatenate point arrays along axis 0, on the host when all are concrete."""
+    xs = [x for x in xs if x is not None]
+    if is_concrete(*xs):
+        return np.concatenate([np.asarray(x) for x in xs])
+    import jax.numpy as jnp
+
+    return jnp.concatenate(xs)
+
+
+def check_finite(x: Any, name: str) -> None:
+    if is_concrete(x):
+        a = np.asarray(x)
+        if not np.isfinite(a).all():
+            bad = np.argwhere(~np.isfinite(a))
+            raise ValueError(
+                f"{name}: expected finite values, found NaN or infinity at index {tuple(bad[0])}"
+            )
+
+
+def points(x: Any, name: str, *, n: int | None = None, dim: int | None = 2) -> Any:
     """Validate an (n, dim) array of points and return it as a float array."""
     arr = float_array(x, name)
     if arr.ndim != 2 or (dim is not None and arr.shape[1] != dim):
@@ -51,7 +77,7 @@ def points(x: Any, name: str, *, n: int | None = None, dim: int | None = 2) -> j
     return arr
 
 
-def distinct(x: jax.Array, name: str) -> None:
+def distinct(x: Any, name: str) -> None:
     """Reject coincident points: they make paper eq. 3 give a zero radius and the system singular."""
     if not is_concrete(x) or x.shape[0] < 2:
         return
@@ -67,18 +93,20 @@ def distinct(x: jax.Array, name: str) -> None:
         )
 
 
-def image(x: Any, name: str) -> jax.Array:
-    """Validate an H×W×C image with H, W ≥ 2 and return it as a float array."""
+def image(x: Any, name: str) -> Any:
+    """Validate an H×W×C image with H, W ≥ 2 and return it as a float array.
+
+    Pixel values are not scanned (that would cost a pass over every frame); the shape is checked.
+    """
     arr = float_array(x, name)
     if arr.ndim != 3:
         raise ValueError(f"{name}: expected an image of shape (H, W, C), got shape {tuple(arr.shape)}")
     if arr.shape[0] < 2 or arr.shape[1] < 2 or arr.shape[2] < 1:
         raise ValueError(f"{name}: expected H ≥ 2, W ≥ 2 and C ≥ 1, got shape {tuple(arr.shape)}")
-    check_finite(arr, name)
     return arr
 
 
-def unit_interval(t: Any, name: str) -> jax.Array:
+def unit_interval(t: Any, name: str) -> Any:
     arr = float_array(t, name)
     if arr.ndim != 0:
         raise ValueError(f"{name}: expected a scalar, got shape {tuple(arr.shape)}")
@@ -89,7 +117,7 @@ def unit_interval(t: Any, name: str) -> jax.Array:
     return arr
 
 
-def positive(x: jax.Array, name: str) -> None:
+def positive(x: Any, name: str) -> None:
     if is_concrete(x):
         a = np.asarray(x)
         if not np.all(np.isfinite(a)) or not np.all(a > 0):

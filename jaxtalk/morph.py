@@ -21,6 +21,7 @@ from typing import Literal
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxtalk import _checks
 from jaxtalk import warp as _warp
@@ -62,23 +63,25 @@ def _pair_args(image0, image1, points0, points1, kernel, grid, anchors, radii, t
     p0 = _checks.points(points0, "points0")
     p1 = _checks.points(points1, "points1", n=p0.shape[0])
     kernel = _checks.choice(kernel, "kernel", _warp.KERNELS)
-    dtype = jnp.result_type(p0.dtype, p1.dtype)
+    dtype = np.result_type(p0.dtype, p1.dtype)
     if target is not None:
         target = _checks.points(target, "target_points", n=p0.shape[0])
-        dtype = jnp.result_type(dtype, target.dtype)
+        dtype = np.result_type(dtype, target.dtype)
+        target = _checks.cast(target, dtype)
     if anchors is not None:
         anchors = _checks.points(anchors, "anchors")
-        dtype = jnp.result_type(dtype, anchors.dtype)
-        anchors = anchors.astype(dtype)
+        dtype = np.result_type(dtype, anchors.dtype)
+        anchors = _checks.cast(anchors, dtype)
     if radii is not None:
-        radii = _checks.float_array(radii, "radii").astype(dtype)
+        radii = _checks.cast(_checks.float_array(radii, "radii"), dtype)
         if kernel != "tps":
             _checks.positive(radii, "radii")
-    return image0, image1, p0.astype(dtype), p1.astype(dtype), kernel, anchors, radii, target
+    p0, p1 = _checks.cast(p0, dtype), _checks.cast(p1, dtype)
+    return image0, image1, p0, p1, kernel, anchors, radii, target
 
 
 def _layout(target, anchors, grid, patch, shape, kernel, radii):
-    centres = target if anchors is None else jnp.concatenate([target, anchors])
+    centres = _checks.join(target, anchors)
     if centres.shape[0] < (3 if kernel == "tps" else 2):
         raise ValueError(f"points0: too few control points ({centres.shape[0]}) for kernel {kernel!r}")
     _checks.distinct(centres, "target shape" if anchors is None else "target shape + anchors")
@@ -118,10 +121,10 @@ def morph_to_shape(
         image0, image1, points0, points1, kernel, grid, anchors, radii, target_points
     )
     weight = _checks.unit_interval(weight, "weight")
-    target = target.astype(p0.dtype)
     stride, patch, radii = _layout(target, anchors, grid, patch, image0.shape, kernel, radii)
-    map0, map1 = _two_maps_jit(p0, p1, target, anchors, image0.shape[:2], kernel, stride, radii, patch)
-    return _blend_warped_jit(image0, image1, map0, map1, weight.astype(image0.dtype))
+    shape = tuple(image0.shape[:2])
+    map0, map1 = _two_maps_jit(p0, p1, target, anchors, shape, kernel, stride, radii, patch)
+    return _blend_warped_jit(image0, image1, map0, map1, _checks.cast(weight, image0.dtype))
 
 
 def morph(
@@ -154,11 +157,17 @@ def morph(
     image0, image1, p0, p1, kernel, anchors, radii, _ = _pair_args(
         image0, image1, points0, points1, kernel, grid, anchors, radii
     )
-    t = _checks.unit_interval(t, "t").astype(p0.dtype)
+    t = _checks.cast(_checks.unit_interval(t, "t"), p0.dtype)
     target = (1 - t) * p0 + t * p1
     stride, patch, radii = _layout(target, anchors, grid, patch, image0.shape, kernel, radii)
-    map0, map1 = _two_maps_jit(p0, p1, target, anchors, image0.shape[:2], kernel, stride, radii, patch)
-    return _blend_warped_jit(image0, image1, map0, map1, t.astype(image0.dtype))
+    shape = tuple(image0.shape[:2])
+    map0, map1 = _two_maps_jit(p0, p1, target, anchors, shape, kernel, stride, radii, patch)
+    return _blend_warped_jit(image0, image1, map0, map1, _checks.cast(t, image0.dtype))
+
+
+@jax.jit
+def _dissolve_jit(image0, image1, t):
+    return (1 - t) * image0 + t * image1
 
 
 def cross_dissolve(image0: jax.Array, image1: jax.Array, t: jax.Array | float) -> jax.Array:
@@ -169,8 +178,8 @@ def cross_dissolve(image0: jax.Array, image1: jax.Array, t: jax.Array | float) -
         raise ValueError(
             f"image1: expected the shape of image0 {tuple(image0.shape)}, got {tuple(image1.shape)}"
         )
-    t = _checks.unit_interval(t, "t").astype(image0.dtype)
-    return (1 - t) * image0 + t * image1
+    t = _checks.cast(_checks.unit_interval(t, "t"), image0.dtype)
+    return _dissolve_jit(image0, image1, t)
 
 
 def correction_warp(

@@ -232,7 +232,9 @@ _fit_jit = jax.jit(_fit, static_argnums=(3, 4))
 def _evaluate(rbf: RBF, x: jax.Array) -> jax.Array:
     xn = (x - rbf.shift) / rbf.scale
     cn = (rbf.centres - rbf.shift) / rbf.scale
-    out = _phi(_sqdist(xn, cn), (rbf.radii / rbf.scale)[None, :], rbf.kernel) @ rbf.weights
+    phi = _phi(_sqdist(xn, cn), (rbf.radii / rbf.scale)[None, :], rbf.kernel)
+    # k is 2 or 4: one multiply-add per column beats a skinny matmul on XLA CPU, batched or not
+    out = jnp.stack([phi @ rbf.weights[:, j] for j in range(rbf.weights.shape[1])], axis=1)
     if rbf.polynomial == "affine":
         out = out + rbf.affine[0] + xn @ rbf.affine[1:]
     if _offset(rbf.polynomial, out, x):
@@ -420,19 +422,20 @@ def _warp_args(image, src_points, dst_points, kernel, grid, anchors, radii, patc
     src = _checks.points(src_points, "src_points")
     dst = _checks.points(dst_points, "dst_points", n=src.shape[0])
     kernel = _checks.choice(kernel, "kernel", KERNELS)
-    dtype = jnp.result_type(src.dtype, dst.dtype)
+    dtype = np.result_type(src.dtype, dst.dtype)
     if anchors is not None:
-        anchors = _checks.points(anchors, "anchors").astype(dtype)
-        dtype = jnp.result_type(dtype, anchors.dtype)
-    src, dst = src.astype(dtype), dst.astype(dtype)
-    centres = dst if anchors is None else jnp.concatenate([dst, anchors.astype(dtype)])
+        anchors = _checks.points(anchors, "anchors")
+        dtype = np.result_type(dtype, anchors.dtype)
+        anchors = _checks.cast(anchors, dtype)
+    src, dst = _checks.cast(src, dtype), _checks.cast(dst, dtype)
+    centres = _checks.join(dst, anchors)
     if centres.shape[0] < (3 if kernel == "tps" else 2):
         raise ValueError(f"dst_points: too few control points ({centres.shape[0]}) for kernel {kernel!r}")
     _checks.distinct(centres, "dst_points" if anchors is None else "dst_points + anchors")
     grid = _resolve_grid(grid, image.shape[0], image.shape[1])
     patch = _resolve_patch(patch, image.shape[0], image.shape[1], grid, dst)
     if radii is not None:
-        radii = jnp.broadcast_to(_checks.float_array(radii, "radii").astype(dtype), centres.shape[:1])
+        radii = jnp.broadcast_to(_checks.cast(_checks.float_array(radii, "radii"), dtype), centres.shape[:1])
         if kernel != "tps":
             _checks.positive(radii, "radii")
     return image, src, dst, anchors, grid, radii, patch
@@ -522,10 +525,79 @@ def warp_image(
     image, src, dst, anchors, grid, radii, patch = _warp_args(
         image, src_points, dst_points, kernel, grid, anchors, radii, patch
     )
-    coords = _map_jit(src, dst, anchors, image.shape[:2], kernel, grid, radii, patch)
+    coords = _map_jit(src, dst, anchors, tuple(image.shape[:2]), kernel, grid, radii, patch)
     # Two separate programs on purpose: fused into one, XLA's CPU backend recomputes the map
     # inside each of the four gathers (DESIGN.md, performance notes).
-    return _sample_jit(image, coords.astype(image.dtype))
+    return _sample_jit(image, _checks.cast(coords, image.dtype))
+
+
+_map_batch_jit = jax.jit(
+    jax.vmap(_map_from, in_axes=(0, 0, None, None, None, None, None, None)), static_argnums=(3, 4, 5, 7)
+)
+_sample_batch_jit = jax.jit(jax.vmap(sample_bilinear))
+
+
+def warp_batch(
+    images: jax.Array,
+    src_points: jax.Array,
+    dst_points: jax.Array,
+    *,
+    kernel: Kernel = "imq",
+    grid: int | Literal["auto"] = "auto",
+    anchors: jax.Array | None = None,
+    patch: tuple[int, int] | Literal["auto"] | None = "auto",
+) -> jax.Array:
+    """`warp_image` over a batch, vmapped: one compile per batch size and image size.
+
+    **Arguments:**
+
+    - `images`: (B, H, W, C) images, or one (H, W, C) image warped B ways.
+    - `src_points`, `dst_points`: (B, n, 2) point sets, or (n, 2) shared by the whole batch.
+    - other options as in `warp_image` (the radii are always those of paper eq. 3).
+
+    **Returns:** (B, H, W, C) warped images.
+    """
+    images = _checks.float_array(images, "images")
+    src = _checks.float_array(src_points, "src_points")
+    dst = _checks.float_array(dst_points, "dst_points")
+    sizes = {a.shape[0] for a, nd in ((images, 4), (src, 3), (dst, 3)) if a.ndim == nd}
+    if len(sizes) != 1 or src.shape[-1:] != (2,) or dst.shape[-2:] != src.shape[-2:]:
+        raise ValueError(
+            "images, src_points, dst_points: expected a batch (B, …) in at least one of them, one "
+            "batch size, and (n, 2) points; got shapes "
+            f"{tuple(images.shape)}, {tuple(src.shape)}, {tuple(dst.shape)}"
+        )
+    (b,) = sizes
+    if images.ndim == 3:
+        images = jnp.broadcast_to(images, (b, *images.shape))
+    src = jnp.broadcast_to(src, (b, *src.shape[-2:])) if src.ndim == 2 else src
+    dst = jnp.broadcast_to(dst, (b, *dst.shape[-2:])) if dst.ndim == 2 else dst
+    _checks.image(images[0], "images[0]")
+    _checks.check_finite(src, "src_points")
+    _checks.check_finite(dst, "dst_points")
+    if _checks.is_concrete(dst) and anchors is not None:
+        _checks.distinct(np.asarray(anchors), "anchors")
+    if _checks.is_concrete(dst):
+        d = np.asarray(dst, np.float64)
+        d2 = np.where(np.eye(d.shape[1], dtype=bool), np.inf, ((d[:, :, None] - d[:, None, :]) ** 2).sum(-1))
+        close = np.argwhere(d2 <= (1e-6 * max(1.0, float(np.abs(d).max()))) ** 2)
+        if close.size:
+            _checks.distinct(d[int(close[0, 0])], f"dst_points[{int(close[0, 0])}]")
+    kernel = _checks.choice(kernel, "kernel", KERNELS)
+    dtype = jnp.result_type(src.dtype, dst.dtype)
+    if anchors is not None:
+        anchors = _checks.points(anchors, "anchors").astype(dtype)
+    stride = _resolve_grid(grid, images.shape[1], images.shape[2])
+    focus = np.asarray(dst).reshape(-1, 2) if _checks.is_concrete(dst) else None
+    patch = _resolve_patch(patch, images.shape[1], images.shape[2], stride, focus)
+    if patch is not None and focus is not None and b > 1:
+        # one patch size for the whole batch: large enough for every member's bounding box
+        extents = np.ptp(np.asarray(dst), axis=1).max(axis=0)
+        patch = auto_patch(images.shape[1], images.shape[2], stride, np.array([[0.0, 0.0], extents]))
+    coords = _map_batch_jit(
+        src.astype(dtype), dst.astype(dtype), anchors, images.shape[1:3], kernel, stride, None, patch
+    )
+    return _sample_batch_jit(images, coords.astype(images.dtype))
 
 
 def border_anchors(height: int, width: int, *, per_side: int = 5, inset: float = 0.0) -> jax.Array:

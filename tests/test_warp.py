@@ -357,3 +357,35 @@ def test_border_anchors_cover_corners():
     assert a.shape == (8, 2)
     for corner in [(0, 0), (19, 0), (0, 9), (19, 9)]:
         assert any(np.allclose(p, corner) for p in a)
+
+
+def test_warp_batch_equals_loop_of_warp_image(rng):
+    image, src, dst, anchors = small_case(rng)
+    batch = np.stack([dst + rng.normal(0, 1, dst.shape) for _ in range(4)])
+    looped = np.stack(
+        [np.asarray(warp.warp_image(image, src, d, anchors=anchors, grid=4, patch=None)) for d in batch]
+    )
+    got = np.asarray(warp.warp_batch(image, src, batch, anchors=anchors, grid=4, patch=None))
+    np.testing.assert_allclose(got, looped, atol=1e-12)
+    # with the patch, one size for the batch; each member then matches warp_image with that size
+    size = warp.auto_patch(30, 44, 4, np.array([[0.0, 0.0], np.ptp(batch, axis=1).max(axis=0)]))
+    looped = np.stack(
+        [np.asarray(warp.warp_image(image, src, d, anchors=anchors, grid=4, patch=size)) for d in batch]
+    )
+    np.testing.assert_allclose(
+        np.asarray(warp.warp_batch(image, src, batch, anchors=anchors, grid=4)), looped, atol=1e-12
+    )
+
+
+def test_warp_batch_bad_input(rng):
+    image, src, dst, _ = small_case(rng)
+    with pytest.raises(ValueError, match="one batch size"):
+        warp.warp_batch(np.stack([image] * 3), src, np.stack([dst] * 2))
+    bad = np.stack([dst, dst.copy()])
+    bad[1, 1] = bad[1, 0]
+    with pytest.raises(ValueError, match=r"dst_points\[1\]: points 0 and 1 coincide"):
+        warp.warp_batch(image, src, bad)
+    nan = np.stack([dst, dst.copy()])
+    nan[0, 2, 1] = np.nan
+    with pytest.raises(ValueError, match="dst_points: expected finite"):
+        warp.warp_batch(image, src, nan)

@@ -1,0 +1,34 @@
+"""Writing files atomically: a temporary file in the same folder, renamed at the end.
+
+An interrupted or failed write leaves no partial file and never destroys an existing one.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike, *, overwrite: bool = True) -> Iterator[Path]:
+    """Yield a temporary path beside `path`; on success rename it onto `path`, else delete it."""
+    target = Path(path)
+    folder = target.parent if str(target.parent) else Path(".")
+    if not folder.is_dir():
+        raise ValueError(f"{target}: the folder {folder} does not exist")
+    if target.exists() and not overwrite:
+        raise ValueError(f"{target}: exists already (use --force to overwrite)")
+    if not os.access(folder, os.W_OK):
+        raise ValueError(f"{target}: the folder {folder} is not writable")
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=target.suffix, dir=folder)
+    os.close(fd)
+    tmp_path = Path(tmp)
+    try:
+        yield tmp_path
+        os.replace(tmp_path, target)
+    finally:
+        if tmp_path.exists():
+            tmp_path.unlink()

@@ -1,0 +1,104 @@
+"""Conventions across the public surface (as dm_pix's api_test): cheap, and it keeps them uniform."""
+
+import inspect
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import jaxtalk
+from jaxtalk import coarticulation, morph, warp
+
+PUBLIC = [
+    warp.fit_rbf,
+    warp.evaluate,
+    warp.warp_image,
+    warp.sampling_map,
+    warp.border_anchors,
+    morph.morph,
+    morph.morph_to_shape,
+    morph.correction_warp,
+    morph.cross_dissolve,
+    coarticulation.blend,
+    coarticulation.blend_weights,
+    coarticulation.linear,
+    coarticulation.step,
+    coarticulation.dominance,
+    coarticulation.default_params,
+]
+
+
+@pytest.mark.parametrize("fn", PUBLIC, ids=lambda f: f.__name__)
+def test_options_are_keyword_only_and_documented(fn):
+    sig = inspect.signature(fn)
+    for name, p in sig.parameters.items():
+        if p.default is not inspect.Parameter.empty and p.kind is not inspect.Parameter.KEYWORD_ONLY:
+            # only the data arguments of a function may be positional
+            assert name in {"t", "weight"}, f"{fn.__name__}: option {name!r} should be keyword-only"
+    assert fn.__doc__ and len(fn.__doc__.strip()) > 40, f"{fn.__name__} needs a docstring"
+    assert sig.return_annotation is not inspect.Signature.empty, f"{fn.__name__} needs a return type"
+
+
+def test_image_first_points_next_across_warps():
+    for fn in (warp.warp_image, morph.correction_warp):
+        names = list(inspect.signature(fn).parameters)[:3]
+        assert names[0] == "image" and names[1].endswith("points") and names[2].endswith("points")
+
+
+def test_package_reexports_and_module_names_do_not_clash():
+    assert jaxtalk.warp_image is warp.warp_image
+    import jaxtalk.morph as morph_module
+
+    assert inspect.ismodule(morph_module)
+
+
+def test_every_module_states_its_conventions():
+    for mod in (warp, morph, coarticulation):
+        doc = mod.__doc__
+        assert "(x, y)" in doc or "seconds" in doc, mod.__name__
+
+
+def test_demo_command_writes_a_png(tmp_path):
+    out = tmp_path / "demo.png"
+    proc = subprocess.run(
+        [sys.executable, "-m", "jaxtalk.demo", "--out", str(out), "--size", "96"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    import imageio.v3 as iio
+
+    img = iio.imread(out)
+    assert img.shape == (3 * 96, 5 * 96, 3)
+    assert img.std() > 10  # not blank
+    assert list(tmp_path.iterdir()) == [out]  # no temporary file left behind
+
+
+def test_demo_command_bad_output(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "jaxtalk.demo", "--out", str(tmp_path / "missing" / "d.png"), "--size", "64"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode != 0
+    assert "does not exist" in proc.stderr and "Traceback" not in proc.stderr
+    proc = subprocess.run(
+        [sys.executable, "-m", "jaxtalk.demo", "--out", str(tmp_path / "d.jpg")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode != 0 and "--out" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_demo_sheet_morph_row_differs_from_dissolve_row():
+    from jaxtalk.demo import demo_sheet
+
+    sheet = demo_sheet(64, columns=3)
+    morph_row, dissolve_row = sheet[:64], sheet[64:128]
+    middle = slice(64, 128)
+    assert np.abs(morph_row[:, middle] - dissolve_row[:, middle]).max() > 0.1
+    np.testing.assert_allclose(morph_row[:, :64], dissolve_row[:, :64], atol=1e-6)
