@@ -1,0 +1,330 @@
+"""jaxtalk.speech: real espeak-ng synthesis, alignment files, audio, the timeline, the command line."""
+
+import difflib
+import json
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from jaxtalk import speech
+from jaxtalk.speech import alignment
+from jaxtalk.speech.utterance import TILING_TOLERANCE, Interval, Utterance
+
+DATA = Path(__file__).parent / "data" / "grid"
+CLIP, CLIP_ALIGN = DATA / "bbaf2n.mpg", DATA / "bbaf2n.align"
+
+
+def tiles(utt: Utterance) -> bool:
+    total = sum(p.duration for p in utt.phones)
+    gaps = all(abs(a.end - b.start) < 1e-9 for a, b in zip(utt.phones, utt.phones[1:], strict=False))
+    return abs(total - utt.duration) <= TILING_TOLERANCE and gaps and utt.phones[0].start == 0.0
+
+
+# ------------------------------------------------------------------------------------ espeak
+
+
+@pytest.mark.parametrize(
+    "sentence, min_ratio",
+    [
+        ("place red by p seven soon", 1.0),
+        ("lay green with m nine again", 1.0),
+        ("set white in z zero please", 1.0),
+        ("she sells sea shells", 1.0),
+        ("the quick brown fox jumps over the lazy dog", 0.95),  # espeak: dog = D AA G
+    ],
+)
+def test_espeak_phones_match_cmudict(sentence, min_ratio):
+    utt = speech.say_text(sentence)
+    spoken = [p for p in utt.labels if p != "SIL"]
+    cmu = [p for w in sentence.split() for p in alignment.dictionary_phones(w)]
+    assert difflib.SequenceMatcher(a=spoken, b=cmu).ratio() >= min_ratio, (spoken, cmu)
+    assert tiles(utt)
+    assert utt.sample_rate == 22050 and utt.audio.dtype == np.float32
+    assert 0.05 < np.abs(utt.audio).max() <= 1.0
+
+
+def test_espeak_words_and_timing():
+    utt = speech.say_text("Bob bought purple marbles.")
+    assert [w.label for w in utt.words] == ["Bob", "bought", "purple", "marbles"]
+    assert all(a.end <= b.start + 1e-9 for a, b in zip(utt.words, utt.words[1:], strict=False))
+    first_b = next(p for p in utt.phones if p.label == "B")
+    assert abs(utt.words[0].start - first_b.start) < 1e-9
+    # audio is silent in the leading silence and loud inside the vowels
+    sr = utt.sample_rate
+    vowel = next(p for p in utt.phones if p.label == "AA")
+    loud = np.sqrt(np.mean(utt.audio[int(vowel.start * sr) : int(vowel.end * sr)] ** 2))
+    lead = utt.phones[0]
+    quiet = np.sqrt(np.mean(utt.audio[: max(1, int(lead.end * sr))] ** 2))
+    assert loud > 10 * quiet
+
+
+def test_rate_voice_and_pitch_change_the_speech():
+    slow = speech.say_text("a talking head", rate=120)
+    fast = speech.say_text("a talking head", rate=300)
+    assert fast.duration < 0.7 * slow.duration
+    rp = speech.say_text("car", voice="en-gb-x-rp")
+    us = speech.say_text("car", voice="en-us")
+    assert "R" in us.labels and "R" not in rp.labels
+    low, high = speech.say_text("aah", pitch=10), speech.say_text("aah", pitch=90)
+    assert not np.array_equal(low.audio[:2000], high.audio[:2000])
+
+
+def test_thread_safe():
+    ref = speech.say_text("the same sentence twice")
+    results = [None] * 4
+
+    def run(i):
+        results[i] = speech.say_text("the same sentence twice")
+
+    threads = [threading.Thread(target=run, args=(i,)) for i in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for r in results:
+        # espeak-ng keeps internal state (pitch flutter) from call to call within a process, so
+        # repeated calls differ by a few samples; the phones are the same
+        assert r.labels == ref.labels and abs(len(r.audio) - len(ref.audio)) < 50
+        assert tiles(r)
+
+
+def test_same_text_in_a_fresh_process_gives_identical_audio(tmp_path):
+    for name in ("a.wav", "b.wav"):
+        assert (
+            run_cli("identical input, identical output", "--out", str(tmp_path / name), "-q").returncode == 0
+        )
+    assert (tmp_path / "a.wav").read_bytes() == (tmp_path / "b.wav").read_bytes()
+
+
+def test_long_text_works():
+    words = " ".join(["alpha bravo charlie delta echo foxtrot golf hotel india juliet"] * 200)  # 2,000 words
+    utt = speech.say_text(words)
+    assert utt.duration > 400 and tiles(utt)
+    assert len(utt.words) >= 1900
+
+
+@pytest.mark.slow
+def test_ten_thousand_words():
+    words = " ".join(["speech researchers reach for it first"] * 1667)  # 10,002 words
+    utt = speech.say_text(words)
+    assert tiles(utt) and utt.duration > 1800
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(text=""), "text: expected something to say"),
+        (dict(text="   \n\t"), "text: expected something to say"),
+        (dict(text="\x00\x01"), "text: expected something to say"),
+        (dict(text="..."), "espeak-ng produced no speech"),
+        (dict(text="hi", voice="xx-nonexistent"), "voice: espeak-ng has no voice"),
+        (dict(text="hi", rate=20), "rate: expected 80"),
+        (dict(text="hi", pitch=200), "pitch: expected 0"),
+    ],
+)
+def test_espeak_bad_input(kwargs, match):
+    text = kwargs.pop("text")
+    with pytest.raises(ValueError, match=match):
+        speech.say_text(text, **kwargs)
+
+
+def test_non_latin_text_is_spoken_not_dropped():
+    utt = speech.say_text("☃ café")
+    assert len([p for p in utt.labels if p != "SIL"]) > 4
+
+
+# ------------------------------------------------------------------------------- alignment
+
+
+def test_textgrid_round_trip_long_and_short(tmp_path):
+    utt = speech.say_text("purple marbles")
+    for short in (False, True):
+        path = tmp_path / f"a{int(short)}.TextGrid"
+        speech.write_textgrid(path, utt.phones, utt.words, duration=utt.duration, short=short)
+        phones, words = speech.read_textgrid(path)
+        assert [p.label for p in phones] == list(utt.labels)
+        np.testing.assert_allclose([p.end for p in phones], [p.end for p in utt.phones], atol=1e-6)
+        assert [w.label for w in words] == [w.label for w in utt.words]
+
+
+def test_textgrid_tier_by_name_or_detection(tmp_path):
+    from praatio import textgrid
+
+    tg = textgrid.Textgrid()
+    tg.addTier(textgrid.IntervalTier("speaker", [(0.0, 1.0, "Ann")], 0, 1.0))
+    tg.addTier(textgrid.IntervalTier("segs", [(0.0, 0.4, "b"), (0.4, 1.0, "aa")], 0, 1.0))
+    path = tmp_path / "x.TextGrid"
+    tg.save(str(path), format="long_textgrid", includeBlankSpaces=True)
+    phones, _ = speech.read_textgrid(path)
+    assert [p.label for p in phones] == ["B", "AA"]
+    phones, _ = speech.read_textgrid(path, tier="segs")
+    assert len(phones) == 2
+
+
+def test_textgrid_without_phone_tier_lists_tiers(tmp_path):
+    from praatio import textgrid
+
+    tg = textgrid.Textgrid()
+    tg.addTier(textgrid.IntervalTier("speaker", [(0.0, 1.0, "Ann Smith")], 0, 1.0))
+    tg.addTier(textgrid.IntervalTier("notes", [(0.0, 1.0, "hello there")], 0, 1.0))
+    path = tmp_path / "x.TextGrid"
+    tg.save(str(path), format="long_textgrid", includeBlankSpaces=True)
+    with pytest.raises(speech.AlignmentError, match=r"no phone tier.*'speaker', 'notes'"):
+        speech.read_textgrid(path)
+    with pytest.raises(speech.AlignmentError, match="no tier 'phones'; the tiers are 'speaker', 'notes'"):
+        speech.read_textgrid(path, tier="phones")
+
+
+def test_htk_lab_round_trip(tmp_path):
+    utt = speech.say_text("a talking head")
+    path = tmp_path / "a.lab"
+    speech.write_lab(path, utt.phones)
+    first = path.read_text().split("\n")[1].split()
+    assert int(first[0]) == round(utt.phones[1].start * 1e7)  # HTK 100 ns units
+    phones = speech.read_lab(path)
+    assert [p.label for p in phones] == list(utt.labels)
+    np.testing.assert_allclose([p.start for p in phones], [p.start for p in utt.phones], atol=1e-7)
+
+
+def test_festival_lab_end_times(tmp_path):
+    path = tmp_path / "f.lab"
+    path.write_text(
+        "separator ;\nnfields 1\n#\n0.100 125 pau\n0.250 125 hh\n0.400 125 ax\n0.550 125 l\n0.800 125 ow\n"
+    )
+    phones = speech.read_lab(path)
+    assert [(p.label, p.start, p.end) for p in phones] == [
+        ("SIL", 0.0, 0.1), ("HH", 0.1, 0.25), ("AH", 0.25, 0.4), ("L", 0.4, 0.55), ("OW", 0.55, 0.8)
+    ]  # fmt: skip
+
+
+def test_grid_align_words_and_dictionary_phones():
+    words = speech.read_grid_align(CLIP_ALIGN)
+    assert [w.label for w in words] == ["bin", "blue", "at", "f", "two", "now"]
+    assert abs(words[0].start - 23750 / 25000) < 1e-9
+    utt = speech.from_alignment(CLIP, CLIP_ALIGN)
+    assert utt.labels[:4] == ("SIL", "B", "IH", "N") and tiles(utt)
+    assert abs(utt.duration - 3.0) < 0.05 and utt.sample_rate == 44100
+
+
+@pytest.mark.parametrize(
+    "content, match",
+    [
+        ("0 1000000 b\n500000 2000000 aa\n", r"a\.lab:2: overlapping phones"),
+        ("1000000 2000000 b\n0 1000000 aa\n", r"a\.lab:2: unsorted phones"),
+        ("-100 1000000 b\n", r"a\.lab:1: negative time"),
+        ("0 1000000 B\n1000000 2000000 XQ\n", r"a\.lab:2: unknown phone label 'XQ'"),
+        ("0 1000000\n", r"a\.lab:1: expected 'start end label'"),
+        ("0 abc B\n", r"a\.lab:1: expected a number, got 'abc'"),
+        ("", r"a\.lab: no intervals"),
+    ],
+)
+def test_bad_lab_files(tmp_path, content, match):
+    path = tmp_path / "a.lab"
+    path.write_text(content)
+    with pytest.raises(speech.AlignmentError, match=match):
+        speech.read_lab(path)
+
+
+def test_bad_audio_inputs(tmp_path):
+    with pytest.raises(ValueError, match=r"missing\.wav: audio file not found"):
+        speech.read_audio(tmp_path / "missing.wav")
+    empty = tmp_path / "empty.wav"
+    empty.write_bytes(b"")
+    with pytest.raises(ValueError, match=r"empty\.wav: the audio file is empty"):
+        speech.read_audio(empty)
+    text = tmp_path / "notes.wav"
+    text.write_text("this is not audio at all\n" * 50)
+    with pytest.raises(ValueError, match=r"notes\.wav: (not an audio|cannot decode)"):
+        speech.read_audio(text)
+
+
+def test_audio_and_alignment_of_different_lengths(tmp_path):
+    utt = speech.say_text("hi")
+    import soundfile
+
+    wav = tmp_path / "hi.wav"
+    soundfile.write(str(wav), utt.audio, utt.sample_rate)
+    with pytest.raises(speech.AlignmentError, match=r"runs to 2\.120 s but the audio hi\.wav lasts"):
+        speech.from_alignment(wav, CLIP_ALIGN)
+
+
+def test_timeline_json_and_tsv(tmp_path):
+    utt = speech.say_text("hello world")
+    speech.write_timeline(tmp_path / "t.json", utt, sound_file="hello.wav")
+    data = json.loads((tmp_path / "t.json").read_text())
+    assert data["metadata"]["soundFile"] == "hello.wav"
+    assert [r["phone"] for r in data["phones"]] == list(utt.labels)
+    assert data["phones"][1]["visemeClass"] == "velar"  # HH
+    phones, words = speech.read_timeline(tmp_path / "t.json")
+    assert [p.label for p in phones] == list(utt.labels) and len(words) == 2
+    speech.write_timeline(tmp_path / "t.tsv", utt)
+    lines = (tmp_path / "t.tsv").read_text().splitlines()
+    assert lines[0] == "start\tend\tphone\tviseme_class" and len(lines) == len(utt.phones) + 1
+
+
+def test_utterance_rejects_bad_phones():
+    audio = np.zeros(1000, np.float32)
+    with pytest.raises(ValueError, match="unknown phone 'XX'"):
+        Utterance(audio, 1000, (Interval("XX", 0.0, 1.0),))
+    with pytest.raises(ValueError, match="expected to cover the audio"):
+        Utterance(audio, 1000, (Interval("SIL", 0.0, 0.5),))
+
+
+# ------------------------------------------------------------------------------- command line
+
+
+def run_cli(*args, cwd=None):
+    return subprocess.run(
+        [sys.executable, "-m", "jaxtalk.speech", *args], capture_output=True, text=True, timeout=120, cwd=cwd
+    )
+
+
+def test_cli_text_to_wav_and_timeline(tmp_path):
+    proc = run_cli("Hello world", "--out", str(tmp_path / "h.wav"), "--timeline", str(tmp_path / "h.json"))
+    assert proc.returncode == 0, proc.stderr
+    assert "HH" in proc.stdout and "velar" in proc.stdout
+    audio, rate = speech.read_audio(tmp_path / "h.wav")
+    data = json.loads((tmp_path / "h.json").read_text())
+    assert abs(len(audio) / rate - data["metadata"]["duration"]) < 1e-3
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["h.json", "h.wav"]
+
+
+def test_cli_audio_with_alignment(tmp_path):
+    proc = run_cli(
+        "--audio", str(CLIP), "--alignment", str(CLIP_ALIGN), "--timeline", str(tmp_path / "g.tsv"), "-q"
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "g.tsv").read_text().splitlines()[1].startswith("0.0000\t")
+
+
+@pytest.mark.parametrize(
+    "args, match",
+    [
+        (["", "--out", "x.wav"], "text: expected something to say"),
+        (["hi", "--out", "x.mp3"], "--out: expected a .wav"),
+        (["hi", "--timeline", "x.csv"], "--timeline: expected a .json or .tsv"),
+        (["hi", "--voice", "zz-none"], "no voice 'zz-none'"),
+        (["--audio", "nope.wav", "--alignment", "nope.lab"], "nope.wav: audio file not found"),
+        (["--audio", "x.wav"], "--audio and --alignment go together"),
+        (["hi", "--out", "missing-dir/x.wav"], "does not exist"),
+    ],
+)
+def test_cli_bad_input_is_one_clear_line(tmp_path, args, match):
+    proc = run_cli(*args, cwd=tmp_path)
+    assert proc.returncode != 0
+    assert match in proc.stderr and "Traceback" not in proc.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_cli_refuses_to_overwrite_without_force(tmp_path):
+    out = tmp_path / "h.wav"
+    out.write_bytes(b"precious")
+    proc = run_cli("hi", "--out", str(out))
+    assert proc.returncode != 0 and "exists already" in proc.stderr
+    assert out.read_bytes() == b"precious"
+    assert run_cli("hi", "--out", str(out), "--force").returncode == 0
+    assert out.stat().st_size > 1000
