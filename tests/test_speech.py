@@ -309,7 +309,8 @@ def test_cli_audio_with_alignment(tmp_path):
         (["hi", "--timeline", "x.csv"], "--timeline: expected a .json or .tsv"),
         (["hi", "--voice", "zz-none"], "no voice 'zz-none'"),
         (["--audio", "nope.wav", "--alignment", "nope.lab"], "nope.wav: audio file not found"),
-        (["--audio", "x.wav"], "--audio and --alignment go together"),
+        (["--audio", "x.wav"], "--audio goes with --alignment or --transcript"),
+        (["--audio", "x.wav", "--alignment", "a.lab", "--transcript", "hi"], "not both"),
         (["hi", "--out", "missing-dir/x.wav"], "does not exist"),
     ],
 )
@@ -328,3 +329,82 @@ def test_cli_refuses_to_overwrite_without_force(tmp_path):
     assert out.read_bytes() == b"precious"
     assert run_cli("hi", "--out", str(out), "--force").returncode == 0
     assert out.stat().st_size > 1000
+
+
+# ------------------------------------------------------------------------------- forced alignment
+
+
+def test_grid_transcript_from_id():
+    assert speech.grid_transcript("bbaf2n") == "bin blue at f two now"
+    assert speech.grid_transcript("SWWZ9S") == "set white with z nine soon"
+    with pytest.raises(ValueError, match="GRID letters are a–z without w"):
+        speech.grid_transcript("bbawzn")
+    with pytest.raises(ValueError, match="six-letter GRID id"):
+        speech.grid_transcript("bbaf2")
+
+
+def test_forced_alignment_of_a_real_grid_clip():
+    utt = speech.from_transcript(CLIP, "Bin blue, at F two now!")
+    assert [w.label for w in utt.words] == ["bin", "blue", "at", "f", "two", "now"]
+    ref = speech.read_grid_align(CLIP_ALIGN)
+    errors = [abs(a.start - b.start) for a, b in zip(utt.words, ref, strict=True)]
+    errors += [abs(a.end - b.end) for a, b in zip(utt.words, ref, strict=True)]
+    assert np.median(errors) < 0.05, errors
+    assert tiles(utt) and utt.sample_rate == 44100
+    spoken = [p for p in utt.labels if p != "SIL"]
+    assert spoken[:3] == ["B", "IH", "N"] and spoken[-2:] == ["N", "AW"]
+
+
+def test_forced_alignment_adds_words_missing_from_the_dictionary(tmp_path):
+    import soundfile
+
+    utt = speech.say_text("the zorblaxian talking head")
+    wav = tmp_path / "z.wav"
+    soundfile.write(str(wav), utt.audio, utt.sample_rate)
+    aligned = speech.from_transcript(wav, "the zorblaxian talking head")
+    assert [w.label for w in aligned.words] == ["the", "zorblaxian", "talking", "head"]
+
+
+def test_transcript_that_does_not_fit_the_audio():
+    with pytest.raises(ValueError, match="does not fit the audio"):
+        speech.from_transcript(CLIP, "place red by p seven soon")
+    with pytest.raises(ValueError, match="transcript: expected words"):
+        speech.from_transcript(CLIP, " ,.; ")
+
+
+def test_cli_audio_with_transcript(tmp_path):
+    proc = run_cli(
+        "--audio", str(CLIP), "--transcript", "bin blue at f two now", "--timeline", str(tmp_path / "t.json")
+    )
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads((tmp_path / "t.json").read_text())
+    assert [w["word"] for w in data["words"]] == ["bin", "blue", "at", "f", "two", "now"]
+
+
+# ------------------------------------------------------------------------------- system engines
+
+
+@pytest.mark.parametrize("engine", ["flite", "festival"])
+def test_system_engine(engine):
+    from jaxtalk.speech import system
+
+    if not system.available(engine):
+        pytest.skip(f"{engine} is not installed on this machine")
+    utt = speech.say_text("Bob bought purple marbles", engine=engine)
+    spoken = [p for p in utt.labels if p != "SIL"]
+    cmu = [p for w in "bob bought purple marbles".split() for p in alignment.dictionary_phones(w)]
+    assert difflib.SequenceMatcher(a=spoken, b=cmu).ratio() > 0.85, spoken
+    assert tiles(utt) and utt.duration > 1.0
+
+
+@pytest.mark.parametrize("engine", ["flite", "festival"])
+def test_system_engine_missing_is_a_clear_error(engine, monkeypatch):
+
+    monkeypatch.setenv("PATH", "/nonexistent")
+    with pytest.raises(RuntimeError, match=f"{engine}: not installed.*apt-get install {engine}"):
+        speech.say_text("hi", engine=engine)
+
+
+def test_unknown_engine():
+    with pytest.raises(ValueError, match="engine: expected one of espeak, flite, festival"):
+        speech.say_text("hi", engine="sam")

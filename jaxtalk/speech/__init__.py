@@ -3,7 +3,9 @@
 Every front end produces one thing, an `Utterance`: float32 mono audio, its sample rate, ARPAbet
 phones (``jaxtalk.phones.VISEMES``) tiling the audio, and words with times where known.
 
-- `say_text` (= `synthesize`) — text through espeak-ng (embedded, the default engine).
+- `say_text` — text through espeak-ng (embedded, the default engine), or Flite / Festival when
+  installed on the system.
+- `from_transcript` — the user's audio and what it says, force-aligned with pocketsphinx.
 - `from_alignment` — the user's audio with a Praat TextGrid, HTK/Festival ``.lab`` or GRID
   ``.align`` file.
 - `read_audio`, `read_textgrid`, `read_lab`, `read_grid_align`, `write_textgrid`, `write_lab`,
@@ -12,8 +14,11 @@ phones (``jaxtalk.phones.VISEMES``) tiling the audio, and words with times where
 Run ``python -m jaxtalk.speech --help`` for the command line.
 """
 
+from jaxtalk.speech.aligner import align as align
+from jaxtalk.speech.aligner import align_file as align_file
 from jaxtalk.speech.alignment import AlignmentError as AlignmentError
 from jaxtalk.speech.alignment import from_alignment as from_alignment
+from jaxtalk.speech.alignment import grid_transcript as grid_transcript
 from jaxtalk.speech.alignment import read_audio as read_audio
 from jaxtalk.speech.alignment import read_grid_align as read_grid_align
 from jaxtalk.speech.alignment import read_lab as read_lab
@@ -27,5 +32,35 @@ from jaxtalk.speech.espeak import synthesize as synthesize
 from jaxtalk.speech.utterance import Interval as Interval
 from jaxtalk.speech.utterance import Utterance as Utterance
 
-#: Text → Utterance with the default engine (espeak-ng).
-say_text = synthesize
+#: The user's audio and what it says → Utterance (pocketsphinx forced alignment).
+from_transcript = align_file
+
+ENGINES = ("espeak", "flite", "festival")
+
+
+def say_text(text: str, *, engine: str = "espeak", voice: str | None = None, rate: int | None = None,
+             pitch: int | None = None) -> Utterance:  # fmt: skip
+    """Text → Utterance with a TTS engine.
+
+    **Arguments:**
+
+    - `text`: what to say.
+    - `engine`: ``"espeak"`` (default, embedded), or ``"flite"`` / ``"festival"`` when installed
+      on the system (`jaxtalk.speech.system`).
+    - `voice`, `rate` (words per minute), `pitch` (0 … 100): espeak-ng options (Flite takes
+      `voice` only; Festival none).
+    """
+    from jaxtalk.speech import espeak, system
+
+    if engine == "espeak":
+        return synthesize(
+            text,
+            voice=voice or espeak.DEFAULT_VOICE,
+            rate=espeak.DEFAULT_RATE if rate is None else rate,
+            pitch=espeak.DEFAULT_PITCH if pitch is None else pitch,
+        )
+    if engine == "flite":
+        return system.flite(text, voice=voice)
+    if engine == "festival":
+        return system.festival(text)
+    raise ValueError(f"engine: expected one of {', '.join(ENGINES)}, got {engine!r}")

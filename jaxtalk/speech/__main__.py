@@ -4,6 +4,7 @@ Examples::
 
     python -m jaxtalk.speech "Hello world" --out hello.wav --timeline hello.json
     python -m jaxtalk.speech --audio me.wav --alignment me.TextGrid --timeline me.tsv
+    python -m jaxtalk.speech --audio me.wav --transcript "what I said" --timeline me.json
 
 Writes the audio (WAV) and the timeline (JSON, or TSV for any other suffix) and prints a table
 of the phones to the terminal. Every file is written atomically.
@@ -25,8 +26,15 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("text", nargs="?", help="text to speak with espeak-ng")
     p.add_argument("--audio", help="your own recording (WAV, FLAC, or any file ffmpeg reads)")
     p.add_argument("--alignment", help="phone alignment of --audio: .TextGrid, .lab or GRID .align")
+    p.add_argument("--transcript", help="what --audio says: force-aligned with pocketsphinx")
     p.add_argument("--tier", help="TextGrid tier holding the phones (default: detected)")
-    p.add_argument("--voice", default=espeak.DEFAULT_VOICE, help="espeak-ng voice (default en-us)")
+    p.add_argument(
+        "--engine",
+        default="espeak",
+        choices=("espeak", "flite", "festival"),
+        help="TTS engine: espeak (embedded, default), or flite / festival if installed",
+    )
+    p.add_argument("--voice", default=None, help="voice (espeak-ng default en-us; flite -voice)")
     p.add_argument("--rate", type=int, default=espeak.DEFAULT_RATE, help="words per minute (default 175)")
     p.add_argument("--pitch", type=int, default=espeak.DEFAULT_PITCH, help="0 … 100 (default 50)")
     p.add_argument("--out", "-o", help="WAV file to write the audio to")
@@ -37,15 +45,23 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _utterance(args, parser):
-    if args.audio or args.alignment:
+    if args.audio or args.alignment or args.transcript:
         if args.text:
-            parser.error("give either text to speak, or --audio with --alignment, not both")
-        if not (args.audio and args.alignment):
-            parser.error("--audio and --alignment go together")
+            parser.error("give either text to speak, or --audio with --alignment or --transcript, not both")
+        if args.alignment and args.transcript:
+            parser.error("give --alignment or --transcript, not both")
+        if not args.audio or not (args.alignment or args.transcript):
+            parser.error("--audio goes with --alignment or --transcript (and they with --audio)")
+        if args.transcript:
+            from jaxtalk.speech import aligner
+
+            return aligner.align_file(args.audio, args.transcript)
         return alignment.from_alignment(args.audio, args.alignment, tier=args.tier)
     if args.text is None:
         parser.error("nothing to do: give text to speak, or --audio and --alignment")
-    return espeak.synthesize(args.text, voice=args.voice, rate=args.rate, pitch=args.pitch)
+    from jaxtalk import speech
+
+    return speech.say_text(args.text, engine=args.engine, voice=args.voice, rate=args.rate, pitch=args.pitch)
 
 
 def _write_wav(path: str, utt, force: bool) -> None:

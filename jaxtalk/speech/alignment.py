@@ -277,6 +277,45 @@ def _number(s: str, p: Path, no: int) -> float:
         raise AlignmentError(f"{p}:{no}: expected a number, got {s!r}") from None
 
 
+# ---------------------------------------------------------------------------------- GRID
+
+_GRID_WORDS = (
+    {"b": "bin", "l": "lay", "p": "place", "s": "set"},
+    {"b": "blue", "g": "green", "r": "red", "w": "white"},
+    {"a": "at", "b": "by", "i": "in", "w": "with"},
+    None,  # letter: itself
+    {
+        **{str(i): w for i, w in enumerate("zero one two three four five six seven eight nine".split())},
+        "z": "zero",
+    },
+    {"a": "again", "n": "now", "p": "please", "s": "soon"},
+)
+
+
+def grid_transcript(utterance_id: str) -> str:
+    """The sentence of a GRID id by the corpus grammar, e.g. ``bbaf2n`` → ``bin blue at f two now``."""
+    uid = utterance_id.strip().lower()
+    if len(uid) != 6:
+        raise ValueError(
+            f"utterance_id: expected a six-letter GRID id such as 'bbaf2n', got {utterance_id!r}"
+        )
+    words = []
+    for ch, table in zip(uid, _GRID_WORDS, strict=True):
+        if table is None:
+            if not ("a" <= ch <= "z") or ch == "w":
+                raise ValueError(
+                    f"utterance_id: {utterance_id!r} has letter {ch!r}; GRID letters are a–z without w"
+                )
+            words.append(ch)
+        elif ch in table:
+            words.append(table[ch])
+        else:
+            raise ValueError(
+                f"utterance_id: {utterance_id!r} has {ch!r} where one of {', '.join(table)} belongs"
+            )
+    return " ".join(words)
+
+
 # ---------------------------------------------------------------------------------- dictionary
 
 

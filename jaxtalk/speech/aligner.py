@@ -1,0 +1,165 @@
+"""Forced alignment of a recording and its transcript with pocketsphinx (model shipped in its wheel).
+
+Two passes of pocketsphinx's alignment mode: the first finds the words in the audio, the second
+(`set_alignment`) the phones inside them, at 10 ms resolution. Words missing from pocketsphinx's
+dictionary are added with their CMUdict pronunciation, or espeak-ng's for words CMUdict lacks.
+The audio is resampled to the model's 16 kHz with ffmpeg; the returned Utterance keeps the
+original audio and rate.
+"""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import threading
+
+import numpy as np
+
+from jaxtalk import phones as _phones
+from jaxtalk.speech.alignment import dictionary_phones, read_audio
+from jaxtalk.speech.utterance import Interval, Utterance, tile
+
+MODEL_RATE = 16000
+FRAME = 0.01  # seconds per pocketsphinx frame
+
+_lock = threading.Lock()
+_decoder: dict = {}
+
+
+def _get_decoder():
+    if "d" not in _decoder:
+        try:
+            import pocketsphinx
+        except ImportError as err:
+            raise RuntimeError("forced alignment needs pocketsphinx (pip install pocketsphinx)") from err
+        _decoder["d"] = pocketsphinx.Decoder(samprate=MODEL_RATE, loglevel="FATAL", bestpath=False)
+        _decoder["added"] = set()
+    return _decoder["d"]
+
+
+def normalise_transcript(text: str) -> list[str]:
+    """Lower-case words, punctuation removed (apostrophes inside words kept)."""
+    words = re.findall(r"[a-z0-9]+(?:'[a-z]+)?", text.lower())
+    if not words:
+        raise ValueError(f"transcript: expected words to align, got {text!r}")
+    return words
+
+
+def _resample(audio: np.ndarray, rate: int) -> np.ndarray:
+    if rate == MODEL_RATE:
+        return audio
+    import imageio_ffmpeg
+
+    proc = subprocess.run(
+        [imageio_ffmpeg.get_ffmpeg_exe(), "-v", "error", "-f", "f32le", "-ar", str(rate), "-ac", "1",
+         "-i", "-", "-ar", str(MODEL_RATE), "-f", "f32le", "-"],
+        input=np.ascontiguousarray(audio, "<f4").tobytes(),
+        capture_output=True,
+    )  # fmt: skip
+    if proc.returncode != 0:
+        raise RuntimeError(
+            f"resampling to {MODEL_RATE} Hz failed: {proc.stderr.decode(errors='replace')[-200:]}"
+        )
+    return np.frombuffer(proc.stdout, "<f4")
+
+
+def _ensure_words(decoder, words: list[str]) -> None:
+    for w in set(words):
+        if decoder.lookup_word(w) is None and w not in _decoder["added"]:
+            pron = " ".join(p for p in dictionary_phones(w) if p != _phones.SILENCE)
+            decoder.add_word(w, pron, True)
+            _decoder["added"].add(w)
+
+
+def align(audio: np.ndarray, sample_rate: int, transcript: str, *, source: str = "") -> Utterance:
+    """Align `transcript` to `audio` (mono float32 at `sample_rate`).
+
+    **Returns:** an `Utterance` with pocketsphinx's phones and words (silence as ``SIL``).
+
+    Raises `ValueError` when the transcript does not fit the audio (pocketsphinx finds no
+    alignment) or has no words.
+    """
+    words = normalise_transcript(transcript)
+    duration = len(audio) / sample_rate
+    if duration < 0.1:
+        raise ValueError(f"audio: {duration:.3f} s is too short to align")
+    pcm = (
+        (np.clip(_resample(np.asarray(audio, np.float32), sample_rate), -1, 1) * 32767)
+        .astype("<i2")
+        .tobytes()
+    )
+    with _lock:
+        d = _get_decoder()
+        _ensure_words(d, words)
+        try:
+            d.set_align_text(" ".join(words))
+        except RuntimeError as err:
+            raise ValueError(f"transcript: pocketsphinx cannot align {transcript!r} ({err})") from None
+        d.start_utt()
+        d.process_raw(pcm, full_utt=True)
+        d.end_utt()
+        if d.seg() is None or d.hyp() is None:
+            raise ValueError(f"transcript: {transcript!r} does not fit the audio (no alignment found)")
+        d.set_alignment()
+        d.start_utt()
+        d.process_raw(pcm, full_utt=True)
+        d.end_utt()
+        al = d.get_alignment()
+        if al is None:
+            raise ValueError(f"transcript: {transcript!r} does not fit the audio (no phone alignment found)")
+        ph = [(p.name, p.start, p.duration) for p in al.phones()]
+        wd = [(w.name, w.start, w.duration) for w in al.words()]
+    phone_iv = []
+    for name, start, dur in ph:
+        label = _phones.SILENCE if name in ("SIL", "+SPN+", "+NSN+") or name.startswith("+") else name
+        phone_iv.append(Interval(label, start * FRAME, min((start + dur) * FRAME, duration)))
+    word_iv = [
+        Interval(re.sub(r"\(\d+\)$", "", n), s * FRAME, min((s + k) * FRAME, duration))
+        for n, s, k in wd
+        if not n.startswith("<") and not n.startswith("[")
+    ]
+    phone_iv, word_iv = _trim_closures(phone_iv, word_iv)
+    return Utterance(
+        np.asarray(audio, np.float32),
+        sample_rate,
+        tile(phone_iv, duration),
+        tuple(word_iv),
+        source or "pocketsphinx",
+    )
+
+
+#: Longest stop closure kept after silence; see `_trim_closures`.
+MAX_CLOSURE = 0.12
+_STOPS = {"B", "P", "T", "D", "K", "G"}
+
+
+def _trim_closures(phones: list[Interval], words: list[Interval]):
+    """Give back to silence the part of a stop after silence that lasts over `MAX_CLOSURE`.
+
+    A stop's closure is silent, so after a pause the aligner cannot tell it from the pause and
+    often stretches it back by hundreds of ms (measured on GRID: "place" and "bin" starting at
+    0 s). Closures longer than this are rare in read speech.
+    """
+    out = list(phones)
+    for i, p in enumerate(out):
+        if (
+            p.label in _STOPS
+            and p.duration > MAX_CLOSURE + 0.03
+            and (i == 0 or out[i - 1].label == _phones.SILENCE)
+        ):
+            new_start = p.end - MAX_CLOSURE
+            if i > 0:
+                out[i - 1] = Interval(out[i - 1].label, out[i - 1].start, new_start)
+            out[i] = Interval(p.label, new_start, p.end)
+            words = [
+                Interval(w.label, new_start, w.end) if abs(w.start - p.start) < 1e-6 else w for w in words
+            ]
+    return out, words
+
+
+def align_file(audio_path, transcript: str) -> Utterance:
+    """Read `audio_path` (any format `read_audio` takes) and align `transcript` to it."""
+    audio, rate = read_audio(audio_path)
+    from pathlib import Path
+
+    return align(audio, rate, transcript, source=f"{Path(audio_path).name} + pocketsphinx")
