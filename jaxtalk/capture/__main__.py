@@ -1,0 +1,103 @@
+"""``python -m jaxtalk.capture build``: a head folder and lip tracks from videos with transcripts.
+
+Examples::
+
+    # the default head, from GRID speaker s1 (transcripts from the corpus grammar)
+    python -m jaxtalk.capture build --grid ../shared/data/grid_s1 --out jaxtalk/data/heads/grid-s1 \\
+        --tracks tracks/grid-s1
+    # your own videos
+    python -m jaxtalk.capture build --video me1.mp4 --transcript "what I said first" \\
+        --video me2.mp4 --transcript "and then this" --out my-head
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+GRID_ATTRIBUTION = (
+    "Built from speaker s1 of the GRID audio-visual sentence corpus: M. Cooke, J. Barker, "
+    "S. Cunningham, X. Shao, 'An audio-visual corpus for speech perception and automatic speech "
+    "recognition', J. Acoust. Soc. Am. 120:2421-2424, 2006."
+)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m jaxtalk.capture", description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    b = sub.add_parser("build", help="build a head folder (and lip tracks) from videos")
+    b.add_argument("--grid", type=Path, help="a GRID speaker folder (video/*.mpg; transcripts from the ids)")
+    b.add_argument("--limit", type=int, help="use only the first N GRID videos")
+    b.add_argument("--video", action="append", default=[], help="a video of the person speaking (repeatable)")
+    b.add_argument("--transcript", action="append", default=[], help="what the matching --video says")
+    b.add_argument("--out", required=True, type=Path, help="head folder to write")
+    b.add_argument("--tracks", type=Path, help="folder for the lip tracks of every video")
+    b.add_argument(
+        "--size", type=int, default=256, help="side of the stabilised crop in pixels (default 256)"
+    )
+    b.add_argument("--name", help="name of the head (default: the output folder's name)")
+    b.add_argument("--force", action="store_true", help="write into an existing head folder")
+    b.add_argument("-q", "--quiet", action="store_true")
+    args = parser.parse_args(argv)
+    if args.size < 64:
+        parser.error(f"--size: expected at least 64 pixels, got {args.size}")
+    if len(args.video) != len(args.transcript):
+        parser.error("each --video needs its --transcript (give them in pairs)")
+    sources = [(Path(v), t) for v, t in zip(args.video, args.transcript, strict=True)]
+    meta = {"source": "user videos", "licence": "", "attribution": ""}
+    if args.grid:
+        from jaxtalk.speech import grid_transcript
+
+        videos = sorted((args.grid / "video").glob("*.mpg"))[: args.limit]
+        if not videos:
+            parser.error(f"--grid: no video/*.mpg under {args.grid}")
+        sources += [(v, grid_transcript(v.stem)) for v in videos]
+        meta = {"source": f"GRID corpus speaker s1, {len(videos)} sentences", "licence": "CC BY 4.0",
+                "attribution": GRID_ATTRIBUTION}  # fmt: skip
+    if not sources:
+        parser.error("nothing to build from: give --grid or --video/--transcript pairs")
+    for path, _ in sources:
+        if not path.is_file():
+            print(f"error: {path}: video not found", file=sys.stderr)
+            return 2
+    if args.out.exists() and any(args.out.iterdir()) and not args.force:
+        print(f"error: {args.out}: exists and is not empty (use --force)", file=sys.stderr)
+        return 2
+    try:
+        from jaxtalk.capture.build import build_head
+
+        head, report = build_head(
+            sources, size=args.size, name=args.name or args.out.name, tracks=args.tracks,
+            progress=not args.quiet and sys.stderr.isatty(), **meta,
+        )  # fmt: skip
+        head.save(args.out)
+    except (ValueError, RuntimeError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    (args.out / "build-report.json").write_text(json.dumps(report, indent=1) + "\n")
+    if meta["attribution"]:
+        (args.out / "README.md").write_text(
+            f"# Head `{head.name}`\n\n{meta['source']}. Licence: {meta['licence']}.\n\n"
+            f"{meta['attribution']}\n\n"
+            "Rebuilt by `python -m jaxtalk.capture build "
+            + ("--grid <GRID speaker folder>" if args.grid else "...")
+            + f" --out {args.out.name}`; `build-report.json` records which sentence and frame each "
+            "viseme came from and the tracking figures.\n"
+        )
+    if not args.quiet:
+        print(f"wrote {args.out}: {len(head.phones)} visemes; missing (borrowed): {report['missing_phones']}")
+        print(f"tracked {report['tracked_fraction'] * 100:.2f} % of {report['frames']} frames")
+        for key, what in (("centre", "at the frame nearest the centre"), ("apex", "at the apex frame")):
+            closed = (report[f"bpm_closed_fraction_{key}"] or 0) * 100
+            opened = (report[f"aa_ae_open_fraction_{key}"] or 0) * 100
+            print(
+                f"{what}: B/P/M closed in {closed:.1f} % of {report['bpm_occurrences']}, "
+                f"AA/AE open in {opened:.1f} % of {report['aa_ae_occurrences']}"
+            )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

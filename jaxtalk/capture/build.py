@@ -1,0 +1,309 @@
+"""Build a head and lip tracks from ordinary video of a person speaking, with transcripts.
+
+For every video: read the frames and the audio, force-align the transcript (pocketsphinx, phones
+with times), track the face in every frame (dlib), stabilise (a smoothed similarity onto a
+reference layout) and express the 22 points in the crop.
+
+**Choosing the viseme frames.** Every occurrence of a phone contributes one frame: the frame
+nearest its acoustic centre, except for the phones whose articulation has an apex the centre can
+miss at 25 fps (phones last 2–3 frames): bilabials take the most closed frame within the phone,
+open vowels the most open, rounded vowels the narrowest mouth, spread vowels the widest. Frames
+where the eyes are closed (a blink: eye aspect ratio under 75 % of the clip's median) are never
+used, since the whole image is shown, nor are clips whose colour (white balance) differs from the
+corpus' usual one (`consistent_colour`). For each phone the chosen frame is then the *medoid* of its
+occurrences' shapes: the smallest summed distance (over the 22 points) to all the others, the most
+typical lip shape of that phone in the corpus. Silence takes the medoid of the pause frames whose
+lips are closed (inner-lip gap under 5 % of mouth width). Phones the corpus never says get no image:
+they borrow from their viseme class when the head is used.
+
+**Lip tracks** (the training data of `fitting`): one ``<id>.npz`` per video in the tracks folder,
+with ``points`` (T, 22, 2) float32 crop coordinates (NaN where the face was lost), ``times`` (T,)
+seconds of each frame, ``tracked`` (T,) bool, ``phones`` / ``phone_start`` / ``phone_end`` (the
+forced alignment), ``words`` / ``word_start`` / ``word_end``, and ``size`` (the crop side); plus
+``index.json`` listing them with the tracked fraction of each.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+from collections.abc import Iterable
+from pathlib import Path
+
+import numpy as np
+
+from jaxtalk import phones as _phones
+from jaxtalk.capture import tracking
+from jaxtalk.head import Head
+
+
+@dataclasses.dataclass
+class Clip:
+    """One tracked, aligned video."""
+
+    name: str
+    path: Path
+    times: np.ndarray  # (T,)
+    points: np.ndarray  # (T, 22, 2) crop coordinates, NaN where lost
+    tracked: np.ndarray  # (T,) bool
+    eyes_open: np.ndarray  # (T,) bool, False during blinks
+    colour: np.ndarray  # (3,) mean RGB of the clip's frames: recording sessions differ in white balance
+    matrices: np.ndarray  # (T, 3, 3) frame → crop
+    phones: tuple  # Interval tuple
+    words: tuple
+    fps: float
+
+
+def read_frames(path: Path) -> tuple[list[np.ndarray], float]:
+    import imageio.v2 as imageio
+
+    try:
+        reader = imageio.get_reader(str(path), "ffmpeg")
+        fps = float(reader.get_meta_data().get("fps", 25.0))
+        frames = [np.asarray(f) for f in reader]
+        reader.close()
+    except Exception as err:
+        raise ValueError(f"{path}: unreadable video ({type(err).__name__}: {err})") from None
+    if not frames:
+        raise ValueError(f"{path}: the video has no frames")
+    return frames, fps
+
+
+def inner_gap_ratio(points: np.ndarray) -> np.ndarray:
+    """Inner-lip gap (2.2 to 2.3) as a fraction of the mouth width (8.3 to 8.4); (…, 22, 2) → (…)."""
+    gap = np.linalg.norm(points[..., 11, :] - points[..., 10, :], axis=-1)
+    width = np.linalg.norm(points[..., 2, :] - points[..., 3, :], axis=-1)
+    return gap / width
+
+
+def process_clip(
+    path: Path, transcript: str, tracker: tracking.Tracker, reference, size: int
+) -> tuple[Clip, np.ndarray]:
+    """Align, track and stabilise one video; the first clip fixes the `reference` layout."""
+    from jaxtalk.speech import aligner, read_audio
+
+    frames, fps = read_frames(path)
+    audio, rate = read_audio(path)
+    utt = aligner.align(audio, rate, transcript, source=path.name)
+    landmarks, found = tracker.track(frames)
+    if not found.any():
+        raise ValueError(f"{path}: no face found in any of its {len(frames)} frames")
+    if reference is None:
+        first = int(np.flatnonzero(found)[0])
+        reference = tracking.reference_layout(landmarks[first, list(tracking.RIGID)], size)
+    mats = tracking.stabilising_transforms(landmarks, found, reference)
+    pts = np.full((len(frames), 22, 2), np.nan)
+    raw = tracking.fdp_points(landmarks)
+    raw = tracking.smooth_zero_phase(raw, found, 3)
+    for i in np.flatnonzero(found):
+        pts[i] = tracking.apply(mats[i], raw[i])
+    times = np.arange(len(frames)) / fps
+    ear = eye_aspect_ratio(landmarks)
+    eyes_open = found & (ear >= 0.75 * np.nanmedian(ear[found]))
+    colour = np.mean([f.reshape(-1, 3).mean(0) for f in frames[:: max(1, len(frames) // 8)]], axis=0)
+    clip = Clip(path.stem, path, times, pts, found, eyes_open, colour, mats, utt.phones, utt.words, fps)
+    return clip, reference
+
+
+def eye_aspect_ratio(landmarks: np.ndarray) -> np.ndarray:
+    """Mean eye aspect ratio (height / width of both eyes, dlib 36–41 and 42–47); (T, 68, 2) → (T,)."""
+
+    def one(e):
+        h = np.linalg.norm(e[:, 1] - e[:, 5], axis=-1) + np.linalg.norm(e[:, 2] - e[:, 4], axis=-1)
+        return h / (2 * np.linalg.norm(e[:, 0] - e[:, 3], axis=-1))
+
+    return 0.5 * (one(landmarks[:, 36:42]) + one(landmarks[:, 42:48]))
+
+
+_APEX = {
+    **{p: ("min", "gap") for p in ("B", "P", "M")},
+    **{p: ("max", "gap") for p in ("AA", "AE", "AH", "AY", "AW")},
+    **{p: ("min", "width") for p in ("UW", "OW", "UH", "OY", "W")},
+    **{p: ("max", "width") for p in ("IY", "EY")},
+}
+
+
+def mouth_width(points: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(points[..., 2, :] - points[..., 3, :], axis=-1)
+
+
+def _medoid(shapes: np.ndarray) -> int:
+    flat = shapes.reshape(len(shapes), -1)
+    d = np.sqrt(((flat[:, None, :] - flat[None, :, :]) ** 2).sum(-1))
+    return int(np.argmin(d.sum(1)))
+
+
+def centre_frames(clip: Clip, *, apex: bool = False) -> list[tuple[str, int]]:
+    """(phone, frame) for every phone: the tracked frame nearest its centre, or with `apex` the
+    apex frame within the phone for the phones of `_APEX` (see the module docstring)."""
+    out = []
+    for p in clip.phones:
+        i = round(p.centre * clip.fps)
+        if apex and p.label in _APEX:
+            lo = max(0, int(np.floor(p.start * clip.fps)))
+            hi = min(len(clip.times), int(np.ceil(p.end * clip.fps)) + 1)
+            span = [k for k in range(lo, hi) if clip.tracked[k]]
+            if span:
+                how, what = _APEX[p.label]
+                pts = clip.points[span]
+                value = inner_gap_ratio(pts) if what == "gap" else mouth_width(pts)
+                i = span[int(np.argmin(value) if how == "min" else np.argmax(value))]
+        if 0 <= i < len(clip.times) and clip.tracked[i]:
+            out.append((p.label, i))
+    return out
+
+
+def consistent_colour(clips: list[Clip], tolerance: float = 25.0) -> np.ndarray:
+    """Which clips share the corpus' usual colour: mean RGB within `tolerance` (0–255 units) of the
+    median clip. Visemes from a session with another white balance would flash when shown."""
+    colours = np.stack([c.colour for c in clips])
+    dist = np.linalg.norm(colours - np.median(colours, axis=0), axis=1)
+    return dist <= tolerance
+
+
+def choose_visemes(clips: list[Clip]) -> dict[str, tuple[int, int]]:
+    """phone → (clip index, frame index) of its medoid frame (see the module docstring)."""
+    cands: dict[str, list[tuple[int, int]]] = {}
+    usable = consistent_colour(clips)
+    for ci, clip in enumerate(clips):
+        if not usable[ci]:
+            continue
+        for label, fi in centre_frames(clip, apex=True):
+            if not clip.eyes_open[fi]:
+                continue
+            if label == _phones.SILENCE and inner_gap_ratio(clip.points[fi]) >= 0.05:
+                continue
+            cands.setdefault(label, []).append((ci, fi))
+    chosen = {}
+    for label, items in cands.items():
+        shapes = np.stack([clips[ci].points[fi] for ci, fi in items])
+        chosen[label] = items[_medoid(shapes)]
+    return chosen
+
+
+def quality(clips: list[Clip]) -> dict:
+    """Figures the issue asks for: tracked fraction, closure at B/P/M, opening at AA/AE.
+
+    Measured twice: at the frame nearest each phone's acoustic centre (the issue's definition),
+    and at the apex frame within the phone (what viseme selection uses).
+    """
+    total = sum(len(c.times) for c in clips)
+    tracked = sum(int(c.tracked.sum()) for c in clips)
+    report = {"frames": total, "tracked_fraction": tracked / total if total else 0.0}
+    for key, apex in (("centre", False), ("apex", True)):
+        closed, opened = [], []
+        for c in clips:
+            for label, fi in centre_frames(c, apex=apex):
+                r = float(inner_gap_ratio(c.points[fi]))
+                if label in ("B", "P", "M"):
+                    closed.append(r < 0.10)
+                elif label in ("AA", "AE"):
+                    opened.append(r >= 0.10)
+        report[f"bpm_closed_fraction_{key}"] = float(np.mean(closed)) if closed else None
+        report[f"aa_ae_open_fraction_{key}"] = float(np.mean(opened)) if opened else None
+        report["bpm_occurrences"] = len(closed)
+        report["aa_ae_occurrences"] = len(opened)
+    return report
+
+
+def write_tracks(clips: list[Clip], folder: Path, size: int) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    index = []
+    for c in clips:
+        np.savez_compressed(
+            folder / f"{c.name}.npz",
+            points=c.points.astype(np.float32),
+            times=c.times,
+            tracked=c.tracked,
+            phones=np.array([p.label for p in c.phones]),
+            phone_start=np.array([p.start for p in c.phones]),
+            phone_end=np.array([p.end for p in c.phones]),
+            words=np.array([w.label for w in c.words]),
+            word_start=np.array([w.start for w in c.words]),
+            word_end=np.array([w.end for w in c.words]),
+            size=np.array(size),
+        )
+        index.append({"name": c.name, "frames": len(c.times), "tracked_fraction": float(c.tracked.mean())})
+    (folder / "index.json").write_text(json.dumps({"size": size, "clips": index}, indent=1) + "\n")
+
+
+def build_head(
+    sources: Iterable[tuple[Path, str]],
+    *,
+    size: int = 256,
+    name: str = "head",
+    source: str = "",
+    licence: str = "",
+    attribution: str = "",
+    tracks: Path | None = None,
+    progress: bool = False,
+) -> tuple[Head, dict]:
+    """Build a `Head` from (video, transcript) pairs; optionally write the lip tracks.
+
+    **Returns:** the head and the quality report (`quality`).
+    """
+    tracker = tracking.Tracker()
+    clips: list[Clip] = []
+    reference = None
+    failures = []
+    sources = list(sources)
+    for k, (path, transcript) in enumerate(sources):
+        try:
+            clip, reference = process_clip(Path(path), transcript, tracker, reference, size)
+        except ValueError as err:
+            failures.append(f"{path}: {err}")
+            print(f"warning: skipped {err}", file=sys.stderr)
+            continue
+        lost = np.flatnonzero(~clip.tracked)
+        if lost.size:
+            print(f"warning: {path}: face lost in frames {lost.tolist()} (marked missing)", file=sys.stderr)
+        clips.append(clip)
+        if progress:
+            print(f"\r{k + 1}/{len(sources)} {Path(path).name}", end="", file=sys.stderr, flush=True)
+    if progress:
+        print(file=sys.stderr)
+    if not clips:
+        raise ValueError("no usable video: " + "; ".join(failures))
+    chosen = choose_visemes(clips)
+    if _phones.SILENCE not in chosen:
+        raise ValueError("no closed-mouth pause frame found for the silence viseme")
+    images, points = {}, {}
+    by_clip: dict[int, list[tuple[str, int]]] = {}
+    for label, (ci, fi) in chosen.items():
+        by_clip.setdefault(ci, []).append((label, fi))
+    for ci, items in by_clip.items():
+        frames, _ = read_frames(clips[ci].path)
+        for label, fi in items:
+            images[label] = tracking.crop(frames[fi], clips[ci].matrices[fi], size).astype(np.float32) / 255.0
+            points[label] = tracking.separate_inner_lips(clips[ci].points[fi]).astype(np.float32)
+    anchors = _anchors(reference, size)
+    head = Head(name=name, images=images, points=points, anchors=anchors, source=source, licence=licence,
+                attribution=attribution)  # fmt: skip
+    head.validate(name)
+    report = quality(clips)
+    report["visemes"] = {
+        label: {"clip": clips[ci].name, "frame": fi} for label, (ci, fi) in sorted(chosen.items())
+    }
+    report["missing_phones"] = [p for p in _phones.VISEMES if p not in chosen]
+    report["skipped"] = failures
+    report["clips_with_other_colour"] = [
+        c.name for c, ok in zip(clips, consistent_colour(clips), strict=True) if not ok
+    ]
+    if tracks is not None:
+        write_tracks(clips, Path(tracks), size)
+    return head, report
+
+
+def _anchors(reference: np.ndarray, size: int, per_side: int = 5) -> np.ndarray:
+    """Rigid reference points (eye corners, nose bridge) and points along the crop border."""
+    t = np.linspace(0.0, size - 1.0, per_side)
+    border = np.concatenate(
+        [
+            np.stack([t, np.zeros_like(t)], 1),
+            np.stack([t, np.full_like(t, size - 1.0)], 1),
+            np.stack([np.zeros_like(t), t], 1)[1:-1],
+            np.stack([np.full_like(t, size - 1.0), t], 1)[1:-1],
+        ]
+    )
+    return np.concatenate([reference, border]).astype(np.float32)

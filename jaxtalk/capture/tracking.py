@@ -1,0 +1,188 @@
+"""Face tracking and stabilisation: dlib's 68 landmarks → the 22 MPEG-4 points, in a fixed crop.
+
+Conventions as in the engine: points are (x, y) pixel coordinates; frames (H, W, 3) uint8 here
+(video IO), float only when they enter the engine.
+
+**From dlib's 68 landmarks to the 22 feature points** (dlib indices are 0-based, in the usual
+iBUG 300-W layout; "left" is the subject's, on the image's right):
+
+| FDP | meaning | dlib landmark(s) |
+|---|---|---|
+| 8.1 | outer upper lip, middle | 51 |
+| 8.2 | outer lower lip, middle | 57 |
+| 8.3 | outer lip, left corner | 54 |
+| 8.4 | outer lip, right corner | 48 |
+| 8.5 | outer upper lip, left midpoint | 53 |
+| 8.6 | outer upper lip, right midpoint | 49 |
+| 8.7 | outer lower lip, left midpoint | mean of 55, 56 |
+| 8.8 | outer lower lip, right midpoint | mean of 58, 59 |
+| 8.9 | upper lip, left peak | 52 |
+| 8.10 | upper lip, right peak | 50 |
+| 2.2 | inner upper lip, middle | 62 |
+| 2.3 | inner lower lip, middle | 66 |
+| 2.4 | inner lip, left corner | 64 |
+| 2.5 | inner lip, right corner | 60 |
+| 2.6 | inner upper lip, left midpoint | 63 |
+| 2.7 | inner upper lip, right midpoint | 61 |
+| 2.8 | inner lower lip, left midpoint | 65 |
+| 2.9 | inner lower lip, right midpoint | 67 |
+| 2.1 | bottom of the chin | 8 |
+| 2.10 | chin boss | 57 + 0.65·(8 − 57), on the line from lower lip to chin |
+| 2.11 | chin, left corner | 10 |
+| 2.12 | chin, right corner | 6 |
+
+**Rigid points** for stabilisation and anchors: the eye corners (36, 39, 42, 45) and the nose
+bridge (27–30). A similarity transform from each frame's rigid points to a reference layout is
+smoothed over time with a zero-phase filter (so it cannot lag) and each frame is resampled into a
+square crop of the lower face and head, eyes at 28 % of its height, 40 % of its width apart.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: dlib landmark (or pair averaged, or chin-boss rule) for each FDP, in `jaxtalk.features` order.
+_SINGLE = {0: 51, 1: 57, 2: 54, 3: 48, 4: 53, 5: 49, 8: 52, 9: 50, 10: 62, 11: 66, 12: 64, 13: 60,
+           14: 63, 15: 61, 16: 65, 17: 67, 18: 8, 20: 10, 21: 6}  # fmt: skip
+_PAIRS = {6: (55, 56), 7: (58, 59)}
+RIGID = (36, 39, 42, 45, 27, 28, 29, 30)
+#: Inner-lip point pairs (upper, lower) that meet when the lips close: kept this far apart (px).
+INNER_PAIRS = ((10, 11), (14, 16), (15, 17))
+MIN_LIP_GAP = 1.5
+
+
+def fdp_points(landmarks: np.ndarray) -> np.ndarray:
+    """The 22 feature points from dlib's 68 landmarks, (…, 68, 2) → (…, 22, 2)."""
+    lm = np.asarray(landmarks, np.float64)
+    out = np.zeros((*lm.shape[:-2], 22, 2))
+    for k, i in _SINGLE.items():
+        out[..., k, :] = lm[..., i, :]
+    for k, (a, b) in _PAIRS.items():
+        out[..., k, :] = 0.5 * (lm[..., a, :] + lm[..., b, :])
+    out[..., 19, :] = lm[..., 57, :] + 0.65 * (lm[..., 8, :] - lm[..., 57, :])
+    return out
+
+
+def separate_inner_lips(points: np.ndarray, gap: float = MIN_LIP_GAP) -> np.ndarray:
+    """Push closed inner-lip pairs apart to `gap` px (vertically, about their midpoint).
+
+    Closed lips put the upper and lower inner points on top of each other; coincident control
+    points make the RBF system singular (paper eq. 3 gives r = 0), so they are kept a hair apart.
+    """
+    p = np.array(points, np.float64, copy=True)
+    for up, lo in INNER_PAIRS:
+        d = p[..., lo, 1] - p[..., up, 1]
+        mid = 0.5 * (p[..., lo, 1] + p[..., up, 1])
+        close = d < gap
+        p[..., up, 1] = np.where(close, mid - gap / 2, p[..., up, 1])
+        p[..., lo, 1] = np.where(close, mid + gap / 2, p[..., lo, 1])
+    return p
+
+
+class Tracker:
+    """dlib's frontal face detector and 68-point shape predictor (model from face-recognition-models)."""
+
+    def __init__(self) -> None:
+        try:
+            import dlib
+            import face_recognition_models
+        except ImportError as err:
+            raise RuntimeError(
+                "face tracking needs the capture extra: pip install 'jaxtalk[capture]' "
+                "(dlib-bin and face-recognition-models)"
+            ) from err
+        self._detector = dlib.get_frontal_face_detector()
+        self._predictor = dlib.shape_predictor(face_recognition_models.pose_predictor_model_location())
+        self._dlib = dlib
+
+    def landmarks(self, frame: np.ndarray, *, previous=None) -> np.ndarray | None:
+        """(68, 2) landmarks of the largest face in `frame`, or None if no face is found.
+
+        The detector is tried on the frame; if it finds nothing and a face was found in the
+        previous frame, it is tried again with one upsampling (small or blurred faces).
+        """
+        faces = self._detector(frame, 0)
+        if not faces and previous is not None:
+            faces = self._detector(frame, 1)
+        if not faces:
+            return None
+        box = max(faces, key=lambda r: r.width() * r.height())
+        shape = self._predictor(frame, box)
+        return np.array([[p.x, p.y] for p in shape.parts()], np.float64)
+
+    def track(self, frames) -> tuple[np.ndarray, np.ndarray]:
+        """Landmarks of every frame: (T, 68, 2) (NaN where lost) and the (T,) found mask."""
+        out, found, prev = [], [], None
+        for frame in frames:
+            lm = self.landmarks(np.ascontiguousarray(frame), previous=prev)
+            found.append(lm is not None)
+            out.append(lm if lm is not None else np.full((68, 2), np.nan))
+            prev = lm
+        return np.stack(out), np.array(found, bool)
+
+
+def smooth_zero_phase(x: np.ndarray, found: np.ndarray, width: int) -> np.ndarray:
+    """Centred moving average over time of the found frames (zero phase: no lag), NaN elsewhere.
+
+    `width` is odd; near gaps and ends the window shrinks to the frames available.
+    """
+    x = np.asarray(x, np.float64)
+    out = np.full_like(x, np.nan)
+    half = width // 2
+    t = len(x)
+    for i in np.flatnonzero(found):
+        # symmetric window (as many frames each side), so the average cannot shift in time
+        k = min(half, i, t - 1 - i)
+        lo, hi = i - k, i + k + 1
+        ok = found[lo:hi]
+        out[i] = x[lo:hi][ok].mean(axis=0)
+    return out
+
+
+def reference_layout(rigid: np.ndarray, size: int) -> np.ndarray:
+    """Place a rigid-point configuration (8, 2) in a size × size crop: eye corners level, the outer
+    corners 40 % of the width apart, their midpoint at (50 %, 28 %)."""
+    from skimage.transform import SimilarityTransform
+
+    outer_r, outer_l = rigid[0], rigid[3]  # 36 (subject's right, image left) and 45
+    target = np.array([[0.30 * size, 0.28 * size], [0.70 * size, 0.28 * size]])
+    t = SimilarityTransform.from_estimate(np.stack([outer_r, outer_l]), target)
+    return t(rigid)
+
+
+def stabilising_transforms(
+    landmarks: np.ndarray, found: np.ndarray, reference: np.ndarray, *, width: int = 5
+):
+    """Per-frame similarity transforms (as 3×3 matrices, frame → crop), smoothed with zero phase.
+
+    **Returns:** (T, 3, 3) matrices, NaN for frames where the face was lost.
+    """
+    from skimage.transform import SimilarityTransform
+
+    params = np.full((len(landmarks), 4), np.nan)
+    for i in np.flatnonzero(found):
+        t = SimilarityTransform.from_estimate(landmarks[i, list(RIGID)], reference)
+        m = t.params
+        params[i] = (m[0, 0], m[1, 0], m[0, 2], m[1, 2])  # a = s cos θ, b = s sin θ, tx, ty
+    params = smooth_zero_phase(params, found, width)
+    mats = np.full((len(landmarks), 3, 3), np.nan)
+    a, b, tx, ty = params.T
+    mats[:, 0, 0], mats[:, 0, 1], mats[:, 0, 2] = a, -b, tx
+    mats[:, 1, 0], mats[:, 1, 1], mats[:, 1, 2] = b, a, ty
+    mats[:, 2] = (0, 0, 1)
+    return mats
+
+
+def apply(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Apply a 3×3 similarity to (…, 2) points."""
+    p = np.asarray(points, np.float64)
+    return p @ matrix[:2, :2].T + matrix[:2, 2]
+
+
+def crop(frame: np.ndarray, matrix: np.ndarray, size: int) -> np.ndarray:
+    """Resample `frame` into the size × size crop given by the frame → crop `matrix` (bilinear)."""
+    from skimage.transform import AffineTransform, warp
+
+    inv = AffineTransform(matrix=np.linalg.inv(matrix))
+    out = warp(frame, inv, output_shape=(size, size), order=1, mode="edge", preserve_range=True)
+    return np.clip(out + 0.5, 0, 255).astype(np.uint8)

@@ -1,0 +1,340 @@
+"""A talking head: one image per viseme, its 22 feature points, fixed anchors, and the shape model.
+
+**The head format** is a folder:
+
+- ``head.toml`` — the manifest: ``name``, ``source``, ``licence``, ``attribution``,
+  ``image_size = [width, height]``, ``point_names`` (the 22 MPEG-4 FDP ids, in order, see
+  `jaxtalk.features`), and ``anchors = [[x, y], …]``: points that stay fixed while speaking (eye
+  corners, nose, image border).
+- ``<PHONE>.png`` — one RGB image per viseme, named by ARPAbet phone (``AA.png`` … ``Z.png``)
+  plus ``SIL.png`` for silence. A head may lack some phones: they borrow from their viseme class
+  (`jaxtalk.phones.borrow`), but every phone must be covered.
+- ``points.json`` — ``{"point_names": [...], "visemes": {"AA": [[x, y], …22], …}}``: the feature
+  points of each image, (x, y) pixel coordinates (x = column, y = row).
+
+`Head.load` validates everything and fails with a `HeadError` naming the file. The PCA shape
+model (paper §5) is fitted on load from the visemes' points.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from jaxtalk import features
+from jaxtalk import phones as _phones
+from jaxtalk.shape import ShapeModel
+
+MANIFEST = "head.toml"
+POINTS = "points.json"
+#: Feature points closer than this (px) count as coincident.
+MIN_SEPARATION = 0.5
+
+
+class HeadError(ValueError):
+    """A head folder that fails validation; the message names the file."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Head:
+    """A loaded, validated head.
+
+    **Fields:**
+
+    - `name`, `source`, `licence`, `attribution`: from the manifest.
+    - `images`: phone → (H, W, 3) float32 image in [0, 1].
+    - `points`: phone → (22, 2) float32 feature points.
+    - `anchors`: (m, 2) float32 fixed points.
+    - `point_names`: the FDP ids of the points.
+    """
+
+    name: str
+    images: dict[str, np.ndarray]
+    points: dict[str, np.ndarray]
+    anchors: np.ndarray
+    point_names: tuple[str, ...] = features.FDP_IDS
+    source: str = ""
+    licence: str = ""
+    attribution: str = ""
+    path: Path | None = None
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """(height, width) of every image."""
+        first = next(iter(self.images.values()))
+        return first.shape[0], first.shape[1]
+
+    @property
+    def phones(self) -> tuple[str, ...]:
+        """The phones that have their own image, in `jaxtalk.phones.VISEMES` order."""
+        return tuple(p for p in _phones.VISEMES if p in self.images)
+
+    def viseme_for(self, phone: str) -> str:
+        """The phone whose image shows `phone` (itself, or one of its class)."""
+        return _phones.borrow(phone, self.images)
+
+    def image(self, phone: str) -> np.ndarray:
+        return self.images[self.viseme_for(phone)]
+
+    def shape(self, phone: str) -> np.ndarray:
+        return self.points[self.viseme_for(phone)]
+
+    @property
+    def shape_model(self) -> ShapeModel:
+        """PCA over the viseme shapes keeping 99 % of the variance (paper §5), cached."""
+        cached = self.__dict__.get("_shape_model")
+        if cached is None:
+            samples = np.stack([self.points[p].reshape(-1) for p in self.phones]).astype(np.float64)
+            cached = ShapeModel.fit(samples, variance=0.99)
+            object.__setattr__(self, "_shape_model", cached)
+        return cached
+
+    def stack(self) -> tuple[np.ndarray, np.ndarray]:
+        """Images (40, H, W, 3) and points (40, 22, 2) of every viseme in `VISEMES` order,
+        borrowed images filled in: the arrays the renderer indexes by viseme."""
+        images = np.stack([self.image(p) for p in _phones.VISEMES])
+        pts = np.stack([self.shape(p) for p in _phones.VISEMES])
+        return images, pts
+
+    # ------------------------------------------------------------------------------ IO
+
+    @classmethod
+    def load(cls, path: str | Path) -> Head:
+        """Load and validate a head folder (see the module docstring)."""
+        import imageio.v3 as iio
+
+        folder = Path(path)
+        if not folder.is_dir():
+            raise HeadError(f"{folder}: not a head folder (no such directory)")
+        manifest_path = folder / MANIFEST
+        if not manifest_path.is_file():
+            raise HeadError(f"{manifest_path}: missing manifest")
+        try:
+            manifest = tomllib.loads(manifest_path.read_text(encoding="utf-8"))
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+            raise HeadError(f"{manifest_path}: not valid TOML ({err})") from None
+        for key in ("name", "image_size", "point_names", "anchors"):
+            if key not in manifest:
+                raise HeadError(f"{manifest_path}: missing key {key!r}")
+        names = tuple(str(n) for n in manifest["point_names"])
+        if len(names) < 3 or len(set(names)) != len(names):
+            raise HeadError(f"{manifest_path}: point_names must be at least 3 distinct names, got {names}")
+        try:
+            width, height = (int(v) for v in manifest["image_size"])
+            anchors = np.asarray(manifest["anchors"], dtype=np.float32).reshape(-1, 2)
+        except (TypeError, ValueError):
+            raise HeadError(
+                f"{manifest_path}: image_size must be [width, height] and anchors [[x, y], …]"
+            ) from None
+        points_path = folder / POINTS
+        if not points_path.is_file():
+            raise HeadError(f"{points_path}: missing points file")
+        try:
+            data = json.loads(points_path.read_text(encoding="utf-8"))
+            raw = data["visemes"]
+        except (ValueError, KeyError, TypeError) as err:
+            raise HeadError(f"{points_path}: not a points file ({type(err).__name__}: {err})") from None
+        images: dict[str, np.ndarray] = {}
+        pts: dict[str, np.ndarray] = {}
+        for phone, p in raw.items():
+            if phone not in _phones.VISEME_INDEX:
+                raise HeadError(f"{points_path}: unknown phone {phone!r}; expected ARPAbet phones or SIL")
+            arr = np.asarray(p, dtype=np.float32)
+            if arr.shape != (len(names), 2):
+                raise HeadError(
+                    f"{points_path}: {phone} has points of shape {arr.shape}, expected ({len(names)}, 2)"
+                )
+            img_path = folder / f"{phone}.png"
+            if not img_path.is_file():
+                raise HeadError(f"{img_path}: missing image for viseme {phone}")
+            try:
+                img = iio.imread(img_path)
+            except Exception as err:
+                raise HeadError(f"{img_path}: unreadable image ({err})") from None
+            if img.ndim == 2:
+                img = np.repeat(img[..., None], 3, axis=2)
+            img = img[..., :3]
+            if img.shape[:2] != (height, width):
+                raise HeadError(
+                    f"{img_path}: size {img.shape[1]}×{img.shape[0]}, expected {width}×{height} (image_size)"
+                )
+            images[phone] = (
+                (img.astype(np.float32) / 255.0) if img.dtype == np.uint8 else img.astype(np.float32)
+            )
+            pts[phone] = arr
+        head = cls(
+            name=str(manifest["name"]),
+            images=images,
+            points=pts,
+            anchors=anchors,
+            point_names=names,
+            source=str(manifest.get("source", "")),
+            licence=str(manifest.get("licence", "")),
+            attribution=str(manifest.get("attribution", "")),
+            path=folder,
+        )
+        head.validate(points_path)
+        return head
+
+    def validate(self, where: Path | str = "head") -> None:
+        """Check sizes, points inside the images, no coincident points, every phone covered."""
+        if not self.images:
+            raise HeadError(f"{where}: no visemes")
+        h, w = self.size
+        for phone, p in self.points.items():
+            if not np.all(np.isfinite(p)):
+                raise HeadError(f"{where}: {phone} has non-finite points")
+            if p.min() < 0 or p[:, 0].max() > w - 1 or p[:, 1].max() > h - 1:
+                raise HeadError(f"{where}: {phone} has points outside its {w}×{h} image")
+            allp = np.concatenate([p, self.anchors]) if len(self.anchors) else p
+            d = np.sqrt(((allp[:, None] - allp[None]) ** 2).sum(-1)) + np.eye(len(allp)) * 1e9
+            i, j = np.unravel_index(np.argmin(d), d.shape)
+            if d[i, j] < MIN_SEPARATION:
+                names = [*self.point_names, *[f"anchor {k}" for k in range(len(self.anchors))]]
+                raise HeadError(f"{where}: {phone} has coincident points {names[i]} and {names[j]}")
+        if self.anchors.size and (
+            self.anchors.min() < 0 or self.anchors[:, 0].max() > w - 1 or self.anchors[:, 1].max() > h - 1
+        ):
+            raise HeadError(f"{where}: anchors outside the {w}×{h} images")
+        for phone in _phones.VISEMES:
+            try:
+                _phones.borrow(phone, self.images)
+            except ValueError:
+                raise HeadError(
+                    f"{where}: no viseme covers {phone} "
+                    f"(neither it nor its class {_phones.CLASS_OF[phone]!r})"
+                ) from None
+
+    def save(self, path: str | Path) -> None:
+        """Write the head folder format (see the module docstring); the folder is created."""
+        import imageio.v3 as iio
+
+        folder = Path(path)
+        folder.mkdir(parents=True, exist_ok=True)
+        h, w = self.size
+
+        def q(s: str) -> str:
+            return json.dumps(s, ensure_ascii=False)
+
+        anchors = ",\n  ".join(f"[{x:.2f}, {y:.2f}]" for x, y in np.asarray(self.anchors, np.float64))
+        manifest = "\n".join(
+            [
+                f"name = {q(self.name)}",
+                f"source = {q(self.source)}",
+                f"licence = {q(self.licence)}",
+                f"attribution = {q(self.attribution)}",
+                f"image_size = [{w}, {h}]",
+                "point_names = [" + ", ".join(q(n) for n in self.point_names) + "]",
+                f"anchors = [\n  {anchors},\n]",
+                "",
+            ]
+        )
+        (folder / MANIFEST).write_text(manifest, encoding="utf-8")
+        visemes = {p: np.round(np.asarray(self.points[p], np.float64), 2).tolist() for p in self.phones}
+        (folder / POINTS).write_text(
+            json.dumps({"point_names": list(self.point_names), "visemes": visemes}, indent=1) + "\n",
+            encoding="utf-8",
+        )
+        for p in self.phones:
+            img = np.clip(np.asarray(self.images[p]) * 255 + 0.5, 0, 255).astype(np.uint8)
+            iio.imwrite(folder / f"{p}.png", img)
+
+
+def default_head_path() -> Path:
+    """The head shipped with jaxtalk (built from GRID speaker s1)."""
+    return Path(__file__).parent / "data" / "heads" / "grid-s1"
+
+
+def load_default() -> Head:
+    return Head.load(default_head_path())
+
+
+def contact_sheet(head: Head, *, columns: int = 8, scale: float = 1.0) -> np.ndarray:
+    """Every viseme of `head` with its points drawn and its phone written, as one RGB uint8 image."""
+    from skimage import draw
+
+    h, w = head.size
+    th, tw = int(h * scale), int(w * scale)
+    label_h = 18
+    rows = int(np.ceil(len(_phones.VISEMES) / columns))
+    sheet = np.full((rows * (th + label_h), columns * tw, 3), 255, np.uint8)
+    from skimage.transform import resize
+
+    for k, phone in enumerate(_phones.VISEMES):
+        r, c = divmod(k, columns)
+        own = phone in head.images
+        img = resize(head.image(phone), (th, tw), anti_aliasing=True) if scale != 1 else head.image(phone)
+        tile = (np.clip(img, 0, 1) * 255).astype(np.uint8).copy()
+        for x, y in head.shape(phone) * scale:
+            rr, cc = draw.disk((y, x), max(1.5, 2 * scale), shape=tile.shape[:2])
+            tile[rr, cc] = (255, 220, 0)
+        for x, y in head.anchors * scale:
+            rr, cc = draw.disk((y, x), max(1.5, 2 * scale), shape=tile.shape[:2])
+            tile[rr, cc] = (0, 200, 255)
+        y0, x0 = r * (th + label_h), c * tw
+        sheet[y0 + label_h : y0 + label_h + th, x0 : x0 + tw] = tile
+        text = phone if own else f"{phone}<{head.viseme_for(phone)}"
+        _draw_text(sheet, text, x0 + 3, y0 + 3, (0, 0, 0) if own else (150, 150, 150))
+    return sheet
+
+
+# A 3×5 pixel font for the labels of the contact sheet (upper case, digits, '<').
+_FONT = {
+    "A": "010101111101101", "B": "110101110101110", "C": "011100100100011", "D": "110101101101110",
+    "E": "111100110100111", "F": "111100110100100", "G": "011100101101011", "H": "101101111101101",
+    "I": "111010010010111", "J": "001001001101010", "K": "101101110101101", "L": "100100100100111",
+    "M": "101111111101101", "N": "110101101101101", "O": "010101101101010", "P": "110101110100100",
+    "Q": "010101101110011", "R": "110101110101101", "S": "011100010001110", "T": "111010010010010",
+    "U": "101101101101111", "V": "101101101101010", "W": "101101111111101", "X": "101101010101101",
+    "Y": "101101010010010", "Z": "111001010100111", "<": "001010100010001",
+}  # fmt: skip
+
+
+def _draw_text(img: np.ndarray, text: str, x: int, y: int, colour, size: int = 2) -> None:
+    for ch in text:
+        bits = _FONT.get(ch.upper())
+        if bits:
+            for k, b in enumerate(bits):
+                if b == "1":
+                    r, c = divmod(k, 3)
+                    img[y + r * size : y + (r + 1) * size, x + c * size : x + (c + 1) * size] = colour
+        x += 4 * size
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m jaxtalk.head show PATH --out sheet.png``: a contact sheet of a head's visemes."""
+    import argparse
+    import sys
+
+    import imageio.v3 as iio
+
+    from jaxtalk import _io
+
+    parser = argparse.ArgumentParser(prog="python -m jaxtalk.head", description=main.__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    show = sub.add_parser("show", help="draw the visemes of a head with their points, labelled")
+    show.add_argument("path", nargs="?", default=None, help="head folder (default: the shipped head)")
+    show.add_argument("--out", "-o", required=True, help="PNG to write")
+    show.add_argument("--scale", type=float, default=0.5, help="size of each tile relative to the head")
+    show.add_argument("--force", action="store_true", help="overwrite an existing file")
+    args = parser.parse_args(argv)
+    if not args.out.lower().endswith(".png"):
+        parser.error(f"--out: expected a .png file name, got {args.out!r}")
+    try:
+        head = Head.load(args.path) if args.path else load_default()
+        sheet = contact_sheet(head, scale=args.scale)
+        with _io.atomic_path(args.out, overwrite=args.force) as tmp:
+            iio.imwrite(tmp, sheet, extension=".png")
+    except (ValueError, OSError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    print(f"wrote {args.out}: {len(head.phones)} visemes of {head.name!r} ({head.size[1]}×{head.size[0]})")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,127 @@
+"""jaxtalk.capture on real frames: dlib tracking, the 22 points, stabilisation, building a head."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("dlib")
+pytest.importorskip("face_recognition_models")
+
+from jaxtalk.capture import build, tracking
+from jaxtalk.head import Head
+
+CLIP = Path(__file__).parent / "data" / "grid" / "bbaf2n.mpg"
+TRANSCRIPT = "bin blue at f two now"
+
+
+@pytest.fixture(scope="module")
+def tracked():
+    frames, fps = build.read_frames(CLIP)
+    landmarks, found = tracking.Tracker().track(frames)
+    return frames, fps, landmarks, found
+
+
+def test_face_found_in_every_frame(tracked):
+    frames, fps, landmarks, found = tracked
+    assert len(frames) == 75 and fps == 25.0
+    assert found.mean() >= 0.99
+    assert np.all(np.isfinite(landmarks[found]))
+
+
+def test_feature_points_sit_on_the_mouth_and_chin(tracked):
+    _, _, landmarks, found = tracked
+    pts = tracking.fdp_points(landmarks[found])
+    # corners left/right of the middle, upper lip above lower, chin below the mouth
+    assert np.all(pts[:, 2, 0] > pts[:, 0, 0]) and np.all(pts[:, 3, 0] < pts[:, 0, 0])
+    assert np.all(pts[:, 0, 1] < pts[:, 1, 1]) and np.all(pts[:, 10, 1] <= pts[:, 11, 1] + 0.5)
+    assert np.all(pts[:, 18, 1] > pts[:, 1, 1]) and np.all(pts[:, 19, 1] < pts[:, 18, 1])
+
+
+def test_stabilised_rigid_points_stay_put_and_still_frames_are_quiet(tracked, record_property):
+    frames, _, landmarks, found = tracked
+    ref = tracking.reference_layout(landmarks[0, list(tracking.RIGID)], 256)
+    mats = tracking.stabilising_transforms(landmarks, found, ref)
+    rigid = np.stack(
+        [tracking.apply(mats[i], landmarks[i, list(tracking.RIGID)]) for i in range(len(frames))]
+    )
+    err = np.linalg.norm(rigid - ref, axis=-1)
+    assert np.median(err) < 2.0
+    # jitter on still frames: the leading silence (mouth at rest, frames 2–20), frame to frame
+    raw = tracking.smooth_zero_phase(tracking.fdp_points(landmarks), found, 3)
+    pts = np.stack([tracking.apply(mats[i], raw[i]) for i in range(len(frames))])
+    jitter = float(np.sqrt(np.mean(np.sum(np.diff(pts[2:20, :18], axis=0) ** 2, axis=-1))))
+    record_property("still_jitter_px", jitter)
+    assert jitter < 1.0, jitter
+
+
+def test_zero_phase_smoothing_does_not_lag():
+    t = np.arange(50.0)
+    step = (t >= 25).astype(float)[:, None]
+    out = tracking.smooth_zero_phase(step, np.ones(50, bool), 5)
+    assert out[24, 0] < 0.5 < out[25, 0]  # the edge stays where it was
+    assert out[22, 0] == 0 and out[27, 0] == 1
+
+
+def test_separate_inner_lips():
+    p = np.zeros((22, 2))
+    p[:, 0] = np.arange(22) * 3.0
+    p[10] = p[11] = (5.0, 7.0)
+    q = tracking.separate_inner_lips(p)
+    assert q[11, 1] - q[10, 1] == pytest.approx(tracking.MIN_LIP_GAP)
+
+
+def test_build_a_head_and_tracks_from_one_clip(tmp_path):
+    head, report = build.build_head(
+        [(CLIP, TRANSCRIPT)], size=128, name="one-clip", tracks=tmp_path / "tracks"
+    )
+    assert report["tracked_fraction"] >= 0.99
+    assert "SIL" in head.phones and "B" in head.phones
+    head.save(tmp_path / "head")
+    again = Head.load(tmp_path / "head")
+    assert again.size == (128, 128)
+    assert again.viseme_for("P") in ("B", "M", "P")
+    tracks = np.load(tmp_path / "tracks" / "bbaf2n.npz")
+    assert tracks["points"].shape == (75, 22, 2) and tracks["tracked"].all()
+    assert list(tracks["words"]) == TRANSCRIPT.split()
+    index = json.loads((tmp_path / "tracks" / "index.json").read_text())
+    assert index["clips"][0]["tracked_fraction"] == 1.0
+
+
+def make_video(path, frames, fps=25):
+    import imageio.v2 as imageio
+
+    with imageio.get_writer(str(path), fps=fps, codec="libx264", macro_block_size=1) as w:
+        for f in frames:
+            w.append_data(f)
+
+
+def test_video_without_a_face(tmp_path):
+    rng = np.random.default_rng(0)
+    video = tmp_path / "noise.mp4"
+    make_video(video, [rng.integers(0, 255, (96, 128, 3), dtype=np.uint8) for _ in range(10)])
+    with pytest.raises(ValueError, match=r"no usable video.*noise\.mp4"):
+        build.build_head([(video, "hello")], size=64)
+
+
+def test_corrupt_video_is_a_clear_error(tmp_path):
+    bad = tmp_path / "broken.mp4"
+    bad.write_bytes(b"\x00\x00\x00 not really a video" * 100)
+    with pytest.raises(ValueError, match=r"broken\.mp4: unreadable video"):
+        build.read_frames(bad)
+
+
+def test_capture_command_errors(tmp_path):
+    def run(*args):
+        return subprocess.run([sys.executable, "-m", "jaxtalk.capture", "build", *args],
+                              capture_output=True, text=True, timeout=300)  # fmt: skip
+
+    proc = run("--video", str(tmp_path / "none.mp4"), "--transcript", "hi", "--out", str(tmp_path / "h"))
+    assert (
+        proc.returncode != 0 and "none.mp4: video not found" in proc.stderr and "Traceback" not in proc.stderr
+    )
+    proc = run("--video", str(CLIP), "--out", str(tmp_path / "h"))
+    assert proc.returncode != 0 and "each --video needs its --transcript" in proc.stderr
