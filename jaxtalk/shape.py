@@ -109,7 +109,7 @@ class ShapeModel:
 
     def project(self, shapes: jax.Array) -> jax.Array:
         """PC coordinates b = (v − μ)·Eᵀ of shapes (…, 2n) or (…, n, 2); returns (…, k)."""
-        v = jnp.asarray(shapes)
+        v = jnp.asarray(shapes, self.mean.dtype)
         if v.shape[-2:] == (self.n_points, 2):
             v = v.reshape(*v.shape[:-2], -1)
         if v.shape[-1] != self.mean.shape[0]:
@@ -121,7 +121,7 @@ class ShapeModel:
 
     def reconstruct(self, coefficients: jax.Array) -> jax.Array:
         """Shapes v = μ + Σ bᵢ eᵢ (eq. 7) from PC coordinates (…, k), as (…, n, 2) points."""
-        b = jnp.asarray(coefficients)
+        b = jnp.asarray(coefficients, self.mean.dtype)
         if b.shape[-1:] != (self.n_components,):
             raise ValueError(
                 f"coefficients: expected trailing size {self.n_components}, got {tuple(b.shape)}"

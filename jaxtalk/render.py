@@ -1,0 +1,391 @@
+"""``python -m jaxtalk.render``: text, recorded audio or an alignment → a talking-head video.
+
+Conventions as in the engine: images are (H, W, 3) floats in [0, 1] until the video writer, which
+takes uint8; times in seconds.
+
+**Frame synthesis** at each frame time t, between the two segments whose centres enclose t
+(sᵢ, sᵢ₊₁ with linear weight w = (t − cᵢ) / (cᵢ₊₁ − cᵢ)):
+
+- ``coarticulated`` (default): both viseme images are warped directly onto the coarticulated shape
+  (the dominance blend of the PCs, paper eq. 12, reconstructed to points) and blended with w: one
+  resampling per image.
+- ``paper``: the paper's §6.1: a linear morph at w, then the further warp from its linear shape
+  onto the coarticulated shape: two resamplings, so slightly softer.
+- ``linear``: the morph at w alone (the paper's trivial baseline).
+- ``crossfade``: the two images cross-dissolved with w (no warp).
+- ``nearest``: the image of the segment t falls in (a step function).
+
+Frames are made in fixed-size chunks with one jitted, vmapped function (the last chunk padded)
+and streamed to ffmpeg as they are made, so memory does not grow with the utterance; the output is
+written to a temporary file beside the target and renamed at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import functools
+import os
+import sys
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxtalk import _io, coarticulation, morph
+from jaxtalk import phones as _phones
+from jaxtalk import warp as _warp
+from jaxtalk.head import Head, load_default
+
+MODES = ("coarticulated", "paper", "linear", "crossfade", "nearest")
+DEFAULT_FPS = 25.0
+CHUNK = 16
+
+
+@dataclasses.dataclass(frozen=True)
+class Plan:
+    """Per-frame inputs of the synthesis: (T,) arrays."""
+
+    times: np.ndarray
+    v0: np.ndarray  # viseme index of the segment at or before t (by centre)
+    v1: np.ndarray  # and after it
+    weight: np.ndarray  # linear weight of v1
+    nearest: np.ndarray  # viseme index of the segment t falls in
+    targets: np.ndarray  # (T, 22, 2) coarticulated shape
+
+
+def frame_times(duration: float, fps: float) -> np.ndarray:
+    """Times of the frames of a video of `duration` seconds: n = round(duration · fps) frames."""
+    n = max(1, round(duration * fps))
+    return np.arange(n) / fps
+
+
+def plan(utterance, head: Head, *, fps: float = DEFAULT_FPS, params=None) -> Plan:
+    """Which visemes, weights and target shapes every frame of `utterance` uses."""
+    model = head.shape_model
+    _, stack_points = head.stack()
+    vis = np.array([_phones.VISEME_INDEX[p.label] for p in utterance.phones], np.int32)
+    starts = np.array([p.start for p in utterance.phones])
+    ends = np.array([p.end for p in utterance.phones])
+    centres = 0.5 * (starts + ends)
+    times = frame_times(utterance.duration, fps)
+    i = np.clip(np.searchsorted(centres, times, side="right") - 1, 0, len(vis) - 1)
+    i1 = np.minimum(i + 1, len(vis) - 1)
+    span = np.where(i1 > i, centres[i1] - centres[i], 1.0)
+    w = np.clip((times - centres[i]) / span, 0.0, 1.0)
+    w = np.where(times < centres[0], 0.0, w)
+    inside = np.clip(np.searchsorted(starts, times, side="right") - 1, 0, len(vis) - 1)
+    targets_pc = np.asarray(model.project(stack_points.reshape(len(_phones.VISEMES), -1)), np.float32)
+    if params is None:
+        params = coarticulation.default_params(len(_phones.VISEMES), model.n_components, dtype=jnp.float32)
+    segments = coarticulation.Segments.create(vis, starts, ends, dtype=jnp.float32)
+    pcs = np.asarray(coarticulation.blend(segments, targets_pc, params, times.astype(np.float32)))
+    shapes = np.asarray(model.reconstruct(pcs))
+    return Plan(times, vis[i], vis[i1], w.astype(np.float32), vis[inside], shapes.astype(np.float32))
+
+
+@dataclasses.dataclass
+class Synthesiser:
+    """Compiled frame synthesis for one head, mode, kernel and grid; reuse it across utterances."""
+
+    head: Head
+    mode: str = "coarticulated"
+    kernel: str = "imq"
+    grid: int | str = "auto"
+    chunk: int = CHUNK
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"mode: expected one of {', '.join(MODES)}, got {self.mode!r}")
+        if self.kernel not in _warp.KERNELS:
+            raise ValueError(f"kernel: expected one of {', '.join(_warp.KERNELS)}, got {self.kernel!r}")
+        images, points = self.head.stack()
+        self._images = jnp.asarray(images, jnp.float32)
+        self._points = jnp.asarray(points, jnp.float32)
+        self._anchors = jnp.asarray(self.head.anchors, jnp.float32)
+        h, w = self.head.size
+        self._shape = (h, w)
+        self._stride = _warp._resolve_grid(self.grid, h, w)
+        # one dense-patch size for the whole head: large enough for every viseme's bounding box
+        ext = np.ptp(points, axis=1).max(axis=0) * 1.15
+        self._patch = _warp.auto_patch(h, w, self._stride, np.array([[0.0, 0.0], ext]))
+        self._fn = jax.jit(jax.vmap(self._one))
+        # The paper mode's second warp is a program of its own: compiled into one program with the
+        # morph, XLA's CPU runtime deadlocked on some inputs (every worker idle, the result never
+        # ready) with jaxlib 0.10.2.
+        self._fix = jax.jit(jax.vmap(self._correct))
+
+    def _one(self, v0, v1, weight, nearest, target):
+        img0, img1 = self._images[v0], self._images[v1]
+        p0, p1 = self._points[v0], self._points[v1]
+        if self.mode == "nearest":
+            return self._images[nearest]
+        if self.mode == "crossfade":
+            return (1 - weight) * img0 + weight * img1
+        linear = (1 - weight) * p0 + weight * p1
+        dest = linear if self.mode in ("linear", "paper") else target
+        args = (self._anchors, self._shape, self.kernel, self._stride, None, self._patch)
+        m0, m1 = morph._two_maps(p0, p1, dest, *args)
+        out = morph._blend_warped(img0, img1, m0, m1, weight)
+        return out
+
+    def _correct(self, image, v0, v1, weight, target):
+        """The paper's further warp (§6.1) from the linear shape onto the coarticulated one."""
+        linear = (1 - weight) * self._points[v0] + weight * self._points[v1]
+        args = (self._anchors, self._shape, self.kernel, self._stride, None, self._patch)
+        return _warp.sample_bilinear(image, _warp._map_from(linear, target, *args))
+
+    def frames(self, p: Plan) -> Iterator[np.ndarray]:
+        """uint8 (H, W, 3) frames of `p`, made `chunk` at a time."""
+        n = len(p.times)
+        for a in range(0, n, self.chunk):
+            b = min(a + self.chunk, n)
+            idx = np.arange(a, a + self.chunk).clip(max=n - 1)  # pad the last chunk
+            v0, v1, weight = jnp.asarray(p.v0[idx]), jnp.asarray(p.v1[idx]), jnp.asarray(p.weight[idx])
+            target = jnp.asarray(p.targets[idx])
+            out = self._fn(v0, v1, weight, jnp.asarray(p.nearest[idx]), target)
+            if self.mode == "paper":
+                out = self._fix(out, v0, v1, weight, target)
+            u8 = np.asarray(jnp.clip(out * 255.0 + 0.5, 0, 255).astype(jnp.uint8))
+            yield from u8[: b - a]
+
+
+@functools.cache
+def _cache_dir() -> str:
+    path = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "jaxtalk" / "jax"
+    path.mkdir(parents=True, exist_ok=True)
+    return str(path)
+
+
+def enable_compilation_cache() -> None:
+    """JAX's persistent compilation cache, so a second run does not recompile."""
+    try:
+        jax.config.update("jax_compilation_cache_dir", _cache_dir())
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    except (OSError, AttributeError):  # an unwritable home only costs the recompile
+        pass
+
+
+def write_video(path: str | Path, frames, audio: np.ndarray, sample_rate: int, *, fps: float = DEFAULT_FPS,
+                overwrite: bool = False, size: tuple[int, int] | None = None) -> None:  # fmt: skip
+    """Write frames (an iterable of uint8 (H, W, 3)) and audio to `path`, atomically.
+
+    ``.mp4``: H.264 yuv420p with AAC audio (the ffmpeg binary of imageio-ffmpeg); ``.gif``: frames
+    only; a path without suffix or ending in ``/``: a folder of PNG frames. A WAV of the audio can be
+    written beside with `write_wav`.
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix == ".mp4":
+        _write_mp4(path, frames, audio, sample_rate, fps, overwrite)
+    elif suffix == ".gif":
+        import imageio.v3 as iio
+
+        with _io.atomic_path(path, overwrite=overwrite) as tmp:
+            iio.imwrite(tmp, np.stack(list(frames)), extension=".gif", duration=1000 / fps, loop=0)
+    elif suffix == "":
+        import imageio.v3 as iio
+
+        if path.exists() and any(path.iterdir()) and not overwrite:
+            raise ValueError(f"{path}: exists and is not empty (use --force to overwrite)")
+        parent = path.parent if str(path.parent) else Path(".")
+        tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=parent))
+        try:
+            for k, f in enumerate(frames):
+                iio.imwrite(tmp / f"frame_{k:06d}.png", f)
+            if path.exists():
+                import shutil
+
+                shutil.rmtree(path)
+            tmp.replace(path)
+        finally:
+            if tmp.exists():
+                import shutil
+
+                shutil.rmtree(tmp)
+    else:
+        raise ValueError(
+            f"{path}: cannot write {suffix!r} files; expected .mp4, .gif or a folder for PNG frames"
+        )
+
+
+def write_wav(path: str | Path, audio: np.ndarray, sample_rate: int, *, overwrite: bool = False) -> None:
+    import soundfile
+
+    with _io.atomic_path(path, overwrite=overwrite) as tmp:
+        soundfile.write(str(tmp), audio, sample_rate, subtype="PCM_16", format="WAV")
+
+
+def _write_mp4(path: Path, frames, audio, sample_rate, fps, overwrite) -> None:
+    import imageio_ffmpeg
+
+    frames = iter(frames)
+    first = next(frames)
+    h, w = first.shape[:2]
+    with tempfile.TemporaryDirectory() as tmpdir, _io.atomic_path(path, overwrite=overwrite) as tmp:
+        wav = Path(tmpdir) / "audio.wav"
+        write_wav(wav, audio, sample_rate)
+        writer = imageio_ffmpeg.write_frames(
+            str(tmp), (w, h), fps=fps, codec="libx264", pix_fmt_out="yuv420p", quality=None,
+            bitrate=None, macro_block_size=2, audio_path=str(wav), audio_codec="aac",
+            output_params=["-crf", "18", "-preset", "medium", "-shortest", "-movflags", "+faststart",
+                           "-fflags", "+bitexact", "-flags:v", "+bitexact", "-flags:a", "+bitexact"],
+            ffmpeg_log_level="error",
+        )  # fmt: skip
+        writer.send(None)
+        writer.send(np.ascontiguousarray(first))
+        for f in frames:
+            writer.send(np.ascontiguousarray(f))
+        writer.close()
+
+
+@dataclasses.dataclass
+class Rendering:
+    """What `say` returns: the frames (uint8), the utterance (audio, phones, words) and the plan."""
+
+    frames: np.ndarray
+    utterance: object
+    plan: Plan
+    fps: float
+
+
+def say(text: str, head: Head | str | None = None, *, mode: str = "coarticulated", fps: float = DEFAULT_FPS,
+        voice: str | None = None, rate: int | None = None, params=None) -> Rendering:  # fmt: skip
+    """Say `text` with a head (default: the shipped GRID head) and return frames, audio and timeline."""
+    from jaxtalk import speech
+
+    utt = speech.say_text(text, voice=voice, rate=rate)
+    return render_utterance(utt, head, mode=mode, fps=fps, params=params)
+
+
+def render_utterance(utterance, head: Head | str | None = None, *, mode: str = "coarticulated",
+                     fps: float = DEFAULT_FPS, params=None) -> Rendering:  # fmt: skip
+    head = _head(head)
+    p = plan(utterance, head, fps=fps, params=params)
+    frames = np.stack(list(Synthesiser(head, mode=mode).frames(p)))
+    return Rendering(frames, utterance, p, fps)
+
+
+def _head(head) -> Head:
+    if head is None:
+        return load_default()
+    return head if isinstance(head, Head) else Head.load(head)
+
+
+# ------------------------------------------------------------------------------ command line
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m jaxtalk.render", description=__doc__.split("\n")[0])
+    src = p.add_argument_group("what to say (one of)")
+    src.add_argument("--text", help="text to speak with the TTS engine")
+    src.add_argument("--audio", help="your own recording; with --alignment or --transcript")
+    src.add_argument("--alignment", help="phone alignment of --audio (.TextGrid, .lab, GRID .align)")
+    src.add_argument("--transcript", help="what --audio says (force-aligned with pocketsphinx)")
+    p.add_argument(
+        "-o", "--out", required=True, help="output: .mp4 (with audio), .gif, or a folder for PNG frames"
+    )
+    p.add_argument("--head", help="head folder (default: the shipped GRID s1 head)")
+    p.add_argument("--voice", help="espeak-ng voice (default en-us)")
+    p.add_argument("--rate", type=int, help="speaking rate, words per minute (default 175)")
+    p.add_argument("--fps", type=float, default=DEFAULT_FPS, help="frames per second (default 25)")
+    p.add_argument("--mode", default="coarticulated", help=f"frame synthesis: {', '.join(MODES)}")
+    p.add_argument("--kernel", default="imq", help="RBF kernel: imq (default), gaussian, tps")
+    p.add_argument("--grid", default="auto", help="coarse-grid stride in pixels, or auto (default)")
+    p.add_argument("--timeline", help="also write the phones and visemes with times (.json or .tsv)")
+    p.add_argument("--wav", help="also write the audio as a WAV file")
+    p.add_argument("--force", action="store_true", help="overwrite existing outputs")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress or summary")
+    return p
+
+
+def _check_args(args, parser) -> None:
+    if args.fps <= 0 or args.fps > 240:
+        parser.error(f"--fps: expected a rate in (0, 240], got {args.fps}")
+    if args.mode not in MODES:
+        parser.error(f"--mode: expected one of {', '.join(MODES)}, got {args.mode!r}")
+    if args.kernel not in _warp.KERNELS:
+        parser.error(f"--kernel: expected one of {', '.join(_warp.KERNELS)}, got {args.kernel!r}")
+    if args.grid != "auto":
+        try:
+            args.grid = int(args.grid)
+            if args.grid < 1:
+                raise ValueError
+        except ValueError:
+            parser.error(f"--grid: expected a positive integer or auto, got {args.grid!r}")
+    suffix = Path(args.out).suffix.lower()
+    if suffix not in (".mp4", ".gif", ""):
+        parser.error(f"--out: cannot write {suffix!r} files; expected .mp4, .gif or a folder name")
+    given = [x for x in (args.text is not None, args.audio is not None) if x]
+    if len(given) != 1:
+        parser.error("give --text, or --audio with --alignment or --transcript")
+    if args.text is not None and (args.alignment or args.transcript):
+        parser.error("--alignment and --transcript go with --audio, not --text")
+    if args.audio is not None and bool(args.alignment) == bool(args.transcript):
+        parser.error("--audio needs exactly one of --alignment or --transcript")
+    for out in (args.out, args.timeline, args.wav):
+        if (
+            out
+            and Path(out).exists()
+            and not args.force
+            and (Path(out).is_file() or any(Path(out).iterdir()))
+        ):
+            parser.error(f"{out}: exists already (use --force to overwrite)")
+
+
+def main(argv: list[str] | None = None) -> int:
+    import warnings
+
+    # imageio-ffmpeg starts ffmpeg with subprocess (fork + exec at once): JAX's warning does not apply
+    warnings.filterwarnings("ignore", message="os.fork", category=RuntimeWarning)
+    parser = _parser()
+    args = parser.parse_args(argv)
+    _check_args(args, parser)
+    try:
+        from jaxtalk import speech
+
+        enable_compilation_cache()
+        head = _head(args.head)
+        if args.text is not None:
+            utt = speech.say_text(args.text, voice=args.voice, rate=args.rate)
+        elif args.alignment:
+            utt = speech.from_alignment(args.audio, args.alignment)
+        else:
+            utt = speech.from_transcript(args.audio, args.transcript)
+        synth = Synthesiser(head, mode=args.mode, kernel=args.kernel, grid=args.grid)
+        p = plan(utt, head, fps=args.fps)
+        frames = synth.frames(p)
+        if not args.quiet and sys.stderr.isatty() and len(p.times) > 2 * args.fps:
+            frames = _progress(frames, len(p.times))
+        write_video(args.out, frames, utt.audio, utt.sample_rate, fps=args.fps, overwrite=args.force)
+        if args.timeline:
+            with _io.atomic_path(args.timeline, overwrite=args.force) as tmp:
+                speech.write_timeline(tmp, utt, sound_file=args.wav)
+        if args.wav:
+            write_wav(args.wav, utt.audio, utt.sample_rate, overwrite=args.force)
+    except KeyboardInterrupt:
+        print("error: interrupted; no output written", file=sys.stderr)
+        return 130
+    except (ValueError, RuntimeError, OSError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    if not args.quiet:
+        print(f"wrote {args.out}: {len(p.times)} frames at {args.fps:g} fps, {utt.duration:.2f} s, "
+              f"{len(utt.phones)} phones, head {head.name!r}, mode {args.mode}")  # fmt: skip
+    return 0
+
+
+def _progress(frames, total):
+    try:
+        from tqdm import tqdm
+    except ImportError:  # no progress bar without tqdm; the render itself is unaffected
+        yield from frames
+        return
+    yield from tqdm(frames, total=total, unit="frame", leave=False)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
