@@ -285,21 +285,52 @@ def _parser() -> argparse.ArgumentParser:
     src.add_argument("--audio", help="your own recording; with --alignment or --transcript")
     src.add_argument("--alignment", help="phone alignment of --audio (.TextGrid, .lab, GRID .align)")
     src.add_argument("--transcript", help="what --audio says (force-aligned with pocketsphinx)")
-    p.add_argument(
-        "-o", "--out", required=True, help="output: .mp4 (with audio), .gif, or a folder for PNG frames"
+    src.add_argument(
+        "--manifest", help="a .csv or .jsonl of jobs, one output per row (fields as the options)"
     )
+    p.add_argument("-o", "--out", help="output: .mp4 (with audio), .gif, or a folder for PNG frames")
+    p.add_argument("--config", help="TOML file of defaults (see configs/render.toml)")
     p.add_argument("--head", help="head folder (default: the shipped GRID s1 head)")
     p.add_argument("--voice", help="espeak-ng voice (default en-us)")
     p.add_argument("--rate", type=int, help="speaking rate, words per minute (default 175)")
-    p.add_argument("--fps", type=float, default=DEFAULT_FPS, help="frames per second (default 25)")
-    p.add_argument("--mode", default="coarticulated", help=f"frame synthesis: {', '.join(MODES)}")
-    p.add_argument("--kernel", default="imq", help="RBF kernel: imq (default), gaussian, tps")
-    p.add_argument("--grid", default="auto", help="coarse-grid stride in pixels, or auto (default)")
+    p.add_argument("--fps", type=float, help="frames per second (default 25)")
+    p.add_argument("--mode", help=f"frame synthesis: {', '.join(MODES)} (default coarticulated)")
+    p.add_argument("--kernel", help="RBF kernel: imq (default), gaussian, tps")
+    p.add_argument("--grid", help="coarse-grid stride in pixels, or auto (default)")
     p.add_argument("--timeline", help="also write the phones and visemes with times (.json or .tsv)")
     p.add_argument("--wav", help="also write the audio as a WAV file")
     p.add_argument("--force", action="store_true", help="overwrite existing outputs")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress or summary")
     return p
+
+
+DEFAULTS = {"head": "", "voice": "", "rate": 0, "fps": DEFAULT_FPS, "mode": "coarticulated", "kernel": "imq",
+            "grid": "auto"}  # fmt: skip
+
+
+def _apply_config(args, parser) -> None:
+    """Fill unset options from --config (or the built-in defaults, which configs/render.toml lists)."""
+    values = dict(DEFAULTS)
+    if args.config:
+        import tomllib
+
+        try:
+            loaded = tomllib.loads(Path(args.config).read_text(encoding="utf-8"))
+        except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+            parser.error(f"--config: cannot read {args.config} ({err})")
+        unknown = set(loaded) - set(DEFAULTS)
+        if unknown:
+            parser.error(
+                f"--config: {args.config} has unknown keys {sorted(unknown)}; known: {sorted(DEFAULTS)}"
+            )
+        values.update(loaded)
+    for key, value in values.items():
+        if getattr(args, key) is None:
+            setattr(args, key, value if value not in ("", 0) else None)
+    args.fps = float(args.fps or DEFAULT_FPS)
+    args.mode = args.mode or "coarticulated"
+    args.kernel = args.kernel or "imq"
+    args.grid = str(args.grid or "auto")
 
 
 def _check_args(args, parser) -> None:
@@ -309,16 +340,26 @@ def _check_args(args, parser) -> None:
         parser.error(f"--mode: expected one of {', '.join(MODES)}, got {args.mode!r}")
     if args.kernel not in _warp.KERNELS:
         parser.error(f"--kernel: expected one of {', '.join(_warp.KERNELS)}, got {args.kernel!r}")
-    if args.grid != "auto":
+    if args.grid == "auto":
+        pass
+    else:
         try:
             args.grid = int(args.grid)
             if args.grid < 1:
                 raise ValueError
         except ValueError:
             parser.error(f"--grid: expected a positive integer or auto, got {args.grid!r}")
-    suffix = Path(args.out).suffix.lower()
+    suffix = Path(args.out or "x.mp4").suffix.lower()
     if suffix not in (".mp4", ".gif", ""):
         parser.error(f"--out: cannot write {suffix!r} files; expected .mp4, .gif or a folder name")
+    if args.manifest:
+        if args.text is not None or args.audio is not None or args.out:
+            parser.error(
+                "--manifest gives the inputs and outputs itself: no --text, --audio or --out with it"
+            )
+        return
+    if not args.out:
+        parser.error("-o/--out is required (or give --manifest)")
     given = [x for x in (args.text is not None, args.audio is not None) if x]
     if len(given) != 1:
         parser.error("give --text, or --audio with --alignment or --transcript")
@@ -336,6 +377,87 @@ def _check_args(args, parser) -> None:
             parser.error(f"{out}: exists already (use --force to overwrite)")
 
 
+def _render_job(job: dict, synths: dict, heads: dict, quiet: bool) -> str:
+    """Render one job (a dict of the command-line fields); returns the summary line."""
+    from jaxtalk import speech
+
+    head_key = job.get("head") or ""
+    if head_key not in heads:
+        heads[head_key] = _head(head_key or None)
+    head = heads[head_key]
+    if job.get("text") is not None:
+        utt = speech.say_text(job["text"], voice=job.get("voice"), rate=job.get("rate"))
+    elif job.get("alignment"):
+        utt = speech.from_alignment(job["audio"], job["alignment"])
+    else:
+        utt = speech.from_transcript(job["audio"], job["transcript"])
+    key = (head_key, job["mode"], job["kernel"], job["grid"])
+    if key not in synths:  # one compile per head and settings, reused by every job
+        grid = job["grid"] if job["grid"] == "auto" else int(job["grid"])
+        synths[key] = Synthesiser(head, mode=job["mode"], kernel=job["kernel"], grid=grid)
+    fps = float(job["fps"])
+    p = plan(utt, head, fps=fps)
+    frames = synths[key].frames(p)
+    if not quiet and sys.stderr.isatty() and len(p.times) > 2 * fps:
+        frames = _progress(frames, len(p.times))
+    force = bool(job.get("force"))
+    write_video(job["out"], frames, utt.audio, utt.sample_rate, fps=fps, overwrite=force)
+    if job.get("timeline"):
+        with _io.atomic_path(job["timeline"], overwrite=force) as tmp:
+            speech.write_timeline(tmp, utt, sound_file=job.get("wav"))
+    if job.get("wav"):
+        write_wav(job["wav"], utt.audio, utt.sample_rate, overwrite=force)
+    return (f"wrote {job['out']}: {len(p.times)} frames at {fps:g} fps, {utt.duration:.2f} s, "
+            f"{len(utt.phones)} phones, head {head.name!r}, mode {job['mode']}")  # fmt: skip
+
+
+JOB_FIELDS = (
+    "text", "audio", "alignment", "transcript", "out", "head", "voice", "rate", "fps", "mode", "kernel",
+    "grid", "timeline", "wav", "force",
+)  # fmt: skip
+
+
+def read_manifest(path: str | Path) -> list[dict]:
+    """Rows of a .csv (header line of field names) or .jsonl manifest, as job dicts.
+
+    Raises `ValueError` naming the file and row for an unreadable row or an unknown field.
+    """
+    import csv
+    import json
+
+    p = Path(path)
+    if not p.is_file():
+        raise ValueError(f"{p}: manifest not found")
+    rows: list[tuple[int, dict]] = []
+    if p.suffix.lower() == ".csv":
+        with p.open(newline="", encoding="utf-8") as f:
+            for k, row in enumerate(csv.DictReader(f), start=2):
+                fields = {key.strip(): v.strip() for key, v in row.items() if key is not None and v}
+                rows.append((k, fields))
+    elif p.suffix.lower() in (".jsonl", ".ndjson"):
+        for k, line in enumerate(p.read_text(encoding="utf-8").splitlines(), start=1):
+            if line.strip():
+                try:
+                    row = json.loads(line)
+                except json.JSONDecodeError as err:
+                    raise ValueError(f"{p}:{k}: not a JSON object ({err.msg})") from None
+                if not isinstance(row, dict):
+                    raise ValueError(f"{p}:{k}: expected a JSON object of fields")
+                rows.append((k, row))
+    else:
+        raise ValueError(f"{p}: expected a .csv or .jsonl manifest")
+    jobs = []
+    for k, row in rows:
+        unknown = set(row) - set(JOB_FIELDS)
+        if unknown:
+            raise ValueError(f"{p}:{k}: unknown fields {sorted(unknown)}; known: {', '.join(JOB_FIELDS)}")
+        row["_row"] = k
+        jobs.append(row)
+    if not jobs:
+        raise ValueError(f"{p}: no jobs in the manifest")
+    return jobs
+
+
 def main(argv: list[str] | None = None) -> int:
     import warnings
 
@@ -343,29 +465,21 @@ def main(argv: list[str] | None = None) -> int:
     warnings.filterwarnings("ignore", message="os.fork", category=RuntimeWarning)
     parser = _parser()
     args = parser.parse_args(argv)
+    _apply_config(args, parser)
     _check_args(args, parser)
+    enable_compilation_cache()
+    synths: dict = {}
+    heads: dict = {}
+    defaults = {
+        f: getattr(args, f)
+        for f in JOB_FIELDS
+        if f not in ("text", "audio", "alignment", "transcript", "out")
+    }
+    if args.manifest:
+        return _run_manifest(args, defaults, synths, heads)
+    job = {**defaults, **{f: getattr(args, f) for f in ("text", "audio", "alignment", "transcript", "out")}}
     try:
-        from jaxtalk import speech
-
-        enable_compilation_cache()
-        head = _head(args.head)
-        if args.text is not None:
-            utt = speech.say_text(args.text, voice=args.voice, rate=args.rate)
-        elif args.alignment:
-            utt = speech.from_alignment(args.audio, args.alignment)
-        else:
-            utt = speech.from_transcript(args.audio, args.transcript)
-        synth = Synthesiser(head, mode=args.mode, kernel=args.kernel, grid=args.grid)
-        p = plan(utt, head, fps=args.fps)
-        frames = synth.frames(p)
-        if not args.quiet and sys.stderr.isatty() and len(p.times) > 2 * args.fps:
-            frames = _progress(frames, len(p.times))
-        write_video(args.out, frames, utt.audio, utt.sample_rate, fps=args.fps, overwrite=args.force)
-        if args.timeline:
-            with _io.atomic_path(args.timeline, overwrite=args.force) as tmp:
-                speech.write_timeline(tmp, utt, sound_file=args.wav)
-        if args.wav:
-            write_wav(args.wav, utt.audio, utt.sample_rate, overwrite=args.force)
+        line = _render_job(job, synths, heads, args.quiet)
     except KeyboardInterrupt:
         print("error: interrupted; no output written", file=sys.stderr)
         return 130
@@ -373,9 +487,48 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     if not args.quiet:
-        print(f"wrote {args.out}: {len(p.times)} frames at {args.fps:g} fps, {utt.duration:.2f} s, "
-              f"{len(utt.phones)} phones, head {head.name!r}, mode {args.mode}")  # fmt: skip
+        print(line)
     return 0
+
+
+def _run_manifest(args, defaults: dict, synths: dict, heads: dict) -> int:
+    try:
+        jobs = read_manifest(args.manifest)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    failed = []
+    for job in jobs:
+        row = job.pop("_row")
+        full = {**defaults, **{k: v for k, v in job.items() if v not in (None, "")}}
+        where = f"{args.manifest}:{row}"
+        try:
+            if not full.get("out"):
+                raise ValueError("no 'out' field")
+            if sum(1 for f in ("text", "audio") if full.get(f)) != 1:
+                raise ValueError("give exactly one of 'text' or 'audio' (with 'alignment' or 'transcript')")
+            if full.get("audio") and bool(full.get("alignment")) == bool(full.get("transcript")):
+                raise ValueError("'audio' needs exactly one of 'alignment' or 'transcript'")
+            if full.get("mode") not in MODES:
+                raise ValueError(f"mode: expected one of {', '.join(MODES)}, got {full.get('mode')!r}")
+            for key in ("rate",):
+                if full.get(key) is not None:
+                    full[key] = int(full[key])
+            line = _render_job(full, synths, heads, args.quiet)
+            if not args.quiet:
+                print(f"{where}: {line}")
+        except KeyboardInterrupt:
+            print("error: interrupted; the current output was not written", file=sys.stderr)
+            return 130
+        except (ValueError, RuntimeError, OSError) as err:
+            failed.append((where, str(err)))
+            print(f"error: {where}: {err}", file=sys.stderr)
+    print(
+        f"{len(jobs) - len(failed)} of {len(jobs)} jobs rendered", file=sys.stderr if failed else sys.stdout
+    )
+    for where, why in failed:
+        print(f"  failed {where}: {why}", file=sys.stderr)
+    return 1 if failed else 0
 
 
 def _progress(frames, total):

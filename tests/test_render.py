@@ -145,3 +145,45 @@ def test_audio_and_alignment_of_different_lengths(tmp_path):
     proc = run("--audio", str(wav), "--alignment", str(clip), "-o", str(tmp_path / "x.mp4"))
     assert proc.returncode != 0 and "runs to 2.120 s but the audio hi.wav lasts" in proc.stderr
     assert not (tmp_path / "x.mp4").exists()
+
+
+def test_manifest_renders_rows_and_reports_failures(tmp_path):
+    manifest = tmp_path / "jobs.csv"
+    manifest.write_text(
+        "text,out,mode\n"
+        f"Hello there.,{tmp_path / 'a.mp4'},coarticulated\n"
+        f",{tmp_path / 'b.mp4'},linear\n"
+        f"Good bye.,{tmp_path / 'c.gif'},linear\n"
+    )
+    proc = run("--manifest", str(manifest))
+    assert proc.returncode == 1
+    assert (
+        (tmp_path / "a.mp4").exists() and (tmp_path / "c.gif").exists() and not (tmp_path / "b.mp4").exists()
+    )
+    assert (
+        "jobs.csv:3" in proc.stderr
+        and "2 of 3 jobs rendered" in proc.stderr
+        and "Traceback" not in proc.stderr
+    )
+    jsonl = tmp_path / "jobs.jsonl"
+    jsonl.write_text(json.dumps({"text": "Hi.", "out": str(tmp_path / "d.mp4")}) + "\n{not json\n")
+    proc = run("--manifest", str(jsonl))
+    assert proc.returncode != 0 and "jobs.jsonl:2: not a JSON object" in proc.stderr
+
+
+def test_config_file_sets_defaults_and_rejects_unknown_keys(tmp_path):
+    cfg = tmp_path / "r.toml"
+    cfg.write_text('mode = "nearest"\nfps = 10.0\n')
+    out = tmp_path / "n.mp4"
+    proc = run("--text", "hello", "-o", str(out), "--config", str(cfg))
+    assert proc.returncode == 0 and "mode nearest" in proc.stdout and "at 10 fps" in proc.stdout
+    cfg.write_text('colour = "blue"\n')
+    proc = run("--text", "hello", "-o", str(tmp_path / "m.mp4"), "--config", str(cfg))
+    assert proc.returncode != 0 and "unknown keys ['colour']" in proc.stderr
+
+
+def test_shipped_config_lists_the_defaults():
+    import tomllib
+
+    cfg = tomllib.loads((Path(__file__).parents[1] / "configs" / "render.toml").read_text())
+    assert cfg == {**render.DEFAULTS}
