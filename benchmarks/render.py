@@ -1,0 +1,111 @@
+"""Renderer speed and memory: ``python benchmarks/render.py [--quick]``.
+
+1. Cold wall time of the command line for ~10 s of speech, in a fresh process, with its phases
+   (process start + imports, TTS, head load + compile, synthesis + encoding), read from timestamps
+   the child prints.
+2. Warm throughput of frame synthesis (frames per second and × real time at 25 fps), per mode.
+3. Peak RSS of a full render to mp4 of a 1-minute and a 10-minute utterance, each in a fresh
+   process (`resource.getrusage` of the child).
+
+Prints figures; asserts nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+from pathlib import Path
+
+SENTENCE = "Bob bought purple marbles, and the talking head says so with its lips. "
+
+CHILD = textwrap.dedent(
+    """
+    import json, sys, time
+    t0 = time.perf_counter()
+    import warnings; warnings.filterwarnings("ignore")
+    from jaxtalk import render, speech
+    from jaxtalk.head import load_default
+    t1 = time.perf_counter()
+    utt = speech.say_text(sys.argv[1])
+    t2 = time.perf_counter()
+    head = load_default()
+    synth = render.Synthesiser(head)
+    p = render.plan(utt, head)
+    first = synth.frames(p)
+    frame0 = next(first)
+    t3 = time.perf_counter()
+    import itertools
+    frames = itertools.chain([frame0], first)  # streamed: never a list of every frame
+    render.write_video(sys.argv[2], frames, utt.audio, utt.sample_rate, overwrite=True)
+    t4 = time.perf_counter()
+    import resource
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(json.dumps({"import": t1 - t0, "tts": t2 - t1, "load+compile+first chunk": t3 - t2,
+                      "synthesis+encoding": t4 - t3, "audio_s": utt.duration, "frames": len(p.times),
+                      "rss": rss}))
+    """
+)
+
+
+def child(text: str, out: str) -> tuple[dict, float, float]:
+    """Run the render in a fresh process; (phases, wall time, peak RSS MiB of that child)."""
+    t = time.perf_counter()
+    proc = subprocess.run(
+        [sys.executable, "-c", CHILD, text, out], capture_output=True, text=True, check=True
+    )
+    wall = time.perf_counter() - t
+    phases = json.loads(proc.stdout.strip().splitlines()[-1])
+    return phases, wall, phases.pop("rss")
+
+
+def text_of(seconds: float) -> str:
+    # espeak-ng speaks SENTENCE in about 4.4 s at 175 wpm
+    return SENTENCE * max(1, round(seconds / 4.4))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--quick", action="store_true", help="skip the 10-minute run")
+    args = parser.parse_args()
+    tmp = Path(tempfile.mkdtemp())
+    phases, wall, _ = child(text_of(10), str(tmp / "ten.mp4"))
+    print(f"cold command, {phases['audio_s']:.1f} s of speech ({phases['frames']} frames): {wall:.2f} s wall")
+    for k in ("import", "tts", "load+compile+first chunk", "synthesis+encoding"):
+        print(f"  {k:28s} {phases[k]:6.2f} s")
+    inside = sum(phases[k] for k in phases if k not in ("audio_s", "frames"))
+    print(f"  {'process start + exit':28s} {wall - inside:6.2f} s")
+
+    import warnings
+
+    warnings.filterwarnings("ignore")
+    from jaxtalk import render, speech
+    from jaxtalk.head import load_default
+
+    head = load_default()
+    utt = speech.say_text(text_of(20))
+    p = render.plan(utt, head)
+    print(
+        f"\nwarm synthesis at {head.size[1]}×{head.size[0]}, {len(p.times)} frames, chunks of {render.CHUNK}:"
+    )
+    for mode in render.MODES:
+        synth = render.Synthesiser(head, mode=mode)
+        next(synth.frames(p))  # compile
+        t = time.perf_counter()
+        n = sum(1 for _ in synth.frames(p))
+        dt = time.perf_counter() - t
+        print(f"  {mode:14s} {n / dt:7.1f} frames/s = {n / dt / 25:5.2f}× real time")
+
+    durations = (60,) if args.quick else (60, 600)
+    print("\npeak RSS of a full render to mp4 (fresh process each):")
+    for seconds in durations:
+        phases, wall, rss = child(text_of(seconds), str(tmp / f"{seconds}.mp4"))
+        print(f"  {phases['audio_s'] / 60:5.1f} min of speech: peak RSS {rss:7.0f} MiB, wall {wall:6.1f} s")
+
+
+if __name__ == "__main__":
+    main()
