@@ -35,3 +35,13 @@ def atomic_path(path: str | os.PathLike, *, overwrite: bool = True) -> Iterator[
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
+
+
+def write_png(path: str | os.PathLike, image, *, overwrite: bool = True) -> None:
+    """Write a uint8 (H, W, 3) image as PNG, atomically; a ValueError names a bad output path."""
+    import imageio.v3 as iio
+
+    if not str(path).lower().endswith(".png"):
+        raise ValueError(f"{path}: expected a .png file name")
+    with atomic_path(path, overwrite=overwrite) as tmp:
+        iio.imwrite(tmp, image, extension=".png")

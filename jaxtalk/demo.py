@@ -55,12 +55,9 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--size: expected at least 64, got {args.size}")
     if not args.out.lower().endswith(".png"):
         parser.error(f"--out: expected a .png file name, got {args.out!r}")
-    import imageio.v3 as iio
-
     sheet = (np.clip(demo_sheet(args.size), 0.0, 1.0) * 255 + 0.5).astype(np.uint8)
     try:
-        with _io.atomic_path(args.out) as tmp:
-            iio.imwrite(tmp, sheet, extension=".png")
+        _io.write_png(args.out, sheet)
     except (ValueError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

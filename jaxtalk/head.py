@@ -310,8 +310,6 @@ def main(argv: list[str] | None = None) -> int:
     import argparse
     import sys
 
-    import imageio.v3 as iio
-
     from jaxtalk import _io
 
     parser = argparse.ArgumentParser(prog="python -m jaxtalk.head", description=main.__doc__)
@@ -326,9 +324,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--out: expected a .png file name, got {args.out!r}")
     try:
         head = Head.load(args.path) if args.path else load_default()
-        sheet = contact_sheet(head, scale=args.scale)
-        with _io.atomic_path(args.out, overwrite=args.force) as tmp:
-            iio.imwrite(tmp, sheet, extension=".png")
+        _io.write_png(args.out, contact_sheet(head, scale=args.scale), overwrite=args.force)
     except (ValueError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

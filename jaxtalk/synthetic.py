@@ -14,6 +14,7 @@ import numpy as np
 from skimage import draw, filters
 
 from jaxtalk.features import INNER_LIP, N_POINTS, OUTER_LIP
+from jaxtalk.warp import border_anchors
 
 
 def face_points(size: int = 256, *, opening: float = 0.0, spread: float = 0.0) -> np.ndarray:
@@ -74,15 +75,7 @@ def face_anchors(size: int = 256, *, per_side: int = 5) -> np.ndarray:
         [[82, 96], [110, 98], [146, 98], [174, 96], [128, 106], [128, 122], [114, 125], [142, 125]],
         dtype=np.float64,
     )
-    t = np.linspace(0.0, size - 1.0, per_side)
-    border = np.concatenate(
-        [
-            np.stack([t, np.zeros_like(t)], 1),
-            np.stack([t, np.full_like(t, size - 1.0)], 1),
-            np.stack([np.zeros_like(t), t], 1)[1:-1],
-            np.stack([np.full_like(t, size - 1.0), t], 1)[1:-1],
-        ]
-    )
+    border = np.asarray(border_anchors(size, size, per_side=per_side), np.float64)
     return np.concatenate([upper * s, border])
 
 

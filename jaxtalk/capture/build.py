@@ -297,13 +297,7 @@ def build_head(
 
 def _anchors(reference: np.ndarray, size: int, per_side: int = 5) -> np.ndarray:
     """Rigid reference points (eye corners, nose bridge) and points along the crop border."""
-    t = np.linspace(0.0, size - 1.0, per_side)
-    border = np.concatenate(
-        [
-            np.stack([t, np.zeros_like(t)], 1),
-            np.stack([t, np.full_like(t, size - 1.0)], 1),
-            np.stack([np.zeros_like(t), t], 1)[1:-1],
-            np.stack([np.full_like(t, size - 1.0), t], 1)[1:-1],
-        ]
-    )
+    from jaxtalk.warp import border_anchors
+
+    border = np.asarray(border_anchors(size, size, per_side=per_side), np.float64)
     return np.concatenate([reference, border]).astype(np.float32)
