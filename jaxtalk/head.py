@@ -93,6 +93,28 @@ class Head:
             object.__setattr__(self, "_shape_model", cached)
         return cached
 
+    def resized(self, size: int) -> Head:
+        """The head scaled so that its images are `size` pixels high (aspect kept); downscaling only.
+
+        Raises `HeadError` for a size the head cannot give (larger than its images, or < 32).
+        """
+        from skimage.transform import resize
+
+        h, w = self.size
+        if size == h:
+            return self
+        if not 32 <= size <= h:
+            raise HeadError(f"size: the head {self.name!r} gives 32 … {h} pixels, not {size}")
+        s = size / h
+        new_w = round(w * s)
+        images = {
+            p: resize(img, (size, new_w), anti_aliasing=True).astype(np.float32)
+            for p, img in self.images.items()
+        }
+        points = {p: (pt * s).astype(np.float32) for p, pt in self.points.items()}
+        anchors = np.clip(self.anchors * s, 0, [new_w - 1, size - 1]).astype(np.float32)
+        return dataclasses.replace(self, images=images, points=points, anchors=anchors)
+
     def stack(self) -> tuple[np.ndarray, np.ndarray]:
         """Images (40, H, W, 3) and points (40, 22, 2) of every viseme in `VISEMES` order,
         borrowed images filled in: the arrays the renderer indexes by viseme."""

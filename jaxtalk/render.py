@@ -236,10 +236,12 @@ def _write_mp4(path: Path, frames, audio, sample_rate, fps, overwrite) -> None:
             ffmpeg_log_level="error",
         )  # fmt: skip
         writer.send(None)
-        writer.send(np.ascontiguousarray(first))
-        for f in frames:
-            writer.send(np.ascontiguousarray(f))
-        writer.close()
+        try:
+            writer.send(np.ascontiguousarray(first))
+            for f in frames:
+                writer.send(np.ascontiguousarray(f))
+        finally:
+            writer.close()  # also on an error or Ctrl-C: ffmpeg is stopped, the temporary file removed
 
 
 @dataclasses.dataclass
@@ -294,6 +296,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--voice", help="espeak-ng voice (default en-us)")
     p.add_argument("--rate", type=int, help="speaking rate, words per minute (default 175)")
     p.add_argument("--fps", type=float, help="frames per second (default 25)")
+    p.add_argument("--size", type=int, help="video height in pixels (default: the head's own, 256)")
     p.add_argument("--mode", help=f"frame synthesis: {', '.join(MODES)} (default coarticulated)")
     p.add_argument("--kernel", help="RBF kernel: imq (default), gaussian, tps")
     p.add_argument("--grid", help="coarse-grid stride in pixels, or auto (default)")
@@ -304,8 +307,8 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-DEFAULTS = {"head": "", "voice": "", "rate": 0, "fps": DEFAULT_FPS, "mode": "coarticulated", "kernel": "imq",
-            "grid": "auto"}  # fmt: skip
+DEFAULTS = {"head": "", "voice": "", "rate": 0, "fps": DEFAULT_FPS, "size": 0, "mode": "coarticulated",
+            "kernel": "imq", "grid": "auto"}  # fmt: skip
 
 
 def _apply_config(args, parser) -> None:
@@ -327,7 +330,7 @@ def _apply_config(args, parser) -> None:
     for key, value in values.items():
         if getattr(args, key) is None:
             setattr(args, key, value if value not in ("", 0) else None)
-    args.fps = float(args.fps or DEFAULT_FPS)
+    args.fps = float(DEFAULT_FPS if args.fps is None else args.fps)
     args.mode = args.mode or "coarticulated"
     args.kernel = args.kernel or "imq"
     args.grid = str(args.grid or "auto")
@@ -381,9 +384,10 @@ def _render_job(job: dict, synths: dict, heads: dict, quiet: bool) -> str:
     """Render one job (a dict of the command-line fields); returns the summary line."""
     from jaxtalk import speech
 
-    head_key = job.get("head") or ""
+    head_key = (job.get("head") or "", int(job.get("size") or 0))
     if head_key not in heads:
-        heads[head_key] = _head(head_key or None)
+        loaded = _head(head_key[0] or None)
+        heads[head_key] = loaded.resized(head_key[1]) if head_key[1] else loaded
     head = heads[head_key]
     if job.get("text") is not None:
         utt = speech.say_text(job["text"], voice=job.get("voice"), rate=job.get("rate"))
@@ -412,8 +416,8 @@ def _render_job(job: dict, synths: dict, heads: dict, quiet: bool) -> str:
 
 
 JOB_FIELDS = (
-    "text", "audio", "alignment", "transcript", "out", "head", "voice", "rate", "fps", "mode", "kernel",
-    "grid", "timeline", "wav", "force",
+    "text", "audio", "alignment", "transcript", "out", "head", "voice", "rate", "fps", "size", "mode",
+    "kernel", "grid", "timeline", "wav", "force",
 )  # fmt: skip
 
 
@@ -511,7 +515,7 @@ def _run_manifest(args, defaults: dict, synths: dict, heads: dict) -> int:
                 raise ValueError("'audio' needs exactly one of 'alignment' or 'transcript'")
             if full.get("mode") not in MODES:
                 raise ValueError(f"mode: expected one of {', '.join(MODES)}, got {full.get('mode')!r}")
-            for key in ("rate",):
+            for key in ("rate", "size"):
                 if full.get(key) is not None:
                     full[key] = int(full[key])
             line = _render_job(full, synths, heads, args.quiet)

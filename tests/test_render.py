@@ -187,3 +187,34 @@ def test_shipped_config_lists_the_defaults():
 
     cfg = tomllib.loads((Path(__file__).parents[1] / "configs" / "render.toml").read_text())
     assert cfg == {**render.DEFAULTS}
+
+
+def test_ctrl_c_leaves_nothing_behind(tmp_path):
+    import signal
+    import time
+
+    existing = tmp_path / "old.mp4"
+    existing.write_bytes(b"previous render")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "jaxtalk.render", "--text", "Speech researchers reach for it first. " * 60,
+         "-o", str(existing), "--force"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    deadline = time.time() + 120
+    while time.time() < deadline and not any(p.name.startswith(".old.mp4") for p in tmp_path.iterdir()):
+        time.sleep(0.1)
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err
+    assert [p.name for p in tmp_path.iterdir()] == ["old.mp4"]
+    assert existing.read_bytes() == b"previous render"  # --force replaces only a finished render
+
+
+def test_size_option_scales_the_head(tmp_path):
+    out = tmp_path / "small.mp4"
+    assert run("--text", "hi", "-o", str(out), "--size", "128", "-q").returncode == 0
+    assert "128x128" in probe(out)
+    proc = run("--text", "hi", "-o", str(tmp_path / "big.mp4"), "--size", "1024")
+    assert proc.returncode != 0 and "gives 32 … 256 pixels, not 1024" in proc.stderr
