@@ -115,12 +115,14 @@ class Head:
         anchors = np.clip(self.anchors * s, 0, [new_w - 1, size - 1]).astype(np.float32)
         return dataclasses.replace(self, images=images, points=points, anchors=anchors)
 
+    def stack_points(self) -> np.ndarray:
+        """Points (40, 22, 2) of every viseme in `VISEMES` order, borrowed ones filled in."""
+        return np.stack([self.shape(p) for p in _phones.VISEMES])
+
     def stack(self) -> tuple[np.ndarray, np.ndarray]:
         """Images (40, H, W, 3) and points (40, 22, 2) of every viseme in `VISEMES` order,
         borrowed images filled in: the arrays the renderer indexes by viseme."""
-        images = np.stack([self.image(p) for p in _phones.VISEMES])
-        pts = np.stack([self.shape(p) for p in _phones.VISEMES])
-        return images, pts
+        return np.stack([self.image(p) for p in _phones.VISEMES]), self.stack_points()
 
     # ------------------------------------------------------------------------------ IO
 

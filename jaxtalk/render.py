@@ -66,7 +66,7 @@ def frame_times(duration: float, fps: float) -> np.ndarray:
 def plan(utterance, head: Head, *, fps: float = DEFAULT_FPS, params=None) -> Plan:
     """Which visemes, weights and target shapes every frame of `utterance` uses."""
     model = head.shape_model
-    _, stack_points = head.stack()
+    stack_points = head.stack_points()  # the images are not needed to plan, only to synthesise
     vis = np.array([_phones.VISEME_INDEX[p.label] for p in utterance.phones], np.int32)
     starts = np.array([p.start for p in utterance.phones])
     ends = np.array([p.end for p in utterance.phones])
