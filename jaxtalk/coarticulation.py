@@ -352,3 +352,128 @@ def step(segments: Segments, targets: jax.Array, times: jax.Array) -> jax.Array:
     """
     segments, targets, _, times = _check_tables(segments, targets, None, times)
     return _step_jit(segments, targets, times)
+
+
+# ------------------------------------------------------------------------------ parameter files
+
+#: Version of the parameter file format written by `FittedParams.save`.
+PARAMS_FORMAT = 1
+
+
+@dataclasses.dataclass(frozen=True)
+class FittedParams:
+    """Coarticulation parameters fitted for one head's shape model, as read and written on disk.
+
+    The file (``.npz``, written by ``python -m fitting``, read by ``python -m jaxtalk.render
+    --params``) holds the four tables of `DominanceParams` as float64 arrays ``alpha``,
+    ``theta_anticipation``, ``theta_carryover``, ``c`` of shape (n_visemes, n_pcs), rows in
+    `jaxtalk.phones.VISEMES` order (listed in ``visemes``); optionally ``targets`` (n_visemes, n_pcs),
+    the fitted viseme targets in PC coordinates (tracked speech rarely reaches the static targets of
+    the viseme images); ``shape_mean`` (2n,) and ``shape_components`` (n_pcs, 2n), the shape model the
+    PCs refer to; ``image_size`` (height, width) of the head they were fitted on; ``info``, a JSON
+    string (head, tracks, solver, held-out figures).
+
+    **Fields:** as in the file; `targets` is None where only the dominance was fitted.
+    """
+
+    params: DominanceParams
+    shape_mean: np.ndarray
+    shape_components: np.ndarray
+    image_size: tuple[int, int]
+    targets: np.ndarray | None = None
+    info: dict = dataclasses.field(default_factory=dict)
+
+    def save(self, path) -> None:
+        """Write the file atomically (a temporary file renamed into place)."""
+        import json
+
+        from jaxtalk import _io
+        from jaxtalk import phones as _phones
+
+        arrays = {name: np.asarray(getattr(self.params, name), np.float64) for name in _PARAM_FIELDS}
+        if self.targets is not None:
+            arrays["targets"] = np.asarray(self.targets, np.float64)
+        with _io.atomic_path(path, overwrite=True) as tmp:
+            with open(tmp, "wb") as f:
+                np.savez(
+                    f,
+                    format=np.array(PARAMS_FORMAT),
+                    visemes=np.array(_phones.VISEMES),
+                    shape_mean=np.asarray(self.shape_mean, np.float64),
+                    shape_components=np.asarray(self.shape_components, np.float64),
+                    image_size=np.asarray(self.image_size, np.int64),
+                    info=np.array(json.dumps(self.info)),
+                    **arrays,
+                )
+
+    @classmethod
+    def load(cls, path) -> FittedParams:
+        """Read and validate a parameter file; a `ValueError` names the file and what is wrong."""
+        import json
+        import zipfile
+
+        from jaxtalk import phones as _phones
+
+        try:
+            data = np.load(path, allow_pickle=False)
+        except FileNotFoundError:
+            raise ValueError(f"{path}: no such parameter file") from None
+        except (OSError, ValueError, zipfile.BadZipFile) as err:
+            raise ValueError(f"{path}: not a coarticulation parameter file (.npz): {err}") from None
+        with data:
+            missing = [k for k in (*_PARAM_FIELDS, "visemes", "shape_mean", "shape_components",
+                                   "image_size") if k not in data.files]  # fmt: skip
+            if missing:
+                raise ValueError(
+                    f"{path}: not a coarticulation parameter file (missing {', '.join(missing)})"
+                )
+            visemes = tuple(str(v) for v in data["visemes"])
+            if visemes != _phones.VISEMES:
+                raise ValueError(f"{path}: rows are for visemes {visemes}, expected {_phones.VISEMES}")
+            tables = {k: np.asarray(data[k], np.float64) for k in _PARAM_FIELDS}
+            comps = np.asarray(data["shape_components"], np.float64)
+            shape = (len(visemes), comps.shape[0])
+            for k, v in tables.items():
+                if v.shape != shape:
+                    raise ValueError(f"{path}: {k} has shape {v.shape}, expected {shape} (visemes × PCs)")
+                if not np.all(np.isfinite(v) & (v > 0)):
+                    raise ValueError(f"{path}: {k} has values that are not finite and > 0")
+            targets = None
+            if "targets" in data.files:
+                targets = np.asarray(data["targets"], np.float64)
+                if targets.shape != shape or not np.all(np.isfinite(targets)):
+                    raise ValueError(f"{path}: targets must be finite, of shape {shape}")
+            info = json.loads(str(data["info"])) if "info" in data.files else {}
+            return cls(
+                DominanceParams(*(jnp.asarray(tables[k]) for k in _PARAM_FIELDS)),
+                np.asarray(data["shape_mean"], np.float64),
+                comps,
+                tuple(int(v) for v in data["image_size"]),
+                targets,
+                info,
+            )
+
+    def for_shape_model(
+        self, model, image_size, *, where="params"
+    ) -> tuple[DominanceParams, np.ndarray | None]:
+        """The parameters and targets for a head whose shape model is `model` at `image_size`.
+
+        The PCs of a head scaled by s are those of the original head times s (the components are
+        the same directions), so targets are rescaled; a head with another shape model is refused,
+        since its PCs mean other movements.
+        """
+        comps = np.asarray(model.components, np.float64)
+        if comps.shape != self.shape_components.shape or not np.allclose(
+            np.abs(np.sum(comps * self.shape_components, axis=1)), 1.0, atol=1e-3
+        ):
+            raise ValueError(
+                f"{where}: fitted for another shape model ({self.shape_components.shape[0]} PCs of the head "
+                f"{self.info.get('head', '?')!r}); this head has {comps.shape[0]} PCs with other directions"
+            )
+        targets = None
+        if self.targets is not None:
+            targets = self.targets * (float(image_size[0]) / float(self.image_size[0]))
+        return self.params, targets
+
+
+_PARAM_FIELDS = ("alpha", "theta_anticipation", "theta_carryover", "c")

@@ -32,6 +32,8 @@ a frontal face.
 
 from __future__ import annotations
 
+import numpy as np
+
 FDP_IDS: tuple[str, ...] = (
     "8.1", "8.2", "8.3", "8.4", "8.5", "8.6", "8.7", "8.8", "8.9", "8.10",
     "2.2", "2.3", "2.4", "2.5", "2.6", "2.7", "2.8", "2.9",
@@ -46,3 +48,20 @@ INDEX: dict[str, int] = {fdp: i for i, fdp in enumerate(FDP_IDS)}
 #: Outer and inner lip contours as closed polygons (indices, going round the mouth).
 OUTER_LIP: tuple[int, ...] = (2, 4, 8, 0, 9, 5, 3, 7, 1, 6)
 INNER_LIP: tuple[int, ...] = (12, 14, 10, 15, 13, 17, 11, 16)
+
+
+def mouth_width(points: np.ndarray) -> np.ndarray:
+    """Mouth width: outer lip corner 8.3 to 8.4, in pixels; (…, 22, 2) → (…)."""
+    p = np.asarray(points)
+    return np.linalg.norm(p[..., INDEX["8.3"], :] - p[..., INDEX["8.4"], :], axis=-1)
+
+
+def inner_gap(points: np.ndarray) -> np.ndarray:
+    """Lip opening: inner upper lip 2.2 to inner lower lip 2.3, in pixels; (…, 22, 2) → (…)."""
+    p = np.asarray(points)
+    return np.linalg.norm(p[..., INDEX["2.3"], :] - p[..., INDEX["2.2"], :], axis=-1)
+
+
+def inner_gap_ratio(points: np.ndarray) -> np.ndarray:
+    """Lip opening as a fraction of the mouth width (scale-free); (…, 22, 2) → (…)."""
+    return inner_gap(points) / mouth_width(points)

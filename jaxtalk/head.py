@@ -11,6 +11,9 @@
   (`jaxtalk.phones.borrow`), but every phone must be covered.
 - ``points.json`` — ``{"point_names": [...], "visemes": {"AA": [[x, y], …22], …}}``: the feature
   points of each image, (x, y) pixel coordinates (x = column, y = row).
+- ``coarticulation.npz`` (optional) — coarticulation parameters fitted to this head's lip tracks
+  (`jaxtalk.coarticulation.FittedParams`, written by ``python -m fitting``); the renderer uses them
+  unless told otherwise.
 
 `Head.load` validates everything and fails with a `HeadError` naming the file. The PCA shape
 model (paper §5) is fitted on load from the visemes' points.
@@ -27,10 +30,12 @@ import numpy as np
 
 from jaxtalk import features
 from jaxtalk import phones as _phones
+from jaxtalk.coarticulation import FittedParams
 from jaxtalk.shape import ShapeModel
 
 MANIFEST = "head.toml"
 POINTS = "points.json"
+PARAMS = "coarticulation.npz"
 #: Feature points closer than this (px) count as coincident.
 MIN_SEPARATION = 0.5
 
@@ -50,6 +55,7 @@ class Head:
     - `points`: phone → (22, 2) float32 feature points.
     - `anchors`: (m, 2) float32 fixed points.
     - `point_names`: the FDP ids of the points.
+    - `fitted`: fitted coarticulation parameters (`FittedParams`) shipped with the head, or None.
     """
 
     name: str
@@ -61,6 +67,7 @@ class Head:
     licence: str = ""
     attribution: str = ""
     path: Path | None = None
+    fitted: FittedParams | None = None
 
     @property
     def size(self) -> tuple[int, int]:
@@ -190,6 +197,12 @@ class Head:
                 (img.astype(np.float32) / 255.0) if img.dtype == np.uint8 else img.astype(np.float32)
             )
             pts[phone] = arr
+        fitted = None
+        if (folder / PARAMS).is_file():
+            try:
+                fitted = FittedParams.load(folder / PARAMS)
+            except ValueError as err:
+                raise HeadError(str(err)) from None
         head = cls(
             name=str(manifest["name"]),
             images=images,
@@ -200,8 +213,14 @@ class Head:
             licence=str(manifest.get("licence", "")),
             attribution=str(manifest.get("attribution", "")),
             path=folder,
+            fitted=fitted,
         )
         head.validate(points_path)
+        if fitted is not None:
+            try:
+                fitted.for_shape_model(head.shape_model, head.size, where=str(folder / PARAMS))
+            except ValueError as err:
+                raise HeadError(str(err)) from None
         return head
 
     def validate(self, where: Path | str = "head") -> None:
@@ -266,6 +285,8 @@ class Head:
         for p in self.phones:
             img = np.clip(np.asarray(self.images[p]) * 255 + 0.5, 0, 255).astype(np.uint8)
             iio.imwrite(folder / f"{p}.png", img)
+        if self.fitted is not None:
+            self.fitted.save(folder / PARAMS)
 
 
 def default_head_path() -> Path:

@@ -63,8 +63,33 @@ def frame_times(duration: float, fps: float) -> np.ndarray:
     return np.arange(n) / fps
 
 
+def coarticulation_for(head: Head, params=None):
+    """The dominance parameters and PC targets the renderer uses for `head`.
+
+    `params`: None for the head's fitted parameters (``coarticulation.npz`` in its folder) or, if it
+    has none, the uniform defaults; ``"uniform"`` for the uniform defaults (α = 1, θ = 30, c = 1);
+    a `FittedParams`, a path to a parameter file, or a `DominanceParams` (with the head's static
+    targets). Returns `(DominanceParams, targets (n_visemes, k) or None)`.
+    """
+    model = head.shape_model
+    if params is None:
+        params = head.fitted if head.fitted is not None else "uniform"
+    if isinstance(params, str | Path):
+        if str(params) == "uniform":
+            return coarticulation.default_params(len(_phones.VISEMES), model.n_components), None
+        params = coarticulation.FittedParams.load(params)
+    if isinstance(params, coarticulation.FittedParams):
+        return params.for_shape_model(model, head.size, where="params")
+    if isinstance(params, coarticulation.DominanceParams):
+        return params, None
+    raise ValueError(f"params: expected None, 'uniform', a parameter file or DominanceParams, got {params!r}")
+
+
 def plan(utterance, head: Head, *, fps: float = DEFAULT_FPS, params=None) -> Plan:
-    """Which visemes, weights and target shapes every frame of `utterance` uses."""
+    """Which visemes, weights and target shapes every frame of `utterance` uses.
+
+    `params`: the coarticulation parameters (see `coarticulation_for`; default the head's fitted ones).
+    """
     model = head.shape_model
     stack_points = head.stack_points()  # the images are not needed to plan, only to synthesise
     vis = np.array([_phones.VISEME_INDEX[p.label] for p in utterance.phones], np.int32)
@@ -78,9 +103,12 @@ def plan(utterance, head: Head, *, fps: float = DEFAULT_FPS, params=None) -> Pla
     w = np.clip((times - centres[i]) / span, 0.0, 1.0)
     w = np.where(times < centres[0], 0.0, w)
     inside = np.clip(np.searchsorted(starts, times, side="right") - 1, 0, len(vis) - 1)
-    targets_pc = np.asarray(model.project(stack_points.reshape(len(_phones.VISEMES), -1)), np.float32)
-    if params is None:
-        params = coarticulation.default_params(len(_phones.VISEMES), model.n_components, dtype=jnp.float32)
+    params, fitted_targets = coarticulation_for(head, params)
+    params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float32), params)
+    if fitted_targets is None:
+        targets_pc = np.asarray(model.project(stack_points.reshape(len(_phones.VISEMES), -1)), np.float32)
+    else:
+        targets_pc = np.asarray(fitted_targets, np.float32)
     segments = coarticulation.Segments.create(vis, starts, ends, dtype=jnp.float32)
     pcs = np.asarray(coarticulation.blend(segments, targets_pc, params, times.astype(np.float32)))
     shapes = np.asarray(model.reconstruct(pcs))
@@ -300,6 +328,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--mode", help=f"frame synthesis: {', '.join(MODES)} (default coarticulated)")
     p.add_argument("--kernel", help="RBF kernel: imq (default), gaussian, tps")
     p.add_argument("--grid", help="coarse-grid stride in pixels, or auto (default)")
+    p.add_argument("--params", help="coarticulation parameter file (python -m fitting), or 'uniform' "
+                   "(default: the head's fitted parameters)")  # fmt: skip
     p.add_argument("--timeline", help="also write the phones and visemes with times (.json or .tsv)")
     p.add_argument("--wav", help="also write the audio as a WAV file")
     p.add_argument("--force", action="store_true", help="overwrite existing outputs")
@@ -308,7 +338,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 DEFAULTS = {"head": "", "voice": "", "rate": 0, "fps": DEFAULT_FPS, "size": 0, "mode": "coarticulated",
-            "kernel": "imq", "grid": "auto"}  # fmt: skip
+            "kernel": "imq", "grid": "auto", "params": ""}  # fmt: skip
 
 
 def _apply_config(args, parser) -> None:
@@ -400,7 +430,13 @@ def _render_job(job: dict, synths: dict, heads: dict, quiet: bool) -> str:
         grid = job["grid"] if job["grid"] == "auto" else int(job["grid"])
         synths[key] = Synthesiser(head, mode=job["mode"], kernel=job["kernel"], grid=grid)
     fps = float(job["fps"])
-    p = plan(utt, head, fps=fps)
+    params = job.get("params") or None
+    if params is not None and params not in ("uniform",):
+        key_p = ("params", params)
+        if key_p not in heads:
+            heads[key_p] = coarticulation.FittedParams.load(params)
+        params = heads[key_p]
+    p = plan(utt, head, fps=fps, params=params)
     frames = synths[key].frames(p)
     if not quiet and sys.stderr.isatty() and len(p.times) > 2 * fps:
         frames = _progress(frames, len(p.times))
@@ -417,7 +453,7 @@ def _render_job(job: dict, synths: dict, heads: dict, quiet: bool) -> str:
 
 JOB_FIELDS = (
     "text", "audio", "alignment", "transcript", "out", "head", "voice", "rate", "fps", "size", "mode",
-    "kernel", "grid", "timeline", "wav", "force",
+    "kernel", "grid", "params", "timeline", "wav", "force",
 )  # fmt: skip
 
 

@@ -121,6 +121,7 @@ def test_gif_and_png_folder(tmp_path):
         (["--audio", "a.wav", "-o", "x.mp4"], "--audio needs exactly one of"),
         (["--text", "hi", "-o", "x.mp4", "--kernel", "cubic"], "--kernel: expected one of"),
         (["--text", "hi", "-o", "x.mp4", "--grid", "-3"], "--grid: expected a positive integer"),
+        (["--text", "hi", "-o", "x.mp4", "--params", "nothere.npz"], "nothere.npz: no such parameter file"),
     ],
 )
 def test_bad_input_is_one_clear_line(tmp_path, args, match):
@@ -218,3 +219,21 @@ def test_size_option_scales_the_head(tmp_path):
     assert "128x128" in probe(out)
     proc = run("--text", "hi", "-o", str(tmp_path / "big.mp4"), "--size", "1024")
     assert proc.returncode != 0 and "gives 32 … 256 pixels, not 1024" in proc.stderr
+
+
+def test_params_option_uniform_versus_the_heads_fitted(tmp_path):
+    """The shipped head renders with its fitted parameters by default; --params uniform differs."""
+    import imageio.v3 as iio
+
+    utt = speech.say_text("Mama bought a map.")
+    wav, align = tmp_path / "a.wav", tmp_path / "a.lab"
+    render.write_wav(wav, utt.audio, utt.sample_rate)
+    speech.write_lab(align, utt.phones)
+    frames = {}
+    for name, extra in (("fitted", []), ("uniform", ["--params", "uniform"])):
+        out = tmp_path / name
+        proc = run("--audio", str(wav), "--alignment", str(align), "-o", str(out), "-q", *extra)
+        assert proc.returncode == 0, proc.stderr
+        frames[name] = np.stack([iio.imread(f) for f in sorted(out.glob("*.png"))]).astype(float)
+    assert frames["fitted"].shape == frames["uniform"].shape
+    assert np.abs(frames["fitted"] - frames["uniform"]).mean() > 0.5

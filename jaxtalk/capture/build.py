@@ -35,6 +35,7 @@ import numpy as np
 
 from jaxtalk import phones as _phones
 from jaxtalk.capture import tracking
+from jaxtalk.features import inner_gap_ratio, mouth_width
 from jaxtalk.head import Head
 
 
@@ -68,13 +69,6 @@ def read_frames(path: Path) -> tuple[list[np.ndarray], float]:
     if not frames:
         raise ValueError(f"{path}: the video has no frames")
     return frames, fps
-
-
-def inner_gap_ratio(points: np.ndarray) -> np.ndarray:
-    """Inner-lip gap (2.2 to 2.3) as a fraction of the mouth width (8.3 to 8.4); (…, 22, 2) → (…)."""
-    gap = np.linalg.norm(points[..., 11, :] - points[..., 10, :], axis=-1)
-    width = np.linalg.norm(points[..., 2, :] - points[..., 3, :], axis=-1)
-    return gap / width
 
 
 def process_clip(
@@ -122,10 +116,6 @@ _APEX = {
     **{p: ("min", "width") for p in ("UW", "OW", "UH", "OY", "W")},
     **{p: ("max", "width") for p in ("IY", "EY")},
 }
-
-
-def mouth_width(points: np.ndarray) -> np.ndarray:
-    return np.linalg.norm(points[..., 2, :] - points[..., 3, :], axis=-1)
 
 
 def _medoid(shapes: np.ndarray) -> int:

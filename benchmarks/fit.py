@@ -1,0 +1,114 @@
+"""Fitting speed: optimistix against scipy.optimize.least_squares on the same residuals.
+
+Both solve the same per-PC problems (`fitting.model.residuals`) from the same start, and scipy
+gets the same structured JAX Jacobian, jitted, so the comparison is of the solvers and their
+drivers, not of who differentiates better. Prints wall time (compilation included for optimistix,
+excluded for scipy's jitted functions, which are warmed up first — in scipy's favour) and the final
+cost ½‖r‖² summed over the PCs.
+
+    python benchmarks/fit.py --tracks TRACKS/ [--sentences 160] [--pcs 14]
+
+The tracks come from ``python -m jaxtalk.capture build --grid ../shared/data/grid_s1 --out HEAD
+--tracks TRACKS``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+import warnings
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+from jax.flatten_util import ravel_pytree  # noqa: E402
+
+import fitting  # noqa: E402
+from fitting import model as M  # noqa: E402
+from fitting import solve as S  # noqa: E402
+from jaxtalk import phones  # noqa: E402
+from jaxtalk.head import load_default  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--tracks", required=True)
+    ap.add_argument("--sentences", type=int, default=None, help="first N (default: all, 80 %% fitted)")
+    ap.add_argument("--pcs", type=int, default=None, help="fit only the first K PCs")
+    args = ap.parse_args()
+    warnings.simplefilter("ignore", fitting.TrackWarning)
+    head = load_default()
+    sentences = fitting.load_tracks(args.tracks, n_points=22)[: args.sentences]
+    train, _ = fitting.split(sentences, 0.2)
+    batch = fitting.make_batch(train, head.shape_model, rest=head.shape(phones.SILENCE))
+    k = args.pcs or head.shape_model.n_components
+    print(f"{len(train)} sentences, {batch.n_frames} frames, {k} PCs, {jax.device_count()} CPU device(s)")
+
+    priors, options = M.Priors(), S.SolverOptions()
+    static, spread = S.head_targets(head), S.spreads(batch)
+    weights = jnp.asarray(M.class_weights(S.seen_visemes(batch)))
+
+    t0 = time.perf_counter()
+    results = []
+    for p in range(k):
+        out = S._solve_one(options, priors, M.Free.zeros(), jnp.asarray(static[:, p]), jnp.asarray(spread[p]),
+                           batch.observed[..., p], batch, weights)  # fmt: skip
+        results.append(jax.block_until_ready(out))
+    t_optx = time.perf_counter() - t0
+    cost_optx = sum(float(r[4]) for r in results)
+    steps_optx = sum(int(r[2]) for r in results)
+
+    from scipy.optimize import least_squares
+
+    flat0, unravel = ravel_pytree(M.Free.zeros())
+
+    def make(p):
+        a = (
+            priors,
+            jnp.asarray(static[:, p]),
+            jnp.asarray(spread[p]),
+            batch.observed[..., p],
+            batch,
+            weights,
+        )
+        fun = jax.jit(lambda x: M.residuals(unravel(x), a))
+        jac = jax.jit(jax.jacfwd(lambda x: M.residuals(unravel(x), a)))
+        return fun, jac
+
+    rows = []
+    for method in ("trf", "lm"):
+        fns = [make(p) for p in range(k)]
+        for fun, jac in fns:  # warm up: compile outside the timing
+            jax.block_until_ready(fun(flat0))
+            jax.block_until_ready(jac(flat0))
+        t0 = time.perf_counter()
+        cost, nfev = 0.0, 0
+        for fun, jac in fns:
+            res = least_squares(
+                lambda x, fun=fun: np.asarray(fun(jnp.asarray(x))),
+                np.asarray(flat0),
+                jac=lambda x, jac=jac: np.asarray(jac(jnp.asarray(x))),
+                method=method,
+                xtol=1e-8,
+                ftol=1e-4,  # relative cost change: the cost settles as in optimistix's rtol = 1e-2
+            )
+            cost += float(res.cost)
+            nfev += int(res.nfev)
+        rows.append((f"scipy least_squares ({method})", time.perf_counter() - t0, cost, nfev))
+
+    print()
+    print("| solver | wall s | final cost | steps / evaluations | time vs optimistix |")
+    print("|---|---|---|---|---|")
+    print(
+        f"| optimistix Levenberg–Marquardt (jit, incl. compile) | {t_optx:.1f} | {cost_optx:.1f} "
+        f"| {steps_optx} | 1.0× |"
+    )
+    for name, t, c, n in rows:
+        print(f"| {name} | {t:.1f} | {c:.1f} | {n} | {t / t_optx:.1f}× |")
+
+
+if __name__ == "__main__":
+    main()

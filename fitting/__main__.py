@@ -1,0 +1,177 @@
+"""``python -m fitting``: fit coarticulation parameters to lip tracks and evaluate them held out.
+
+    python -m fitting --tracks TRACKS/ --out params.npz [--head PATH] [--config configs/fit.toml]
+                      [--plots DIR] [--sentences N] [--solver NAME] [--max-steps N] [-q] [--force]
+
+Prints the held-out table and writes the parameter file that ``python -m jaxtalk.render --params``
+reads (with the table in its ``info``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import sys
+import tomllib
+import warnings
+from pathlib import Path
+
+from fitting import model as _model
+from fitting.data import load_tracks, make_batch, split
+from fitting.evaluate import evaluate
+from fitting.solve import LINEAR_SOLVERS, SOLVERS, SolverOptions, fit_coarticulation
+from jaxtalk import phones as _phones
+from jaxtalk.coarticulation import FittedParams
+
+DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "fit.toml"
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m fitting", description=__doc__.split("\n")[0])
+    p.add_argument(
+        "--tracks", required=True, help="folder of lip tracks (python -m jaxtalk.capture build --tracks)"
+    )
+    p.add_argument("--out", required=True, help="parameter file to write (.npz)")
+    p.add_argument("--head", default=None, help="head folder (default: the shipped head)")
+    p.add_argument("--config", default=None, help="TOML of defaults (default: configs/fit.toml)")
+    p.add_argument("--plots", default=None, help="folder for dominance.png and sentence.png")
+    p.add_argument("--report", default=None, help="write the held-out figures as JSON here")
+    p.add_argument("--sentences", type=int, default=None, help="use only the first N sentences (quick runs)")
+    p.add_argument("--held-out", type=float, default=None, help="fraction held out (default 0.2)")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--solver", choices=SOLVERS, default=None)
+    p.add_argument("--linear-solver", choices=LINEAR_SOLVERS, default=None)
+    p.add_argument("--max-steps", type=int, default=None)
+    p.add_argument("--no-targets", action="store_true", help="keep the head's static targets")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.add_argument("--force", action="store_true", help="overwrite --out")
+    return p
+
+
+def _config(path: str | None) -> dict:
+    file = Path(path) if path else DEFAULT_CONFIG
+    if not file.is_file():
+        if path:
+            raise ValueError(f"--config {file}: no such file")
+        return {}
+    try:
+        cfg = tomllib.loads(file.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as err:
+        raise ValueError(f"--config {file}: not valid TOML ({err})") from None
+    known = {"held_out", "seed", "rest_offset", "solver", "priors"}
+    unknown = set(cfg) - known
+    if unknown:
+        raise ValueError(f"--config {file}: unknown keys {', '.join(sorted(unknown))}")
+    return cfg
+
+
+def _options(cfg: dict, args) -> tuple[SolverOptions, _model.Priors]:
+    sol = dict(cfg.get("solver", {}))
+    name = args.solver or sol.pop("name", "levenberg-marquardt")
+    sol.pop("name", None)
+    if args.linear_solver:
+        sol["linear_solver"] = args.linear_solver
+    if args.max_steps is not None:
+        sol["max_steps"] = args.max_steps
+    try:
+        options = SolverOptions(solver=name, **sol)
+        priors = dict(cfg.get("priors", {}))
+        if args.no_targets:
+            priors["fit_targets"] = False
+        pri = _model.Priors(**priors)
+    except TypeError as err:
+        raise ValueError(f"config: {err}") from None
+    options.make()
+    return options, pri
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    say = (lambda *_: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
+    try:
+        import jax
+
+        jax.config.update("jax_enable_x64", True)  # the solve is better conditioned in float64
+        from jaxtalk.head import Head, load_default
+
+        cfg = _config(args.config)
+        options, priors = _options(cfg, args)
+        out = Path(args.out)
+        if out.exists() and not args.force:
+            raise ValueError(f"--out {out}: exists already (use --force to overwrite)")
+        if not out.parent.is_dir():
+            raise ValueError(f"--out {out}: the folder {out.parent} does not exist")
+        head = Head.load(args.head) if args.head else load_default()
+        held_out = args.held_out if args.held_out is not None else cfg.get("held_out", 0.2)
+        seed = args.seed if args.seed is not None else cfg.get("seed", 0)
+        rest_offset = bool(cfg.get("rest_offset", True))
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            sentences = load_tracks(args.tracks, n_points=head.shape_model.n_points)
+        for w in caught:
+            print(f"warning: {w.message}", file=sys.stderr)
+        if args.sentences is not None:
+            if args.sentences < 2:
+                raise ValueError("--sentences: expected at least 2 (one to fit, one to hold out)")
+            sentences = sentences[: args.sentences]
+        train, test = split(sentences, held_out, seed=seed)
+        if not test:
+            raise ValueError("--held-out: no sentence held out; the evaluation needs at least one")
+        rest = head.shape(_phones.SILENCE) if rest_offset else None
+        batch = make_batch(train, head.shape_model, rest=rest)
+        say(f"{len(train)} sentences to fit, {len(test)} held out; head {head.name!r} "
+            f"({head.shape_model.n_components} PCs)")  # fmt: skip
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            fit = fit_coarticulation(batch, head, priors=priors, options=options, progress=say)
+        for w in caught:
+            print(f"warning: {w.message}", file=sys.stderr)
+        steps = [r.steps for r in fit.results]
+        say(f"solved in {fit.seconds:.1f} s; steps per PC {min(steps)}–{max(steps)}; "
+            f"{sum(r.converged for r in fit.results)}/{len(fit.results)} PCs converged")  # fmt: skip
+        ev = evaluate(fit, test, head, rest_offset=rest_offset)
+        table = ev.table()
+        if not args.quiet:
+            print(table)
+        info = {
+            "head": head.name,
+            "tracks": str(Path(args.tracks).name),
+            "fitted_on": [s.name for s in train],
+            "held_out": [s.name for s in test],
+            "solver": options.solver,
+            "seconds": round(fit.seconds, 2),
+            "converged": [r.converged for r in fit.results],
+            "steps": steps,
+            "rest_offset": rest_offset,
+            "priors": {k: getattr(priors, k) for k in priors.__dataclass_fields__},
+            "held_out_figures": {
+                r.name: {"rmse_px": r.rmse_px, "gap_correlation": r.gap_correlation} for r in ev.rows
+            },
+            "date": datetime.date.today().isoformat(),
+        }
+        model = head.shape_model
+        FittedParams(fit.params, model.mean, model.components, head.size,
+                     fit.targets if priors.fit_targets else None, info).save(out)  # fmt: skip
+        say(f"wrote {out}")
+        if args.report:
+            Path(args.report).write_text(json.dumps(info, indent=1) + "\n", encoding="utf-8")
+        if args.plots:
+            from fitting import plots
+
+            folder = Path(args.plots)
+            folder.mkdir(parents=True, exist_ok=True)
+            plots.plot_dominance(fit, folder / "dominance.png")
+            plots.plot_sentence(fit, test[0], head, folder / "sentence.png", rest_offset=rest_offset)
+            say(f"wrote {folder / 'dominance.png'} and {folder / 'sentence.png'}")
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,269 @@
+"""The model that is fitted: Cohen–Massaro dominance blends of the viseme targets, per PC.
+
+**Parametrisation.** Every parameter P ∈ {α, θ←, θ→, c} of viseme v and PC p is positive, so it
+is fitted through its logarithm: log P[v, p] = log P₀ + u[v, p], P₀ the starting value (`Priors`).
+Shrinkage is a hierarchical penalty on the offsets u: with ū_c the mean of u over the members of
+viseme class c that the tracks say (`jaxtalk.phones.VISEME_CLASSES`) and ū the mean of the ū_c,
+
+    λ · Σ_v (u_v − ū_class(v))²  +  λ_class · Σ_c (ū_c − ū)²  +  λ_global · ū²,
+
+so visemes with few occurrences are pulled towards their class and classes towards the global
+value. A viseme never said has no data term: it takes exactly its class's value ū_c (the global ū
+if no member of its class is said). Optionally the viseme targets move too,
+t[v, p] = t₀[v, p] + s_p·d[v, p] (t₀ the head's static targets, s_p the spread of PC p in the
+tracks), with a penalty λ_target·d².
+
+**Residuals.** For every sentence and frame, the blend (`jaxtalk.coarticulation.blend`, the
+renderer's own function) minus the tracked PC value, divided by s_p, zero on masked frames; the
+penalties are appended as further residuals. λ is in units of frames: an offset of 1 (a factor of
+e) costs as much as λ frames each off by one spread.
+
+The PCs do not interact (the blend of each PC has its own parameters, and the components are
+orthonormal, so the residual in pixels is the sum over PCs), so each PC is its own least-squares
+problem: `residuals` is written for one PC, and the solver maps it over all of them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.custom_derivatives import SymbolicZero
+
+from fitting.data import Batch
+from jaxtalk import coarticulation
+from jaxtalk import phones as _phones
+
+FIELDS = ("alpha", "theta_anticipation", "theta_carryover", "c")
+
+#: Class index of every viseme row.
+CLASS_NAMES: tuple[str, ...] = tuple(_phones.VISEME_CLASSES)
+CLASS_INDEX = np.array([CLASS_NAMES.index(_phones.CLASS_OF[p]) for p in _phones.VISEMES], np.int32)
+
+
+@dataclasses.dataclass(frozen=True)
+class Priors:
+    """Starting values and penalty strengths (see the module docstring); all static."""
+
+    alpha: float = 1.0
+    theta: float = 30.0
+    c: float = 1.0
+    shrink_viseme: float = 5.0
+    shrink_class: float = 5.0
+    shrink_global: float = 1.0
+    shrink_target: float = 2.0
+    fit_targets: bool = True
+    half_window: int = coarticulation.DEFAULT_HALF_WINDOW
+
+    def log_start(self) -> jax.Array:
+        return jnp.log(jnp.array([self.alpha, self.theta, self.theta, self.c]))
+
+
+@functools.partial(jax.tree_util.register_dataclass, data_fields=["u", "d"], meta_fields=[])
+@dataclasses.dataclass(frozen=True)
+class Free:
+    """Unconstrained parameters of one PC (or, stacked, of all: a trailing PC axis).
+
+    **Fields:** `u` (4, n_visemes) log-offsets of α, θ←, θ→, c; `d` (n_visemes,) target offsets
+    in spreads.
+    """
+
+    u: jax.Array
+    d: jax.Array
+
+    @classmethod
+    def zeros(cls, dtype=jnp.float64) -> Free:
+        n_v = len(_phones.VISEMES)
+        return cls(jnp.zeros((4, n_v), dtype), jnp.zeros(n_v, dtype))
+
+
+def class_weights(seen: np.ndarray) -> np.ndarray:
+    """(n_classes, n_visemes) averaging weights of the said members of each class (rows of zeros
+    for classes none of whose members is said)."""
+    w = np.zeros((len(CLASS_NAMES), len(_phones.VISEMES)))
+    for v, c in enumerate(CLASS_INDEX):
+        if seen[v]:
+            w[c, v] = 1.0
+    n = w.sum(axis=1, keepdims=True)
+    return np.divide(w, n, out=np.zeros_like(w), where=n > 0)
+
+
+def tables(free: Free, priors: Priors, static_targets: jax.Array, spread: jax.Array):
+    """(4, n_visemes) positive parameters and (n_visemes,) targets of one PC."""
+    log_p = priors.log_start()[:, None] + free.u
+    targets = static_targets + (spread * free.d if priors.fit_targets else 0.0)
+    return jnp.exp(log_p), targets
+
+
+def _window_terms(free: Free, priors: Priors, static_targets, spread, batch: Batch):
+    """Per frame and windowed segment: weights, targets and the logits' derivatives.
+
+    Returns the prediction (N, T), the weights w (N, T, K), the segments' viseme rows (N, T, K), the
+    targets t_v of those rows (N, T, K), and ∂logit/∂log P for P = α, θ←, θ→, c (4, N, T, K).
+    """
+    p, targets = tables(free, priors, static_targets, spread)
+    params = coarticulation.DominanceParams(*(p[i][:, None] for i in range(4)))
+
+    def one(segments, times):
+        j, w = coarticulation.blend_weights(segments, params, times, half_window=priors.half_window)
+        return j, w[..., 0], segments.viseme[j], segments.centre[j] - times[:, None]
+
+    _, w, rows, tau = jax.vmap(one)(batch.segments, batch.times)
+    t_rows = targets[rows]
+    pred = jnp.sum(w * t_rows, axis=-1)
+    # eq. 11's logit: log α − θ|τ|^c, θ = θ← for τ ≥ 0, θ→ for τ < 0
+    a = jnp.abs(tau)
+    pos = a > 0
+    log_a = jnp.log(jnp.where(pos, a, 1.0))
+    c = p[3][rows]
+    pow_ = jnp.where(pos, jnp.exp(c * log_a), 0.0)
+    before = tau >= 0
+    theta = jnp.where(before, p[1][rows], p[2][rows])
+    d_theta = -theta * pow_
+    dlogit = jnp.stack([
+        jnp.ones_like(w),
+        jnp.where(before, d_theta, 0.0),
+        jnp.where(before, 0.0, d_theta),
+        d_theta * c * log_a,
+    ])  # fmt: skip
+    return pred, w, rows, t_rows, dlogit
+
+
+def predict_one(free: Free, priors: Priors, static_targets, spread, batch: Batch) -> jax.Array:
+    """(N, T) blended trajectory of one PC for every sentence of the batch (eq. 12)."""
+    return _window_terms(free, priors, static_targets, spread, batch)[0]
+
+
+def data_jacobian(free: Free, priors: Priors, static_targets, spread, observed, batch: Batch):
+    """The data residuals (N·T,) of one PC and their Jacobian, computed from the blend's structure.
+
+    Forward-mode differentiation through the blend costs one pass per parameter (≈250 per PC),
+    although each frame depends on only the ≈32 segments of its window; here the Jacobian is
+    assembled directly: ∂r/∂logit_j = w_j (t_j − r̂)/s (softmax), scattered onto the viseme of each
+    windowed segment. Tested against `jax.jacfwd` of the plain residuals.
+
+    **Returns:** `(r, J_u, J_d)`: r (N·T,), J_u (N·T, 4, n_visemes) ∂r/∂log P, J_d (N·T, n_visemes) ∂r/∂d.
+    """
+    pred, w, rows, t_rows, dlogit = _window_terms(free, priors, static_targets, spread, batch)
+    mask = batch.mask[..., None]
+    r = jnp.where(batch.mask, (pred - observed) / spread, 0.0).reshape(-1)
+    g = jnp.where(mask, w * (t_rows - pred[..., None]) / spread, 0.0)  # ∂r/∂logit (N, T, K)
+    n_rows = r.shape[0]
+    k = rows.shape[-1]
+    row = jnp.repeat(jnp.arange(n_rows), k)
+    col = rows.reshape(-1)
+    n_v = len(_phones.VISEMES)
+    ju = jnp.stack([
+        jnp.zeros((n_rows, n_v), r.dtype).at[row, col].add((g * dlogit[i]).reshape(-1)) for i in range(4)
+    ], axis=1)  # fmt: skip
+    jd = jnp.zeros((n_rows, n_v), r.dtype)
+    if priors.fit_targets:
+        jd = jd.at[row, col].add(jnp.where(mask, w, 0.0).reshape(-1))
+    return r, ju, jd
+
+
+def _data_residuals(free: Free, args) -> jax.Array:
+    priors, static_targets, spread, observed, batch = args[:5]
+    pred = predict_one(free, priors, static_targets, spread, batch)
+    return jnp.where(batch.mask, (pred - observed) / spread, 0.0).reshape(-1)
+
+
+def _penalties(free: Free, priors: Priors, weights: jax.Array) -> jax.Array:
+    """The hierarchical shrinkage of the module docstring, as residuals."""
+    has = jnp.sum(weights, axis=1) > 0  # classes with a said member
+    n_has = jnp.maximum(jnp.sum(has), 1).astype(free.u.dtype)
+    class_mean = free.u @ weights.T  # (4, n_classes)
+    overall = jnp.sum(jnp.where(has, class_mean, 0.0), axis=1) / n_has  # (4,)
+    class_mean = jnp.where(has, class_mean, overall[:, None])
+    pen = [
+        jnp.sqrt(priors.shrink_global) * overall,
+        jnp.sqrt(priors.shrink_class) * jnp.where(has, class_mean - overall[:, None], 0.0).reshape(-1),
+        jnp.sqrt(priors.shrink_viseme) * (free.u - class_mean[:, CLASS_INDEX]).reshape(-1),
+    ]
+    if priors.fit_targets:
+        pen.append(jnp.sqrt(priors.shrink_target) * free.d)
+    return jnp.concatenate(pen)
+
+
+def plain_residuals(free: Free, args) -> jax.Array:
+    """`residuals` differentiated by JAX alone (no structured Jacobian): the reference of the tests."""
+    return jnp.concatenate([_data_residuals(free, args), _penalties(free, args[0], args[-1])])
+
+
+def residuals(free: Free, args) -> jax.Array:
+    """Residual vector of one PC: data (N·T,) then penalties.
+
+    `args` = (priors, static, spread, obs, batch, weights): the `Priors`, this PC's static targets
+    (n_visemes,), spread, (N, T) tracked trajectory, the `Batch`, and `class_weights`.
+    Differentiating it in `free` (as optimistix does) uses the Jacobian of `data_jacobian`: a
+    matrix product per direction instead of a pass through the blend.
+    """
+    priors, static_targets, spread, observed, batch, weights = args
+    data = _structured_data(priors, free, static_targets, spread, observed, batch)
+    return jnp.concatenate([data, _penalties(free, priors, weights)])
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
+def _structured_data(priors, free, static_targets, spread, observed, batch):
+    return _data_residuals(free, (priors, static_targets, spread, observed, batch))
+
+
+def _structured_data_jvp(priors, primals, tangents):
+    free, *rest = primals
+    d_free, *d_rest = tangents
+    r, ju, jd = data_jacobian(free, priors, *rest)
+    d_free = jax.tree_util.tree_map(_instantiate, d_free, free)
+    dr = jnp.einsum("rpv,pv->r", ju, d_free.u) + jd @ d_free.d
+    if any(not isinstance(t, SymbolicZero) for t in jax.tree_util.tree_leaves(d_rest, is_leaf=_is_zero)):
+        # tangents in the data themselves (never the solver's case): plain forward mode
+        inexact = [jnp.issubdtype(jnp.result_type(x), jnp.inexact) for x in jax.tree_util.tree_leaves(rest)]
+        leaves, tree = jax.tree_util.tree_flatten(rest)
+        d_leaves = jax.tree_util.tree_leaves(d_rest, is_leaf=_is_zero)
+        idx = [i for i, ok in enumerate(inexact) if ok]
+
+        def f(*xs):
+            full = list(leaves)
+            for i, x in zip(idx, xs, strict=True):
+                full[i] = x
+            return _data_residuals(free, (priors, *jax.tree_util.tree_unflatten(tree, full)))
+
+        _, extra = jax.jvp(f, [leaves[i] for i in idx], [_instantiate(d_leaves[i], leaves[i]) for i in idx])
+        dr = dr + extra
+    return r, dr
+
+
+def _is_zero(x) -> bool:
+    return isinstance(x, SymbolicZero)
+
+
+def _instantiate(t, like):
+    return jnp.zeros(jnp.shape(like), jnp.result_type(like)) if isinstance(t, SymbolicZero) else t
+
+
+_structured_data.defjvp(_structured_data_jvp, symbolic_zeros=True)
+
+
+def assemble(free: Free, priors: Priors, static_targets: np.ndarray, spread: np.ndarray):
+    """All PCs' `DominanceParams` (n_visemes, k) and targets from stacked `Free` (trailing PC axis)."""
+    fn = jax.vmap(lambda f, t, s: tables(f, priors, t, s), in_axes=(-1, -1, 0), out_axes=-1)
+    p, targets = fn(free, jnp.asarray(static_targets), jnp.asarray(spread))
+    return coarticulation.DominanceParams(*(p[i] for i in range(4))), targets
+
+
+def predict(params: coarticulation.DominanceParams, targets, batch: Batch, *, half_window=None) -> jax.Array:
+    """(N, T, k) coarticulated trajectories of every PC for a batch (the renderer's blend)."""
+    hw = coarticulation.DEFAULT_HALF_WINDOW if half_window is None else half_window
+
+    def one(segments, times):
+        return coarticulation.blend(segments, targets, params, times, half_window=hw)
+
+    return jax.vmap(one)(batch.segments, batch.times)
+
+
+def baseline(kind: str, targets, batch: Batch) -> jax.Array:
+    """(N, T, k) trajectories of a baseline: ``"linear"`` interpolation or the ``"step"`` (nearest viseme)."""
+    fn = {"linear": coarticulation.linear, "step": coarticulation.step}[kind]
+    return jax.vmap(lambda s, t: fn(s, targets, t))(batch.segments, batch.times)

@@ -1,0 +1,237 @@
+"""The fit: optimistix least squares over every PC's residuals, with the convergence reported."""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import time
+import warnings
+from collections.abc import Callable, Sequence
+
+import jax
+import jax.numpy as jnp
+import lineax as lx
+import numpy as np
+import optimistix as optx
+
+from fitting import model as _model
+from fitting.data import Batch, Sentence, make_batch
+from jaxtalk import coarticulation
+
+LINEAR_SOLVERS = ("qr", "cholesky")
+SOLVERS = ("levenberg-marquardt", "gauss-newton", "bfgs", "gradient-descent")
+
+
+class FitWarning(UserWarning):
+    """A PC whose solve did not converge; its message gives the solver's result."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SolverOptions:
+    """How the least-squares problems are solved.
+
+    - `solver`: ``"levenberg-marquardt"`` (default), ``"gauss-newton"``, ``"bfgs"`` or
+      ``"gradient-descent"`` (first-order; uses `learning_rate`).
+    - `rtol`, `atol`: optimistix's tolerances: a solve ends when both the step in the parameters
+      (log-offsets, so 1e-4 is a relative change of 0.01 %) and the change in every residual are
+      below atol + rtol·|value|, measured with `norm`: ``"rms"`` (default: the root mean square
+      over all parameters and over all residuals) or ``"max"`` (every one of them, much stricter:
+      weakly determined parameters then keep a solve going long after the cost has settled).
+    - `max_steps`: the most iterations per PC.
+    - `linear_solver`: ``"cholesky"`` (normal equations; default, faster) or ``"qr"`` (steadier
+      on ill-conditioned problems), for Levenberg–Marquardt and Gauss–Newton.
+    """
+
+    solver: str = "levenberg-marquardt"
+    rtol: float = 1e-2
+    atol: float = 1e-3
+    max_steps: int = 100
+    learning_rate: float = 1e-3
+    linear_solver: str = "cholesky"
+    norm: str = "rms"
+
+    def make(self):
+        if self.solver not in SOLVERS:
+            raise ValueError(f"solver: expected one of {', '.join(SOLVERS)}, got {self.solver!r}")
+        if not (self.rtol > 0 and self.atol > 0 and self.max_steps >= 1):
+            raise ValueError("rtol, atol: expected > 0; max_steps: expected ≥ 1")
+        if self.norm not in ("rms", "max"):
+            raise ValueError(f"norm: expected 'rms' or 'max', got {self.norm!r}")
+        if self.linear_solver not in LINEAR_SOLVERS:
+            raise ValueError(
+                f"linear_solver: expected one of {', '.join(LINEAR_SOLVERS)}, got {self.linear_solver!r}"
+            )
+        lin = lx.QR() if self.linear_solver == "qr" else lx.Normal(lx.Cholesky())
+        norm = optx.rms_norm if self.norm == "rms" else optx.max_norm
+        tol = dict(rtol=self.rtol, atol=self.atol, norm=norm)
+        inner = {
+            "levenberg-marquardt": lambda: optx.LevenbergMarquardt(**tol, linear_solver=lin),
+            "gauss-newton": lambda: optx.GaussNewton(**tol, linear_solver=lin),
+            "bfgs": lambda: optx.BFGS(**tol),
+            "gradient-descent": lambda: optx.GradientDescent(self.learning_rate, **tol),
+        }[self.solver]()
+        # Keep the best iterate: a solve that wanders off returns the last good parameters.
+        if isinstance(inner, optx.AbstractMinimiser):
+            return optx.BestSoFarMinimiser(inner)
+        return optx.BestSoFarLeastSquares(inner)
+
+
+@dataclasses.dataclass(frozen=True)
+class PCResult:
+    """How the solve of one PC ended."""
+
+    pc: int
+    converged: bool
+    message: str  # optimistix's result, "" when successful
+    steps: int
+    initial_cost: float  # ½‖r‖² at the start
+    final_cost: float
+
+
+@dataclasses.dataclass(frozen=True)
+class Fit:
+    """The fitted parameters with the convergence information of every PC.
+
+    **Fields:**
+
+    - `params`: `DominanceParams` (n_visemes, k).
+    - `targets`: (n_visemes, k) fitted targets (the static ones where `fit_targets` is off).
+    - `static_targets`: (n_visemes, k) the head's targets.
+    - `free`: the unconstrained solution (stacked over PCs).
+    - `results`: a `PCResult` per PC.
+    - `seconds`: wall time of the solves (compilation included).
+    """
+
+    params: coarticulation.DominanceParams
+    targets: np.ndarray
+    static_targets: np.ndarray
+    free: _model.Free
+    results: tuple[PCResult, ...]
+    seconds: float
+    priors: _model.Priors
+
+    @property
+    def converged(self) -> bool:
+        return all(r.converged for r in self.results)
+
+
+def head_targets(head) -> np.ndarray:
+    """(n_visemes, k) PC coordinates of every viseme's points (borrowed visemes filled in)."""
+    model = head.shape_model
+    pts = head.stack_points().reshape(len(head.stack_points()), -1)
+    return np.asarray(model.project(pts.astype(np.float64)), np.float64)
+
+
+def spreads(batch: Batch) -> np.ndarray:
+    """(k,) standard deviation of each PC over the batch's tracked frames (the residuals' unit)."""
+    obs = np.asarray(batch.observed)[np.asarray(batch.mask)]
+    return np.maximum(obs.std(axis=0), 1e-6)
+
+
+def _cost(free, args):
+    r = _model.residuals(free, args)
+    return 0.5 * jnp.sum(r * r)
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def _solve_one(options: SolverOptions, priors: _model.Priors, y0, static, spread, observed, batch, weights):
+    """One PC's solve: each PC is its own problem (see `fitting.model`), solved in turn so that
+    every solve stops when it converges rather than when the slowest PC does."""
+    args = (priors, static, spread, observed, batch, weights)
+    sol = optx.least_squares(
+        _model.residuals, options.make(), y0, args, max_steps=options.max_steps, throw=False
+    )
+    return sol.value, sol.result._value, sol.stats["num_steps"], _cost(y0, args), _cost(sol.value, args)
+
+
+def seen_visemes(batch: Batch) -> np.ndarray:
+    """(n_visemes,) bool: visemes said at least once in the batch."""
+    v = np.asarray(batch.segments.viseme)[np.asarray(batch.segments.mask)]
+    seen = np.zeros(len(_model.CLASS_INDEX), bool)
+    seen[v] = True
+    return seen
+
+
+def fit_coarticulation(
+    sentences: Sequence[Sentence] | Batch,
+    head,
+    *,
+    priors: _model.Priors | None = None,
+    options: SolverOptions | None = None,
+    init: _model.Free | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> Fit:
+    """Fit α, θ←, θ→, c (and optionally the targets) of every viseme × PC to lip tracks.
+
+    **Arguments:**
+
+    - `sentences`: the training tracks (`fitting.load_tracks`), or a `Batch` made from them.
+    - `head`: the `jaxtalk.head.Head` whose shape model and viseme targets are used.
+    - `priors`: starting values and shrinkage (`fitting.model.Priors`).
+    - `options`: the solver (`SolverOptions`); Levenberg–Marquardt by default.
+    - `init`: unconstrained starting point (stacked `Free`), default the priors' values.
+
+    **Returns:** a `Fit`. PCs whose solve did not converge are reported in `Fit.results` and with a
+    `FitWarning`; their parameters are the best iterate seen (the start if every step was worse),
+    never NaN.
+    """
+    priors = priors or _model.Priors()
+    options = options or SolverOptions()
+    options.make()  # validate before any tracing
+    model = head.shape_model
+    batch = sentences if isinstance(sentences, Batch) else make_batch(sentences, model)
+    k = model.n_components
+    if batch.observed.shape[-1] != k:
+        raise ValueError(f"sentences: the batch has {batch.observed.shape[-1]} PCs, the head's model has {k}")
+    static = head_targets(head)
+    spread = spreads(batch)
+    if init is None:
+        z = _model.Free.zeros()
+        init = jax.tree_util.tree_map(lambda a: jnp.repeat(a[..., None], k, axis=-1), z)
+    weights = jnp.asarray(_model.class_weights(seen_visemes(batch)))
+    t0 = time.perf_counter()
+    if progress:
+        progress(f"fitting {k} PCs on {batch.times.shape[0]} sentences ({batch.n_frames} frames) "
+                 f"with {options.solver}")  # fmt: skip
+    values, results = [], []
+    for p in range(k):
+        y0 = jax.tree_util.tree_map(lambda a, p=p: a[..., p], init)
+        out = _solve_one(options, priors, y0, jnp.asarray(static[:, p]), jnp.asarray(spread[p]),
+                         batch.observed[..., p], batch, weights)  # fmt: skip
+        value, code, steps, c0, c1 = jax.block_until_ready(out)
+        finite = all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree_util.tree_leaves(value))
+        good = finite and bool(np.isfinite(c1))
+        if not good:  # cannot happen with BestSoFar unless the start itself is bad: keep the start
+            value, c1 = y0, c0
+        code = int(code)
+        message = _message(code)
+        ok = code == 0 and good
+        results.append(PCResult(p, ok, message, int(steps), float(c0), float(c1)))
+        values.append(value)
+        if progress:
+            progress(f"  PC {p}: {int(steps)} steps, cost {float(c0):.4g} → {float(c1):.4g}"
+                     + ("" if ok else f" (not converged: {message or 'non-finite cost'})"))  # fmt: skip
+        if not ok:
+            warnings.warn(
+                f"PC {p}: the {options.solver} solve did not converge ({message or 'non-finite cost'}) "
+                f"after {int(steps)} steps; keeping the best parameters seen (cost {float(c1):.4g}, "
+                f"start {float(c0):.4g})",
+                FitWarning,
+                stacklevel=2,
+            )
+    value = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs, axis=-1), *values)
+    seconds = time.perf_counter() - t0
+    params, targets = _model.assemble(value, priors, static, spread)
+    return Fit(params, np.asarray(targets), static, value, tuple(results), seconds, priors)
+
+
+def _message(code: int) -> str:
+    """optimistix's message for a result code ("" for success), first sentence only."""
+    if code == 0:
+        return ""
+    items = getattr(optx.RESULTS, "_name_to_item", {})  # equinox enumerations keep no public index
+    for name, item in items.items():
+        if int(item._value) == code:
+            text = optx.RESULTS[item] or name
+            return f"{name}: {text.split(chr(10))[0]}"
+    return f"optimistix result {code}"
