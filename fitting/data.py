@@ -21,7 +21,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import warnings
-import zipfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -29,7 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxtalk import coarticulation
+from jaxtalk import _io, coarticulation
 from jaxtalk import phones as _phones
 
 
@@ -73,24 +72,13 @@ def read_track(path: str | Path, *, n_points: int | None = None) -> Sentence:
     - `n_points`: the number of points the head has; a track with another number is refused.
     """
     path = Path(path)
-    try:
-        data = np.load(path, allow_pickle=False)
-    except FileNotFoundError:
-        raise ValueError(f"{path}: no such track file") from None
-    except (OSError, ValueError, zipfile.BadZipFile) as err:
-        raise ValueError(f"{path}: not a lip-track file (.npz): {err}") from None
-    with data:
-        missing = [
-            k for k in ("points", "times", "phones", "phone_start", "phone_end") if k not in data.files
-        ]
-        if missing:
-            raise ValueError(f"{path}: not a lip-track file (missing {', '.join(missing)})")
-        points = np.asarray(data["points"], np.float64)
-        times = np.asarray(data["times"], np.float64)
-        labels = tuple(str(p) for p in data["phones"])
-        start = np.asarray(data["phone_start"], np.float64)
-        end = np.asarray(data["phone_end"], np.float64)
-        tracked = np.asarray(data["tracked"], bool) if "tracked" in data.files else None
+    data = _io.read_npz(path, "lip-track file", ("points", "times", "phones", "phone_start", "phone_end"))
+    points = np.asarray(data["points"], np.float64)
+    times = np.asarray(data["times"], np.float64)
+    labels = tuple(str(p) for p in data["phones"])
+    start = np.asarray(data["phone_start"], np.float64)
+    end = np.asarray(data["phone_end"], np.float64)
+    tracked = np.asarray(data["tracked"], bool) if "tracked" in data else None
     if points.ndim != 3 or points.shape[2] != 2:
         raise ValueError(f"{path}: points must have shape (frames, n_points, 2), got {points.shape}")
     if n_points is not None and points.shape[1] != n_points:

@@ -1,6 +1,6 @@
-"""Writing files atomically: a temporary file in the same folder, renamed at the end.
-
-An interrupted or failed write leaves no partial file and never destroys an existing one.
+"""File IO at the edge: atomic writes (a temporary file in the same folder, renamed at the end:
+an interrupted or failed write leaves no partial file and never destroys an existing one) and
+checked reads of ``.npz`` files.
 """
 
 from __future__ import annotations
@@ -45,3 +45,25 @@ def write_png(path: str | os.PathLike, image, *, overwrite: bool = True) -> None
         raise ValueError(f"{path}: expected a .png file name")
     with atomic_path(path, overwrite=overwrite) as tmp:
         iio.imwrite(tmp, image, extension=".png")
+
+
+def read_npz(path: str | os.PathLike, what: str, required: tuple[str, ...]) -> dict:
+    """The arrays of an ``.npz`` file as a dict, after checking that it holds `required`.
+
+    A `ValueError` names the file and says it is not a `what` (missing file, not a zip, missing keys).
+    """
+    import zipfile
+
+    import numpy as np
+
+    try:
+        data = np.load(path, allow_pickle=False)
+    except FileNotFoundError:
+        raise ValueError(f"{path}: no such {what}") from None
+    except (OSError, ValueError, zipfile.BadZipFile) as err:
+        raise ValueError(f"{path}: not a {what} (.npz): {err}") from None
+    with data:
+        missing = [k for k in required if k not in data.files]
+        if missing:
+            raise ValueError(f"{path}: not a {what} (missing {', '.join(missing)})")
+        return {k: data[k] for k in data.files}

@@ -410,48 +410,37 @@ class FittedParams:
     def load(cls, path) -> FittedParams:
         """Read and validate a parameter file; a `ValueError` names the file and what is wrong."""
         import json
-        import zipfile
 
+        from jaxtalk import _io
         from jaxtalk import phones as _phones
 
-        try:
-            data = np.load(path, allow_pickle=False)
-        except FileNotFoundError:
-            raise ValueError(f"{path}: no such parameter file") from None
-        except (OSError, ValueError, zipfile.BadZipFile) as err:
-            raise ValueError(f"{path}: not a coarticulation parameter file (.npz): {err}") from None
-        with data:
-            missing = [k for k in (*_PARAM_FIELDS, "visemes", "shape_mean", "shape_components",
-                                   "image_size") if k not in data.files]  # fmt: skip
-            if missing:
-                raise ValueError(
-                    f"{path}: not a coarticulation parameter file (missing {', '.join(missing)})"
-                )
-            visemes = tuple(str(v) for v in data["visemes"])
-            if visemes != _phones.VISEMES:
-                raise ValueError(f"{path}: rows are for visemes {visemes}, expected {_phones.VISEMES}")
-            tables = {k: np.asarray(data[k], np.float64) for k in _PARAM_FIELDS}
-            comps = np.asarray(data["shape_components"], np.float64)
-            shape = (len(visemes), comps.shape[0])
-            for k, v in tables.items():
-                if v.shape != shape:
-                    raise ValueError(f"{path}: {k} has shape {v.shape}, expected {shape} (visemes × PCs)")
-                if not np.all(np.isfinite(v) & (v > 0)):
-                    raise ValueError(f"{path}: {k} has values that are not finite and > 0")
-            targets = None
-            if "targets" in data.files:
-                targets = np.asarray(data["targets"], np.float64)
-                if targets.shape != shape or not np.all(np.isfinite(targets)):
-                    raise ValueError(f"{path}: targets must be finite, of shape {shape}")
-            info = json.loads(str(data["info"])) if "info" in data.files else {}
-            return cls(
-                DominanceParams(*(jnp.asarray(tables[k]) for k in _PARAM_FIELDS)),
-                np.asarray(data["shape_mean"], np.float64),
-                comps,
-                tuple(int(v) for v in data["image_size"]),
-                targets,
-                info,
-            )
+        required = (*_PARAM_FIELDS, "visemes", "shape_mean", "shape_components", "image_size")
+        data = _io.read_npz(path, "coarticulation parameter file", required)
+        visemes = tuple(str(v) for v in data["visemes"])
+        if visemes != _phones.VISEMES:
+            raise ValueError(f"{path}: rows are for visemes {visemes}, expected {_phones.VISEMES}")
+        tables = {k: np.asarray(data[k], np.float64) for k in _PARAM_FIELDS}
+        comps = np.asarray(data["shape_components"], np.float64)
+        shape = (len(visemes), comps.shape[0])
+        for k, v in tables.items():
+            if v.shape != shape:
+                raise ValueError(f"{path}: {k} has shape {v.shape}, expected {shape} (visemes × PCs)")
+            if not np.all(np.isfinite(v) & (v > 0)):
+                raise ValueError(f"{path}: {k} has values that are not finite and > 0")
+        targets = None
+        if "targets" in data:
+            targets = np.asarray(data["targets"], np.float64)
+            if targets.shape != shape or not np.all(np.isfinite(targets)):
+                raise ValueError(f"{path}: targets must be finite, of shape {shape}")
+        info = json.loads(str(data["info"])) if "info" in data else {}
+        return cls(
+            DominanceParams(*(jnp.asarray(tables[k]) for k in _PARAM_FIELDS)),
+            np.asarray(data["shape_mean"], np.float64),
+            comps,
+            tuple(int(v) for v in data["image_size"]),
+            targets,
+            info,
+        )
 
     def for_shape_model(
         self, model, image_size, *, where="params"
