@@ -20,7 +20,8 @@ def is_concrete(*xs: Any) -> bool:
 
 
 def float_array(x: Any, name: str) -> Any:
-    """`x` as a floating array; integers become float32, floats keep their precision.
+    """`x` as a floating array; integers become float32, floats keep their precision (float64
+    becomes float32 when JAX's x64 mode is off, as JAX itself would, without its warning).
 
     Concrete input stays on the host (a NumPy array, or the JAX array it was): the jitted
     functions take either, and host checks cost no device dispatch. Tracers pass through.
@@ -34,7 +35,8 @@ def float_array(x: Any, name: str) -> Any:
             raise ValueError(f"{name}: expected a numeric array, got {type(x).__name__}") from err
     dtype = np.dtype(arr.dtype)
     if np.issubdtype(dtype, np.floating):
-        return arr
+        canonical = np.dtype(jax.dtypes.canonicalize_dtype(dtype))
+        return arr if canonical == dtype else arr.astype(canonical)
     if np.issubdtype(dtype, np.integer) or dtype == np.bool_:
         return arr.astype(np.float32)
     raise ValueError(f"{name}: expected a real-valued array, got dtype {dtype}")
