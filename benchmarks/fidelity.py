@@ -1,0 +1,137 @@
+"""Fidelity against real video: resynthesise held-out GRID s1 sentences and compare frame by frame.
+
+For each sentence held out from the shipped fit (its list is in the fitted parameters' ``info``):
+read the real video, force-align its transcript, track and stabilise it exactly as the head
+builder does (the same reference layout, so real crops and the head's images share pose and
+scale); render the sentence from its own audio and phone alignment with the default head in each
+mode; then compare, in the mouth region of the stabilised crop, the synthetic frame with the real
+one: SSIM (scikit-image's metric, averaged over frames), PSNR (from the mean squared error pooled
+over all frames: the head's viseme images are frames of this corpus, so a frame can equal its
+viseme exactly and a per-frame PSNR would be infinite) and the RMS distance between the rendered lip points
+and the tracked ones (22 points, pixels).
+
+    python benchmarks/fidelity.py --grid ../shared/data/grid_s1 [--sentences 32] [--out fidelity/]
+
+Writes, for the first sentence tracked in every frame, ``side-by-side.mp4`` (real | fitted
+coarticulated, with the real audio) and ``frames.png`` (a contact sheet: real above, synthetic
+below) into ``--out``.
+Needs the capture extra (dlib).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+from skimage.metrics import structural_similarity
+
+from jaxtalk import _io, render
+from jaxtalk.capture import build, tracking
+from jaxtalk.head import load_default
+from jaxtalk.speech import Utterance, grid_transcript, read_audio
+
+ROWS = (  # (name, mode, params)
+    ("coarticulated, fitted parameters", "coarticulated", None),
+    ("coarticulated, default parameters", "coarticulated", "uniform"),
+    ("paper (§6.1), fitted parameters", "paper", None),
+    ("linear", "linear", None),
+    ("crossfade", "crossfade", None),
+    ("nearest", "nearest", None),
+)
+
+
+def shapes_of(mode: str, p: render.Plan, points: np.ndarray) -> np.ndarray:
+    """(T, 22, 2) the lip points a mode shows at each frame."""
+    if mode in ("coarticulated", "paper"):
+        return p.targets
+    if mode == "nearest":
+        return points[p.nearest]
+    w = p.weight[:, None, None]
+    return (1 - w) * points[p.v0] + w * points[p.v1]
+
+
+def mouth_box(head, margin: int = 12) -> tuple[slice, slice]:
+    pts = head.stack_points().reshape(-1, 2)
+    h, w = head.size
+    x0, y0 = np.maximum(pts.min(axis=0) - margin, 0).astype(int)
+    x1, y1 = np.minimum(pts.max(axis=0) + margin, [w - 1, h - 1]).astype(int)
+    return slice(y0, y1 + 1), slice(x0, x1 + 1)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--grid", type=Path, required=True, help="the GRID s1 folder (video/, align/)")
+    ap.add_argument("--sentences", type=int, default=None, help="the first N held-out sentences")
+    ap.add_argument("--out", type=Path, default=Path("fidelity"))
+    args = ap.parse_args()
+    head = load_default()
+    size = head.size[0]
+    names = head.fitted.info["held_out"][: args.sentences]
+    videos = sorted((args.grid / "video").glob("*.mpg"))
+    tracker = tracking.Tracker()
+    # the head builder's reference layout comes from the first video of the corpus
+    _, reference = build.process_clip(videos[0], grid_transcript(videos[0].stem), tracker, None, size)
+    stack = head.stack_points()
+    rows_y, cols_x = mouth_box(head)
+    synths = {mode: render.Synthesiser(head, mode=mode) for _, mode, _ in ROWS}
+    scores = {name: {"ssim": [], "mse": [], "px": []} for name, _, _ in ROWS}
+    args.out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    example_written = ""
+    for k, name in enumerate(names):
+        path = args.grid / "video" / f"{name}.mpg"
+        clip, _ = build.process_clip(path, grid_transcript(name), tracker, reference, size)
+        frames, _ = build.read_frames(path)
+        audio, rate = read_audio(path)
+        utt = Utterance(audio=audio, sample_rate=rate, phones=clip.phones, words=clip.words, source=name)
+        real = [tracking.crop(f, m, size) if ok else None
+                for f, m, ok in zip(frames, clip.matrices, clip.tracked, strict=True)]  # fmt: skip
+        for row, mode, params in ROWS:
+            p = render.plan(utt, head, params=params)
+            synth = np.stack(list(synths[mode].frames(p)))
+            shown = shapes_of(mode, p, stack)
+            n = min(len(synth), len(real))
+            for i in range(n):
+                if real[i] is None:
+                    continue
+                a, b = real[i][rows_y, cols_x], synth[i][rows_y, cols_x]
+                scores[row]["ssim"].append(structural_similarity(a, b, channel_axis=2, data_range=255))
+                scores[row]["mse"].append(np.mean((a.astype(np.float64) - b) ** 2))
+                d = np.linalg.norm(shown[i] - clip.points[i], axis=-1)
+                scores[row]["px"].append(np.sqrt(np.mean(d**2)))
+            if not example_written and row == ROWS[0][0] and clip.tracked.all():
+                write_examples(args.out, real[:n], synth[:n], utt)
+                example_written = name
+        print(f"\r{k + 1}/{len(names)} {name}", end="", flush=True)
+    print(f"\nexamples of {example_written} in {args.out}")
+    box = f"{cols_x.stop - cols_x.start}×{rows_y.stop - rows_y.start}"
+    print(f"\n{len(names)} held-out sentences, {len(scores[ROWS[0][0]]['ssim'])} frames each row, "
+          f"{time.perf_counter() - t0:.0f} s; mouth region {box} px")  # fmt: skip
+    print()
+    print("| synthesis | SSIM | PSNR dB | lip points RMSE px |")
+    print("|---|---|---|---|")
+    for row, _, _ in ROWS:
+        s = scores[row]
+        psnr = 10 * np.log10(255.0**2 / np.mean(s["mse"]))  # pooled: a frame can equal its viseme exactly
+        print(f"| {row} | {np.mean(s['ssim']):.3f} | {psnr:.2f} | {np.mean(s['px']):.2f} |")
+
+
+def write_examples(folder: Path, real: list, synth: np.ndarray, utt) -> None:
+    """Side-by-side video (real | synthetic, real audio) and a contact sheet of every third frame."""
+    blank = np.zeros_like(synth[0])
+    pairs = [
+        np.concatenate([r if r is not None else blank, s], axis=1) for r, s in zip(real, synth, strict=True)
+    ]
+    render.write_video(folder / "side-by-side.mp4", pairs, utt.audio, utt.sample_rate, overwrite=True)
+    picks = list(range(0, len(pairs), 3))[:24]
+    top = np.concatenate(
+        [(real[i] if real[i] is not None else blank)[100:240, 50:206] for i in picks], axis=1
+    )
+    bottom = np.concatenate([synth[i][100:240, 50:206] for i in picks], axis=1)
+    _io.write_png(folder / "frames.png", np.concatenate([top, bottom], axis=0))
+
+
+if __name__ == "__main__":
+    main()
