@@ -1,0 +1,111 @@
+"""The README cannot rot: its Python examples run, its quick commands run for real, and every option
+of its long commands (a whole corpus to track, a full fit) is one the command accepts.
+
+The user's files the README names (`me.wav`, `me.TextGrid`) are made first: espeak-ng speech of
+"what I said" and its alignment.
+"""
+
+import re
+import shlex
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from jaxtalk.head import default_head_path
+
+ROOT = Path(__file__).resolve().parents[1]
+README = (ROOT / "README.md").read_text(encoding="utf-8")
+BLOCKS = re.findall(r"```(\w*)\n(.*?)```", README, re.S)
+
+# Commands that take minutes or need what a test cannot make (a corpus, a video of "me"): their
+# options are checked against --help instead of running them.
+LONG = ("jaxtalk.capture build", "fitting", "pytest")
+# Commands whose engine may be absent (Flite / Festival are system packages).
+NEEDS = {"--engine flite": "flite"}
+
+
+def commands() -> list[str]:
+    """Every `python -m …` command of the README's shell blocks, continuation lines joined."""
+    out = []
+    for lang, body in BLOCKS:
+        if lang != "bash":
+            continue
+        body = body.replace("\\\n", " ")
+        for line in body.splitlines():
+            line = line.split("  #")[0].strip()
+            for part in line.split("&&"):
+                part = part.strip()
+                if part.startswith("python -m "):
+                    out.append(part)
+    return out
+
+
+def module_of(cmd: str) -> str:
+    words = shlex.split(cmd)[2:]
+    sub = [w for w in words[1:2] if not w.startswith("-") and w in ("build", "show")]
+    return " ".join(words[:1] + sub)
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory):
+    from jaxtalk import render, speech
+
+    d = tmp_path_factory.mktemp("readme")
+    utt = speech.say_text("what I said")
+    render.write_wav(d / "me.wav", utt.audio, utt.sample_rate)
+    speech.write_textgrid(d / "me.TextGrid", utt.phones, utt.words, duration=utt.duration)
+    # what `python -m fitting … --out params.npz` writes (that command itself is checked by --help)
+    shutil.copy(default_head_path() / "coarticulation.npz", d / "params.npz")
+    return d
+
+
+@pytest.fixture
+def inputs(workdir, tmp_path):
+    """A folder of its own for each command, with the user's files in it."""
+    for f in workdir.iterdir():
+        shutil.copy(f, tmp_path / f.name)
+    return tmp_path
+
+
+def test_the_readme_has_commands_to_check():
+    mods = {module_of(c) for c in commands()}
+    assert {
+        "jaxtalk.render",
+        "jaxtalk.speech",
+        "jaxtalk.head show",
+        "jaxtalk.capture build",
+        "fitting",
+    } <= mods
+
+
+@pytest.mark.parametrize("cmd", sorted(set(commands())))
+def test_command(cmd, inputs):
+    mod = module_of(cmd)
+    words = shlex.split(cmd)
+    if mod in LONG or mod.split()[0] in LONG:
+        res = subprocess.run([sys.executable, "-m", *mod.split(), "--help"], capture_output=True, text=True)
+        assert res.returncode == 0, res.stderr
+        for opt in (w for w in words if w.startswith("--")):
+            assert opt in res.stdout, f"{cmd!r}: {mod} has no option {opt}"
+        return
+    for needle, program in NEEDS.items():
+        if needle in cmd and shutil.which(program) is None:
+            pytest.skip(f"{program} is not installed")
+    res = subprocess.run([sys.executable, *words[1:], *(["--force"] if "render" in mod else [])],
+                         capture_output=True, text=True, cwd=inputs, timeout=600)  # fmt: skip
+    assert res.returncode == 0, f"{cmd}\n{res.stderr}"
+    assert "Traceback" not in res.stderr
+    for out in (w for w in words if re.search(r"\.(mp4|gif|wav|json|tsv|png)$", w)):
+        assert (inputs / out).exists() and (inputs / out).stat().st_size > 0, f"{cmd}: no {out}"
+
+
+@pytest.mark.parametrize("index", [i for i, (lang, _) in enumerate(BLOCKS) if lang == "python"])
+def test_python_example(index, inputs):
+    code = BLOCKS[index][1]
+    res = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=inputs, timeout=600
+    )
+    assert res.returncode == 0, f"{code}\n{res.stderr}"
