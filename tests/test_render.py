@@ -121,7 +121,10 @@ def test_gif_and_png_folder(tmp_path):
         (["--audio", "a.wav", "-o", "x.mp4"], "--audio needs exactly one of"),
         (["--text", "hi", "-o", "x.mp4", "--kernel", "cubic"], "--kernel: expected one of"),
         (["--text", "hi", "-o", "x.mp4", "--grid", "-3"], "--grid: expected a positive integer"),
-        (["--text", "hi", "-o", "x.mp4", "--params", "nothere.npz"], "nothere.npz: no such parameter file"),
+        (
+            ["--text", "hi", "-o", "x.mp4", "--params", "nothere.npz"],
+            "nothere.npz: no such coarticulation parameter file",
+        ),
     ],
 )
 def test_bad_input_is_one_clear_line(tmp_path, args, match):
