@@ -27,26 +27,44 @@ from jaxtalk import _checks
 from jaxtalk import warp as _warp
 
 
-def _two_maps(points0, points1, target, anchors, shape, kernel: str, stride: int, radii, patch):
-    """Backward maps (H, W, 2) of image 0 and image 1 onto `target`, from one shared solve."""
+def _two_rbf(points0, points1, target, anchors, kernel: str, radii):
+    """One RBF from `target` (+ anchors) to both point sets side by side: k = 4 columns."""
     centres, values = target, jnp.concatenate([points0, points1], axis=1)
     if anchors is not None:
         centres = jnp.concatenate([target, anchors], axis=0)
         values = jnp.concatenate([values, jnp.tile(anchors, (1, 2))], axis=0)
-    rbf = _warp._fit(centres, values, radii, kernel, _warp._default_polynomial(kernel))
-    height, width = shape
-    both = _warp._pixel_coords(height, width, values.dtype)[..., None, :] + _warp._displacements(
-        rbf, height, width, stride, patch, target
-    ).reshape(height, width, 2, 2)
+    return _warp._fit(centres, values, radii, kernel, _warp._default_polynomial(kernel))
+
+
+def _split_maps(disp, height: int, width: int):
+    both = _warp._pixel_coords(height, width, disp.dtype)[..., None, :] + disp.reshape(height, width, 2, 2)
     return both[..., 0, :], both[..., 1, :]
+
+
+def _two_maps(points0, points1, target, anchors, shape, kernel: str, stride: int, radii, patch):
+    """Backward maps (H, W, 2) of image 0 and image 1 onto `target`, from one shared solve."""
+    rbf = _two_rbf(points0, points1, target, anchors, kernel, radii)
+    height, width = shape
+    return _split_maps(_warp._displacements(rbf, height, width, stride, patch, target), height, width)
+
+
+def _two_fields(points0, points1, target, anchors, shape, kernel: str, stride: int, radii, window):
+    """`_two_maps` with a static `warp.Window`, first half: the small fields (`warp.window_fields`)."""
+    rbf = _two_rbf(points0, points1, target, anchors, kernel, radii)
+    return _warp.window_fields(rbf, shape, stride, window)
+
+
+def _maps_from_fields(fields, shape, stride: int, window):
+    """`_two_maps` with a static `warp.Window`, second half: the two maps from the fields."""
+    return _split_maps(_warp.compose_window(fields, shape, stride, window), *shape)
 
 
 _two_maps_jit = jax.jit(_two_maps, static_argnums=(4, 5, 6, 8))
 
 
 def _blend_warped(image0, image1, map0, map1, weight1):
-    a = _warp.sample_bilinear(image0, map0.astype(image0.dtype))
-    b = _warp.sample_bilinear(image1, map1.astype(image1.dtype))
+    a = _warp.sample_bilinear(image0, _warp._coords_for(image0, map0))
+    b = _warp.sample_bilinear(image1, _warp._coords_for(image1, map1))
     return (1 - weight1) * a + weight1 * b
 
 

@@ -131,54 +131,116 @@ class Synthesiser:
         if self.kernel not in _warp.KERNELS:
             raise ValueError(f"kernel: expected one of {', '.join(_warp.KERNELS)}, got {self.kernel!r}")
         images, points = self.head.stack()
-        self._images = jnp.asarray(images, jnp.float32)
+        # The frames are uint8 in the end and the head's images are PNGs: sampling them as uint8
+        # and rounding inside the program moves a quarter of the bytes of float32 images.
+        self._images = jnp.asarray(np.clip(np.round(np.asarray(images) * 255.0), 0, 255).astype(np.uint8))
         self._points = jnp.asarray(points, jnp.float32)
-        self._anchors = jnp.asarray(self.head.anchors, jnp.float32)
         h, w = self.head.size
         self._shape = (h, w)
         self._stride = _warp._resolve_grid(self.grid, h, w)
-        # one dense-patch size for the whole head: large enough for every viseme's bounding box
-        ext = np.ptp(points, axis=1).max(axis=0) * 1.15
-        self._patch = _warp.auto_patch(h, w, self._stride, np.array([[0.0, 0.0], ext]))
-        self._fn = jax.jit(jax.vmap(self._one))
-        # The paper mode's second warp is a program of its own: compiled into one program with the
-        # morph, XLA's CPU runtime deadlocked on some inputs (every worker idle, the result never
-        # ready) with jaxlib 0.10.2.
+        # One static dense window for the whole head, around the sharp kernels (the lips) of every
+        # viseme and fitted target, with room to spare for coarticulated shapes: compiled once, no
+        # per-frame placement.
+        shapes = [np.asarray(points)]
+        if self.head.fitted is not None:
+            model = self.head.shape_model
+            shapes.append(np.asarray(model.reconstruct(jnp.asarray(self.head.fitted.targets))))
+        self._window = _warp.window_for(self._shape, self._stride, np.concatenate(shapes), self.head.anchors)
+        self._anchors = jnp.asarray(self.head.anchors, jnp.float32)
+        # Two programs per chunk when there is a window: the solve and the small fields, then the
+        # maps, the sampling and the blend (`warp.window_fields` says why they are kept apart).
+        self._fields = jax.jit(jax.vmap(self._solve))
+        self._draw = jax.jit(jax.vmap(self._one))
+        # The paper mode's second warp is a program (pair) of its own: compiled into one program
+        # with the morph, XLA's CPU runtime deadlocked on some inputs (every worker idle, the
+        # result never ready) with jaxlib 0.10.2.
+        self._fix_fields = jax.jit(jax.vmap(self._solve_fix))
         self._fix = jax.jit(jax.vmap(self._correct))
 
-    def _one(self, v0, v1, weight, nearest, target):
-        img0, img1 = self._images[v0], self._images[v1]
-        p0, p1 = self._points[v0], self._points[v1]
+    @property
+    def _warps(self) -> bool:
+        return self.mode in ("coarticulated", "paper", "linear")
+
+    def _linear(self, v0, v1, weight):
+        return (1 - weight) * self._points[v0] + weight * self._points[v1]
+
+    def _maps(self, fields, v0, v1, weight, target):
+        """The two backward maps of a frame, from its fields (windowed) or directly."""
+        if self._window is not None:
+            return morph._maps_from_fields(fields, self._shape, self._stride, self._window)
+        dest = target if self.mode == "coarticulated" else self._linear(v0, v1, weight)
+        args = (self._anchors, self._shape, self.kernel, self._stride, None, None)
+        return morph._two_maps(self._points[v0], self._points[v1], dest, *args)
+
+    def _solve(self, v0, v1, weight, target):
+        """The frame's RBF solve and small fields (windowed heads only)."""
+        if self._window is None or not self._warps:
+            return ()
+        dest = target if self.mode == "coarticulated" else self._linear(v0, v1, weight)
+        args = (self._anchors, self._shape, self.kernel, self._stride, None, self._window)
+        return morph._two_fields(self._points[v0], self._points[v1], dest, *args)
+
+    def _one(self, v0, v1, weight, nearest, target, fields):
+        """One frame: uint8 (H, W, 3), or in ``paper`` mode the float linear morph (0 … 255)."""
         if self.mode == "nearest":
             return self._images[nearest]
+        img0, img1 = self._images[v0], self._images[v1]
         if self.mode == "crossfade":
-            return (1 - weight) * img0 + weight * img1
-        linear = (1 - weight) * p0 + weight * p1
-        dest = linear if self.mode in ("linear", "paper") else target
-        args = (self._anchors, self._shape, self.kernel, self._stride, None, self._patch)
-        m0, m1 = morph._two_maps(p0, p1, dest, *args)
+            out = (1 - weight) * img0.astype(jnp.float32) + weight * img1.astype(jnp.float32)
+            return _to_uint8(out)
+        m0, m1 = self._maps(fields, v0, v1, weight, target)
         out = morph._blend_warped(img0, img1, m0, m1, weight)
+        return out if self.mode == "paper" else _to_uint8(out)
+
+    def _solve_fix(self, v0, v1, weight, target):
+        if self._window is None:
+            return ()
+        rbf = _warp._fit(
+            jnp.concatenate([target, self._anchors]),
+            jnp.concatenate([self._linear(v0, v1, weight), self._anchors]),
+            None,
+            self.kernel,
+            _warp._default_polynomial(self.kernel),
+        )
+        return _warp.window_fields(rbf, self._shape, self._stride, self._window)
+
+    def _correct(self, image, v0, v1, weight, target, fields):
+        """The paper's further warp (§6.1) from the linear shape onto the coarticulated one."""
+        if self._window is not None:
+            disp = _warp.compose_window(fields, self._shape, self._stride, self._window)
+            coords = _warp._pixel_coords(*self._shape, disp.dtype) + disp
+        else:
+            args = (self._anchors, self._shape, self.kernel, self._stride, None, None)
+            coords = _warp._map_from(self._linear(v0, v1, weight), target, *args)
+        return _to_uint8(_warp.sample_bilinear(image, coords))
+
+    def _chunk(self, p: Plan, a: int):
+        idx = np.arange(a, a + self.chunk).clip(max=len(p.times) - 1)  # pad the last chunk
+        v0, v1, weight = jnp.asarray(p.v0[idx]), jnp.asarray(p.v1[idx]), jnp.asarray(p.weight[idx])
+        target = jnp.asarray(p.targets[idx])
+        fields = self._fields(v0, v1, weight, target)
+        out = self._draw(v0, v1, weight, jnp.asarray(p.nearest[idx]), target, fields)
+        if self.mode == "paper":
+            out = self._fix(out, v0, v1, weight, target, self._fix_fields(v0, v1, weight, target))
         return out
 
-    def _correct(self, image, v0, v1, weight, target):
-        """The paper's further warp (§6.1) from the linear shape onto the coarticulated one."""
-        linear = (1 - weight) * self._points[v0] + weight * self._points[v1]
-        args = (self._anchors, self._shape, self.kernel, self._stride, None, self._patch)
-        return _warp.sample_bilinear(image, _warp._map_from(linear, target, *args))
-
     def frames(self, p: Plan) -> Iterator[np.ndarray]:
-        """uint8 (H, W, 3) frames of `p`, made `chunk` at a time."""
+        """uint8 (H, W, 3) frames of `p`, made `chunk` at a time.
+
+        The next chunk is dispatched before this one is handed over, so that synthesis runs while
+        the consumer (the video encoder) works.
+        """
         n = len(p.times)
+        pending = self._chunk(p, 0) if n else None
         for a in range(0, n, self.chunk):
-            b = min(a + self.chunk, n)
-            idx = np.arange(a, a + self.chunk).clip(max=n - 1)  # pad the last chunk
-            v0, v1, weight = jnp.asarray(p.v0[idx]), jnp.asarray(p.v1[idx]), jnp.asarray(p.weight[idx])
-            target = jnp.asarray(p.targets[idx])
-            out = self._fn(v0, v1, weight, jnp.asarray(p.nearest[idx]), target)
-            if self.mode == "paper":
-                out = self._fix(out, v0, v1, weight, target)
-            u8 = np.asarray(jnp.clip(out * 255.0 + 0.5, 0, 255).astype(jnp.uint8))
-            yield from u8[: b - a]
+            current = pending
+            pending = self._chunk(p, a + self.chunk) if a + self.chunk < n else None
+            yield from np.asarray(current)[: min(self.chunk, n - a)]
+
+
+def _to_uint8(values: jax.Array) -> jax.Array:
+    """Round 0 … 255 floats to uint8."""
+    return jnp.clip(values + 0.5, 0, 255).astype(jnp.uint8)
 
 
 @functools.cache
@@ -192,7 +254,7 @@ def enable_compilation_cache() -> None:
     """JAX's persistent compilation cache, so a second run does not recompile."""
     try:
         jax.config.update("jax_compilation_cache_dir", _cache_dir())
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     except (OSError, AttributeError):  # an unwritable home only costs the recompile
         pass
 

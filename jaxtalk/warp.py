@@ -30,7 +30,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -229,14 +229,46 @@ def fit_rbf(
 _fit_jit = jax.jit(_fit, static_argnums=(3, 4))
 
 
-def _evaluate(rbf: RBF, x: jax.Array) -> jax.Array:
+def _kernel_sum(rbf: RBF, x: jax.Array) -> jax.Array:
+    """Σᵢ wᵢ φᵢ(x), without the polynomial term."""
     xn = (x - rbf.shift) / rbf.scale
     cn = (rbf.centres - rbf.shift) / rbf.scale
     phi = _phi(_sqdist(xn, cn), (rbf.radii / rbf.scale)[None, :], rbf.kernel)
+    weights = rbf.weights
     # k is 2 or 4: one multiply-add per column beats a skinny matmul on XLA CPU, batched or not
-    out = jnp.stack([phi @ rbf.weights[:, j] for j in range(rbf.weights.shape[1])], axis=1)
+    return jnp.stack([phi @ weights[:, j] for j in range(weights.shape[1])], axis=1)
+
+
+def _kernel_sum_streamed(rbf: RBF, x: jax.Array) -> jax.Array:
+    """As `_kernel_sum`, one centre at a time, so that XLA fuses the whole sum into one pass over
+    `x` and never writes the (m, n) kernel matrix (for a dense window of a batch of frames, tens
+    of megabytes of memory traffic).
+
+    The IMQ and gaussian kernels are evaluated on pixel coordinates, not normalised ones (the IMQ
+    kernel is homogeneous of degree −1, so the scale moves into the weights): `x` then stays a
+    constant shared by every frame of a vmapped batch, which keeps the fusion a single pass.
+    """
+    if rbf.kernel == "tps":
+        xn, cn = (x - rbf.shift) / rbf.scale, (rbf.centres - rbf.shift) / rbf.scale
+        radii, weights = None, rbf.weights
+    else:
+        xn, cn, radii = x, rbf.centres, rbf.radii
+        weights = rbf.weights * rbf.scale if rbf.kernel == "imq" else rbf.weights
+    k = rbf.weights.shape[1]
+    # every term at the output's full (m, k) shape: a chain of same-shape elementwise ops, which
+    # XLA fuses whole (a (m, 1) kernel broadcast over k is left unfused, one pass per centre)
+    px, py = jnp.broadcast_to(xn[:, 0:1], (x.shape[0], k)), jnp.broadcast_to(xn[:, 1:2], (x.shape[0], k))
+    out = jnp.zeros((x.shape[0], k), rbf.weights.dtype)
+    for i in range(cn.shape[0]):
+        d2 = (px - cn[i, 0]) ** 2 + (py - cn[i, 1]) ** 2
+        out = out + _phi(d2, None if radii is None else radii[i], rbf.kernel) * weights[i]
+    return out
+
+
+def _evaluate(rbf: RBF, x: jax.Array) -> jax.Array:
+    out = _kernel_sum(rbf, x)
     if rbf.polynomial == "affine":
-        out = out + rbf.affine[0] + xn @ rbf.affine[1:]
+        out = out + rbf.affine[0] + ((x - rbf.shift) / rbf.scale) @ rbf.affine[1:]
     if _offset(rbf.polynomial, out, x):
         out = out + _tile(x, out.shape[1])
     return out
@@ -315,24 +347,129 @@ def _patch_origin(focus: jax.Array, height: int, width: int, patch: tuple[int, i
     return jnp.stack([row, col]).astype(jnp.int32)
 
 
+class Window(NamedTuple):
+    """A dense patch at a fixed place, for programs that warp many frames of one head.
+
+    `rows` × `cols` pixels from (`row`, `col`), both multiples of the grid stride. Inside it the
+    kernels of the centres listed in `exact` (indices into dst points + anchors: the sharp ones,
+    with radii of a few grid cells or less) are evaluated exactly, the rest (smooth there) through
+    the coarse grid. Static and hashable, so one compiled program serves every frame; `window_for`
+    builds one.
+    """
+
+    rows: int
+    cols: int
+    row: int
+    col: int
+    exact: tuple[int, ...]
+
+
+def window_for(
+    shape: tuple[int, int], stride: int, points, anchors=None, *, margin: int = 3, sharp: float = 3.0
+) -> Window | None:
+    """The static `Window` for every destination shape a program will warp onto.
+
+    A centre's kernel needs exact evaluation where its radius (paper eq. 3) is under `sharp` grid
+    cells in any of the shapes: the coarse grid's bilinear error on an IMQ kernel of radius r is
+    about (stride / r)² / 8 of its peak, under 1.4 % from three cells up. The window is the
+    bounding box of those points plus `margin` cells; anchors within two cells of it with sharp
+    kernels are evaluated exactly too.
+
+    **Arguments:**
+
+    - `shape`: image (rows, cols); `stride`: the coarse-grid stride.
+    - `points`: (s, n, 2) destination shapes, all of them (e.g. every viseme of a head).
+    - `anchors`: optional (m, 2) fixed points, the centres after the n points.
+
+    **Returns:** the window, or None when `stride` is 1 (the map is dense anyway).
+    """
+    height, width = shape
+    if stride == 1:
+        return None
+    sets = np.asarray(points, np.float64).reshape(-1, *np.shape(points)[-2:])
+    n = sets.shape[1]
+    fixed = np.zeros((0, 2)) if anchors is None else np.asarray(anchors, np.float64)
+    radius = np.full(n + len(fixed), np.inf)
+    for pts in sets:
+        c = np.concatenate([pts, fixed])
+        d2 = ((c[:, None] - c[None]) ** 2).sum(-1)
+        np.fill_diagonal(d2, np.inf)
+        radius = np.minimum(radius, np.sqrt(d2.min(axis=1)))
+    is_sharp = radius < sharp * stride
+    if not is_sharp[:n].any():
+        is_sharp[:n] = True
+    focus = sets[:, is_sharp[:n]].reshape(-1, 2)
+    lo = focus.min(axis=0) - margin * stride
+    hi = focus.max(axis=0) + margin * stride
+    row = int(np.clip(np.floor(lo[1] / stride), 0, None)) * stride
+    col = int(np.clip(np.floor(lo[0] / stride), 0, None)) * stride
+    rows = min(height - row, math.ceil((hi[1] + 1 - row) / stride) * stride)
+    cols = min(width - col, math.ceil((hi[0] + 1 - col) / stride) * stride)
+    reach = 2 * stride
+    near_x = (fixed[:, 0] > col - reach) & (fixed[:, 0] < col + cols + reach)
+    near = near_x & (fixed[:, 1] > row - reach) & (fixed[:, 1] < row + rows + reach)
+    exact = np.flatnonzero(np.concatenate([is_sharp[:n], is_sharp[n:] & near]))
+    return Window(rows, cols, row, col, tuple(int(i) for i in exact))
+
+
+def window_fields(rbf: RBF, shape: tuple[int, int], stride: int, win: Window):
+    """The small arrays that determine a windowed displacement field (see `compose_window`).
+
+    **Returns:** ``(nodes, rest, exact)``: the displacement at the coarse-grid nodes
+    (gh, gw, k); the part of it not due to the window's exact centres (gh, gw, k); and those
+    centres' exact displacement at every pixel of the window (rows, cols, k).
+
+    Kept apart from `compose_window` because XLA's CPU backend, given both in one program, fuses
+    the window's kernel sums into the full-image update and evaluates them at every pixel; as two
+    programs the costly part runs once, over the window only.
+    """
+    height, width = shape
+    gh, gw = grid_shape(height, width, stride)
+    k = rbf.weights.shape[1]
+    nodes = _grid_nodes(height, width, stride, rbf.weights.dtype)
+    node_disp = (_evaluate(rbf, nodes) - _tile(nodes, k)).reshape(gh, gw, k)
+    idx = np.asarray(win.exact, dtype=np.int32)
+    sub = dataclasses.replace(rbf, centres=rbf.centres[idx], weights=rbf.weights[idx], radii=rbf.radii[idx])
+    rest = node_disp - _kernel_sum(sub, nodes).reshape(gh, gw, k)
+    ys, xs = np.mgrid[win.row : win.row + win.rows, win.col : win.col + win.cols]
+    pix = jnp.asarray(np.stack([xs.ravel(), ys.ravel()], axis=1), rbf.weights.dtype)
+    exact = _kernel_sum_streamed(sub, pix).reshape(win.rows, win.cols, k)
+    return node_disp, rest, exact
+
+
+def compose_window(fields, shape: tuple[int, int], stride: int, win: Window) -> jax.Array:
+    """The (H, W, k) displacement from `window_fields`: the nodes upsampled, and inside the window
+    the exact part plus the rest upsampled from the nodes that cover it."""
+    node_disp, rest, exact = fields
+    height, width = shape
+    r0, c0 = win.row // stride, win.col // stride
+    nr, nc = math.ceil((win.rows - 1) / stride) + 1, math.ceil((win.cols - 1) / stride) + 1
+    smooth = _upsample(rest[r0 : r0 + nr, c0 : c0 + nc], win.rows, win.cols, stride)
+    disp = _upsample(node_disp, height, width, stride)
+    return disp.at[win.row : win.row + win.rows, win.col : win.col + win.cols].set(exact + smooth)
+
+
 def _displacements(
     rbf: RBF,
     height: int,
     width: int,
     stride: int,
-    patch: tuple[int, int] | None = None,
+    patch: tuple[int, int] | Window | None = None,
     focus: jax.Array | None = None,
 ) -> jax.Array:
     """Displacement f(x) − x of every pixel, (H, W, k).
 
     Evaluated on the coarse grid of `stride` and bilinearly upsampled, then, inside a `patch`
-    (rows, cols) centred on the `focus` points, replaced by the exact (dense) displacement.
+    (rows, cols) centred on the `focus` points, replaced by the exact (dense) displacement; or
+    inside a static `Window`, by its exact-plus-smooth split.
     """
+    if isinstance(patch, Window) and stride > 1:
+        fields = window_fields(rbf, (height, width), stride, patch)
+        return compose_window(fields, (height, width), stride, patch)
     k = rbf.weights.shape[1]
     nodes = _grid_nodes(height, width, stride, rbf.weights.dtype)
-    disp = _evaluate(rbf, nodes) - _tile(nodes, k)
     gh, gw = grid_shape(height, width, stride)
-    disp = _upsample(disp.reshape(gh, gw, -1), height, width, stride)
+    disp = _upsample((_evaluate(rbf, nodes) - _tile(nodes, k)).reshape(gh, gw, -1), height, width, stride)
     if patch is None or stride == 1:
         return disp
     origin = _patch_origin(focus, height, width, patch)
@@ -360,20 +497,23 @@ _map_jit = jax.jit(_map_from, static_argnums=(3, 4, 5, 7))
 def sample_bilinear(image: jax.Array, coords: jax.Array) -> jax.Array:
     """Sample `image` (H, W, C) at (x, y) `coords` (..., 2), clamping at the border.
 
-    Differentiable in both the pixels and the coordinates.
+    A float image gives its own dtype; an integer one (uint8) is interpolated in the coordinates'
+    float dtype, unrounded. Differentiable in both the pixels and the coordinates.
     """
     height, width = image.shape[:2]
     x = jnp.clip(coords[..., 0], 0.0, width - 1)
     y = jnp.clip(coords[..., 1], 0.0, height - 1)
     x0 = jnp.minimum(jnp.floor(x), width - 2)
     y0 = jnp.minimum(jnp.floor(y), height - 2)
-    fx = (x - x0)[..., None].astype(image.dtype)
-    fy = (y - y0)[..., None].astype(image.dtype)
+    # integer images (uint8 frames) are interpolated in the coordinates' float type
+    dtype = image.dtype if jnp.issubdtype(image.dtype, jnp.floating) else coords.dtype
+    fx = (x - x0)[..., None].astype(dtype)
+    fy = (y - y0)[..., None].astype(dtype)
     idx = y0.astype(jnp.int32) * width + x0.astype(jnp.int32)
     flat = image.reshape(height * width, image.shape[2])
 
     def take(i):
-        return jnp.take(flat, i, axis=0, mode="clip")
+        return jnp.take(flat, i, axis=0, mode="clip").astype(dtype)
 
     top = take(idx) * (1 - fx) + take(idx + 1) * fx
     bottom = take(idx + width) * (1 - fx) + take(idx + width + 1) * fx
@@ -381,6 +521,11 @@ def sample_bilinear(image: jax.Array, coords: jax.Array) -> jax.Array:
 
 
 _sample_jit = jax.jit(sample_bilinear)
+
+
+def _coords_for(image: jax.Array, coords: jax.Array) -> jax.Array:
+    """A sampling map in the image's float dtype (kept as it is for integer images)."""
+    return coords.astype(image.dtype) if jnp.issubdtype(image.dtype, jnp.floating) else coords
 
 
 # --------------------------------------------------------------------------------------------

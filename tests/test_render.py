@@ -96,6 +96,35 @@ def test_modes_differ_and_nearest_is_a_step():
     assert len(distinct) <= len(utt.phones)
 
 
+@pytest.mark.parametrize("mode", ["coarticulated", "linear"])
+def test_synthesiser_frames_match_the_engines_dense_morph(mode):
+    """The renderer's fast path (static window, uint8 sampling, two programs per chunk) draws what
+    the engine's `morph.morph_to_shape` draws with the dense map (grid=1): the maps differ by
+    under 0.2 px, which moves a few grey levels at most on the sharpest edges, almost none on
+    average."""
+    from jaxtalk import morph
+    from jaxtalk.head import load_default
+
+    head = load_default()
+    p = render.plan(speech.say_text("a bob"), head)
+    frames = np.stack(list(render.Synthesiser(head, mode=mode).frames(p)))
+    images, points = head.stack()
+    diffs = []
+    for i in np.linspace(0, len(p.times) - 1, 5).astype(int):
+        w = float(p.weight[i])
+        p0, p1 = points[p.v0[i]], points[p.v1[i]]
+        dest = p.targets[i] if mode == "coarticulated" else (1 - w) * p0 + w * p1
+        ref = morph.morph_to_shape(
+            images[p.v0[i]], images[p.v1[i]], p0, p1, dest, w, anchors=head.anchors, grid=1
+        )
+        ref8 = np.clip(np.asarray(ref) * 255 + 0.5, 0, 255).astype(int)
+        diffs.append(np.abs(frames[i].astype(int) - ref8))
+    diffs = np.stack(diffs)
+    assert diffs.max() <= 8
+    assert diffs.mean() < 0.05
+    assert np.mean(diffs > 1) < 1e-3
+
+
 def test_identical_input_gives_identical_frames():
     utt = speech.say_text("the same again")
     a = render.render_utterance(utt).frames

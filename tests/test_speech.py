@@ -87,8 +87,9 @@ def test_thread_safe():
         t.join()
     for r in results:
         # espeak-ng keeps internal state (pitch flutter) from call to call within a process, so
-        # repeated calls differ by a few samples; the phones are the same
-        assert r.labels == ref.labels and abs(len(r.audio) - len(ref.audio)) < 50
+        # repeated calls differ by up to a few hundred samples (what came before in the process
+        # decides); the phones are the same, and a corrupted synthesis would be far off
+        assert r.labels == ref.labels and abs(len(r.audio) - len(ref.audio)) < 0.02 * len(ref.audio)
         assert tiles(r)
 
 

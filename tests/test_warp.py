@@ -234,6 +234,58 @@ def test_default_coarse_grid_within_half_pixel_other_sizes(size):
         assert face_error(size, *case, grid="auto") < 0.5
 
 
+def window_face_error(size, opening0, opening1, spread):
+    """Max map error of the static-window split (exact sharp kernels, coarse rest) against dense."""
+    a = synthetic.face_anchors(size)
+    p0 = synthetic.face_points(size, opening=opening0)
+    p1 = synthetic.face_points(size, opening=opening1, spread=spread)
+    stride = warp.auto_grid(size, size)
+    win = warp.window_for((size, size), stride, p1[None], a)
+    dense = np.asarray(warp.sampling_map((size, size), p0, p1, anchors=a, grid=1))
+    args = (jnp.asarray(p0, jnp.float32), jnp.asarray(p1, jnp.float32), jnp.asarray(a, jnp.float32))
+    windowed = np.asarray(warp._map_jit(*args, (size, size), "imq", stride, None, win))
+    return float(np.abs(windowed - dense).max()), win
+
+
+@pytest.mark.parametrize("case", FACE_CASES)
+def test_static_window_within_half_pixel_on_faces(case):
+    error, win = window_face_error(256, *case)
+    assert error < 0.5
+    # only the lips' sharp kernels (and anchors right beside them) are evaluated exactly
+    assert 18 <= len(win.exact) < 22 + len(synthetic.face_anchors(256))
+    assert win.row % 8 == 0 and win.col % 8 == 0
+
+
+def test_static_window_split_is_exact_for_all_centres_exact():
+    """With every centre in `exact` and the window the whole image, the split is the dense map."""
+    size = 64
+    a = synthetic.face_anchors(size)
+    p0, p1 = synthetic.face_points(size, opening=0.2), synthetic.face_points(size, opening=0.9)
+    n = len(p0) + len(a)
+    win = warp.Window(size, size, 0, 0, tuple(range(n)))
+    args = (jnp.asarray(p0, jnp.float32), jnp.asarray(p1, jnp.float32), jnp.asarray(a, jnp.float32))
+    windowed = np.asarray(warp._map_jit(*args, (size, size), "imq", 4, None, win))
+    dense = np.asarray(warp.sampling_map((size, size), p0, p1, anchors=a, grid=1))
+    np.testing.assert_allclose(windowed, dense, atol=2e-3)
+
+
+def test_window_for_marks_close_points_sharp_and_wide_ones_smooth():
+    pts = np.array([[[10.0, 50.0], [12.0, 50.0], [60.0, 90.0], [100.0, 10.0]]])
+    win = warp.window_for((128, 128), 8, pts)
+    assert win.exact == (0, 1)  # the two points 2 px apart; the others are ≥ 3 cells from all
+    assert win.row <= 50 - 24 and win.row + win.rows >= 50 + 24 and win.col == 0
+    assert warp.window_for((128, 128), 1, pts) is None
+
+
+def test_uint8_images_sample_like_float_ones(rng):
+    img = rng.integers(0, 256, (20, 30, 3)).astype(np.uint8)
+    coords = rng.uniform(-2, 32, (7, 9, 2)).astype(np.float32)
+    as_int = np.asarray(warp.sample_bilinear(jnp.asarray(img), jnp.asarray(coords)))
+    as_float = np.asarray(warp.sample_bilinear(jnp.asarray(img / 255.0, jnp.float32), jnp.asarray(coords)))
+    assert as_int.dtype == np.float32
+    np.testing.assert_allclose(as_int / 255.0, as_float, atol=1e-5)
+
+
 # ---------------------------------------------------------------- transformations
 
 
