@@ -1,8 +1,9 @@
 """Renderer speed and memory: ``python benchmarks/render.py [--quick]``.
 
-1. Cold wall time of the command line for ~10 s of speech, in a fresh process, with its phases
-   (process start + imports, TTS, head load + compile, synthesis + encoding), read from timestamps
-   the child prints.
+1. Cold wall time of the command line (``python -m jaxtalk.render --text … -o …``) for ~10 s of
+   speech in a fresh process: first with an empty compilation cache (a first run ever), then again
+   (JAX's persistent cache warm, as for every later run); and the phases of such a process
+   (imports, TTS, head load + compile, synthesis + encoding), from timestamps a child prints.
 2. Warm throughput of frame synthesis (frames per second and × real time at 25 fps), per mode.
 3. Peak RSS of a full render to mp4 of a 1-minute and a 10-minute utterance, each in a fresh
    process (`resource.getrusage` of the child).
@@ -14,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -22,6 +24,7 @@ import time
 from pathlib import Path
 
 SENTENCE = "Bob bought purple marbles, and the talking head says so with its lips. "
+TEN_SECONDS = SENTENCE * 2 + "Then it smiles at the camera and waits."  # 10.7 s with espeak-ng
 
 CHILD = textwrap.dedent(
     """
@@ -30,6 +33,7 @@ CHILD = textwrap.dedent(
     import warnings; warnings.filterwarnings("ignore")
     from jaxtalk import render, speech
     from jaxtalk.head import load_default
+    render.enable_compilation_cache()
     t1 = time.perf_counter()
     utt = speech.say_text(sys.argv[1])
     t2 = time.perf_counter()
@@ -52,11 +56,11 @@ CHILD = textwrap.dedent(
 )
 
 
-def child(text: str, out: str) -> tuple[dict, float, float]:
+def child(text: str, out: str, env: dict | None = None) -> tuple[dict, float, float]:
     """Run the render in a fresh process; (phases, wall time, peak RSS MiB of that child)."""
     t = time.perf_counter()
     proc = subprocess.run(
-        [sys.executable, "-c", CHILD, text, out], capture_output=True, text=True, check=True
+        [sys.executable, "-c", CHILD, text, out], capture_output=True, text=True, check=True, env=env
     )
     wall = time.perf_counter() - t
     phases = json.loads(proc.stdout.strip().splitlines()[-1])
@@ -73,8 +77,18 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="skip the 10-minute run")
     args = parser.parse_args()
     tmp = Path(tempfile.mkdtemp())
-    phases, wall, _ = child(text_of(10), str(tmp / "ten.mp4"))
-    print(f"cold command, {phases['audio_s']:.1f} s of speech ({phases['frames']} frames): {wall:.2f} s wall")
+    env = dict(os.environ, XDG_CACHE_HOME=str(tmp / "cache"))  # a compilation cache of its own
+    command = [sys.executable, "-m", "jaxtalk.render", "--text", TEN_SECONDS, "-o", str(tmp / "ten.mp4")]
+    walls = []
+    for _ in range(2):
+        t = time.perf_counter()
+        subprocess.run([*command, "--force", "-q"], check=True, env=env, capture_output=True)
+        walls.append(time.perf_counter() - t)
+    phases, wall, _ = child(TEN_SECONDS, str(tmp / "ten-api.mp4"), env)
+    print(f"cold command, {phases['audio_s']:.1f} s of speech ({phases['frames']} frames):")
+    print(f"  first run, empty compilation cache {walls[0]:6.2f} s wall")
+    print(f"  fresh process, cache warm          {walls[1]:6.2f} s wall")
+    print(f"phases of a fresh process (cache warm), {wall:.2f} s wall:")
     for k in ("import", "tts", "load+compile+first chunk", "synthesis+encoding"):
         print(f"  {k:28s} {phases[k]:6.2f} s")
     inside = sum(phases[k] for k in phases if k not in ("audio_s", "frames"))

@@ -318,10 +318,12 @@ def _write_mp4(path: Path, frames, audio, sample_rate, fps, overwrite) -> None:
     with tempfile.TemporaryDirectory() as tmpdir, _io.atomic_path(path, overwrite=overwrite) as tmp:
         wav = Path(tmpdir) / "audio.wav"
         write_wav(wav, audio, sample_rate)
+        # crf 18 is visually lossless; preset veryfast encodes 2.6x faster than medium for files
+        # about 8 % larger (204 frames at 256²: 0.28 s against 0.74 s)
         writer = imageio_ffmpeg.write_frames(
             str(tmp), (w, h), fps=fps, codec="libx264", pix_fmt_out="yuv420p", quality=None,
             bitrate=None, macro_block_size=2, audio_path=str(wav), audio_codec="aac",
-            output_params=["-crf", "18", "-preset", "medium", "-shortest", "-movflags", "+faststart",
+            output_params=["-crf", "18", "-preset", "veryfast", "-shortest", "-movflags", "+faststart",
                            "-fflags", "+bitexact", "-flags:v", "+bitexact", "-flags:a", "+bitexact"],
             ffmpeg_log_level="error",
         )  # fmt: skip
