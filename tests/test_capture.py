@@ -74,6 +74,50 @@ def test_separate_inner_lips():
     assert q[11, 1] - q[10, 1] == pytest.approx(tracking.MIN_LIP_GAP)
 
 
+def lips_image(cavity: str | None):
+    """A 60×80 crop: skin, red lips from row 20 to 40, and between rows 28 and 32 a dark cavity,
+    white teeth, or (None) more lip; and 22 points whose inner lips sit 4 px apart as dlib's do."""
+    img = np.full((60, 80, 3), (200, 160, 130), np.uint8)
+    img[20:41, 15:65] = (190, 90, 95)
+    if cavity == "dark":
+        img[28:33, 20:60] = (60, 30, 30)
+    elif cavity == "teeth":
+        img[28:33, 20:60] = (230, 225, 215)
+    p = np.zeros((22, 2))
+    p[:, 0] = np.linspace(20, 60, 22)
+    p[[0, 10, 11, 1], 0] = 40.0
+    p[0, 1], p[10, 1], p[11, 1], p[1, 1] = 20.0, 28.0, 32.0, 40.0
+    p[[14, 15], 1], p[[16, 17], 1] = 28.5, 31.5
+    return img, p
+
+
+@pytest.mark.parametrize("cavity", ["dark", "teeth"])
+def test_open_mouth_keeps_its_inner_lips(cavity):
+    img, p = lips_image(cavity)
+    assert tracking.mouth_is_open(img, p) is True
+    np.testing.assert_array_equal(tracking.refine_inner_lips(img, p), p)
+
+
+def test_closed_mouth_gets_its_inner_lips_closed():
+    img, p = lips_image(None)
+    assert tracking.mouth_is_open(img, p) is False
+    q = tracking.refine_inner_lips(img, p)
+    for up, lo in tracking.INNER_PAIRS:
+        assert q[lo, 1] - q[up, 1] == pytest.approx(tracking.MIN_LIP_GAP)
+        assert q[lo, 1] + q[up, 1] == pytest.approx(p[lo, 1] + p[up, 1])  # about the same midpoint
+    others = [i for i in range(22) if i not in {j for pair in tracking.INNER_PAIRS for j in pair}]
+    np.testing.assert_array_equal(q[others], p[others])
+
+
+def test_unusable_points_leave_the_lips_alone():
+    img, p = lips_image(None)
+    p[10] = np.nan
+    assert tracking.mouth_is_open(img, p) is None
+    p2 = lips_image(None)[1]
+    p2[[0, 10, 11, 1], 0] = 79.0  # the column runs off the crop
+    assert tracking.mouth_is_open(img, p2) is None
+
+
 def test_build_a_head_and_tracks_from_one_clip(tmp_path):
     head, report = build.build_head(
         [(CLIP, TRANSCRIPT)], size=128, name="one-clip", tracks=tmp_path / "tracks"

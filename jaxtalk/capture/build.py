@@ -92,6 +92,8 @@ def process_clip(
     raw = tracking.smooth_zero_phase(raw, found, 3)
     for i in np.flatnonzero(found):
         pts[i] = tracking.apply(mats[i], raw[i])
+        # the inner lips from the pixels where dlib's landmarks cannot close them
+        pts[i] = tracking.refine_inner_lips(tracking.crop(frames[i], mats[i], size), pts[i])
     times = np.arange(len(frames)) / fps
     ear = eye_aspect_ratio(landmarks)
     eyes_open = found & (ear >= 0.75 * np.nanmedian(ear[found]))

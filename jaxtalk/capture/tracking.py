@@ -79,6 +79,64 @@ def separate_inner_lips(points: np.ndarray, gap: float = MIN_LIP_GAP) -> np.ndar
     return p
 
 
+#: A frame's mouth is open where, on the column through the inner-lip midpoints, something between
+#: the lips is markedly less red than the lips (the mouth cavity, teeth, tongue) or markedly darker.
+CAVITY_REDNESS = 0.05
+CAVITY_DARKNESS = 0.36
+
+
+def mouth_is_open(crop: np.ndarray, points: np.ndarray) -> bool | None:
+    """Whether the stabilised `crop` shows an open mouth between the lips of `points` (22, 2).
+
+    dlib's inner-lip landmarks sit on the inner edge of the lips' red margin even when the lips
+    are pressed together, so its inner-lip gap never closes (at the centres of B, P and M its
+    median gap is 8 % of the mouth width). The pixels tell: on the column through the inner-lip
+    midpoints, the band between the inner-lip points of an open mouth holds the cavity — much
+    less red than the lips, ``(R − G) / (R + G + B)`` lower by `CAVITY_REDNESS`, or darker by
+    `CAVITY_DARKNESS` of the lips' luminance — and that of a closed mouth holds only lip.
+    Thresholds from 84 B/P/M and AA/AE centre frames of 40 GRID s1 clips: 91 % of the closed
+    and all of the open ones classified right. None when the points give no usable column.
+    """
+    img = np.asarray(crop, np.float64)
+    p = np.asarray(points, np.float64)
+    if not np.all(np.isfinite(p)):
+        return None
+    x = int(np.round(0.5 * (p[10, 0] + p[11, 0])))
+    y_out_up, y_in_up, y_in_lo, y_out_lo = p[0, 1], p[10, 1], p[11, 1], p[1, 1]
+    if not (2 <= x < img.shape[1] - 2 and 0 <= y_out_up and y_out_lo < img.shape[0]):
+        return None
+    column = img[:, x - 2 : x + 3].mean(axis=1)
+    luma = column @ np.array([0.299, 0.587, 0.114])
+    red = (column[:, 0] - column[:, 1]) / (column.sum(axis=1) + 1.0)
+    upper = np.arange(int(y_out_up + 0.3 * (y_in_up - y_out_up)), int(y_in_up - 1) + 1)
+    lower = np.arange(int(y_in_lo + 1), int(y_out_lo - 0.3 * (y_out_lo - y_in_lo)) + 1)
+    band = np.arange(int(np.floor(y_in_up - 2)), int(np.ceil(y_in_lo + 2)) + 1)
+    if len(upper) == 0 or len(lower) == 0 or len(band) == 0:
+        return None
+    lips = np.concatenate([upper, lower])
+    lip_luma, lip_red = np.median(luma[lips]), np.median(red[lips])
+    darker = (lip_luma - luma[band].min()) / max(lip_luma, 1.0)
+    less_red = lip_red - red[band].min()
+    return bool(less_red >= CAVITY_REDNESS or darker >= CAVITY_DARKNESS)
+
+
+def close_inner_lips(points: np.ndarray, gap: float = MIN_LIP_GAP) -> np.ndarray:
+    """Bring every inner-lip pair to `gap` px apart about its midpoint: the lips of a closed mouth."""
+    p = np.array(points, np.float64, copy=True)
+    for up, lo in INNER_PAIRS:
+        mid = 0.5 * (p[..., lo, 1] + p[..., up, 1])
+        p[..., up, 1] = mid - gap / 2
+        p[..., lo, 1] = mid + gap / 2
+    return p
+
+
+def refine_inner_lips(crop: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """`points` with the inner lips closed where `mouth_is_open` finds no cavity in `crop`."""
+    if mouth_is_open(crop, points) is False:
+        return close_inner_lips(points)
+    return np.asarray(points, np.float64)
+
+
 class Tracker:
     """dlib's frontal face detector and 68-point shape predictor (model from face-recognition-models)."""
 
