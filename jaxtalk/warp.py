@@ -3,7 +3,8 @@
 Conventions, for this module and the whole engine:
 
 - **Images** are float arrays of shape (H, W, C) with values in [0, 1]. Conversion to and from
-  uint8 happens only at the IO edge.
+  uint8 happens at the IO edge; `sample_bilinear` also samples uint8 images (in float, unrounded),
+  which the renderer uses to move a quarter of the bytes.
 - **Points** are (n, 2) arrays of (x, y) pixel coordinates: x is the column, y the row, and the
   centre of pixel ``image[row, col]`` sits at (x, y) = (col, row).
 
