@@ -1,6 +1,7 @@
 """jaxtalk.speech: real espeak-ng synthesis, alignment files, audio, the timeline, the command line."""
 
 import difflib
+import itertools
 import json
 import subprocess
 import sys
@@ -342,6 +343,28 @@ def test_grid_transcript_from_id():
         speech.grid_transcript("bbawzn")
     with pytest.raises(ValueError, match="six-letter GRID id"):
         speech.grid_transcript("bbaf2")
+
+
+def test_stops_after_a_pause_get_a_closure_of_plausible_length():
+    from jaxtalk.speech import aligner
+    from jaxtalk.speech.utterance import Interval
+
+    iv = Interval
+    phones = [iv("SIL", 0.0, 0.50), iv("B", 0.50, 0.54), iv("IH", 0.54, 0.60), iv("N", 0.60, 0.65),
+              iv("SIL", 0.65, 0.69), iv("P", 0.69, 0.72), iv("AA", 0.72, 0.80), iv("T", 0.80, 0.83),
+              iv("SIL", 0.83, 0.90), iv("K", 0.90, 1.30), iv("AA", 1.30, 1.40)]  # fmt: skip
+    words = [iv("bin", 0.50, 0.65), iv("pot", 0.69, 0.83), iv("car", 0.90, 1.40)]
+    out, new_words = aligner._trim_closures(phones, words)
+    # release-only B after a long pause: extended back to MIN_CLOSURE, the pause and word follow
+    assert out[1].start == pytest.approx(0.54 - aligner.MIN_CLOSURE) and out[0].end == out[1].start
+    assert new_words[0].start == out[1].start
+    # after a 40 ms pause the stop takes at most half of it
+    assert out[5].start == pytest.approx(0.67) and out[4].end == pytest.approx(0.67)
+    # a stop after a vowel is left alone; one stretched over the pause is cut to MAX_CLOSURE
+    assert (out[7].start, out[7].end) == (0.80, 0.83)
+    assert out[9].start == pytest.approx(1.30 - aligner.MAX_CLOSURE) and new_words[2].start == out[9].start
+    # still a tiling of the same span
+    assert all(a.end == pytest.approx(b.start) for a, b in itertools.pairwise(out))
 
 
 def test_forced_alignment_of_a_real_grid_clip():

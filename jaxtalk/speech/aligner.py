@@ -128,32 +128,42 @@ def align(audio: np.ndarray, sample_rate: int, transcript: str, *, source: str =
     )
 
 
-#: Longest stop closure kept after silence; see `_trim_closures`.
+#: Longest and shortest stop (closure + release) after silence; see `_trim_closures`.
 MAX_CLOSURE = 0.12
+MIN_CLOSURE = 0.08
 _STOPS = {"B", "P", "T", "D", "K", "G"}
 
 
 def _trim_closures(phones: list[Interval], words: list[Interval]):
-    """Give back to silence the part of a stop after silence that lasts over `MAX_CLOSURE`.
+    """Bring a stop after silence to between `MIN_CLOSURE` and `MAX_CLOSURE` s, moving its start.
 
-    A stop's closure is silent, so after a pause the aligner cannot tell it from the pause and
-    often stretches it back by hundreds of ms (measured on GRID: "place" and "bin" starting at
-    0 s). Closures longer than this are rare in read speech.
+    A stop's closure is silent, so after a pause the aligner cannot tell it from the pause: it
+    either stretches the stop back by hundreds of ms (measured on GRID: "place" and "bin" starting
+    at 0 s) or gives the whole closure to the pause and starts the stop at its release. The lips
+    (for B and P) are closed during the closure, so a release-only stop puts the viseme's centre
+    where the lips are opening again (on GRID s1, 12 of the 28 B/P/M whose tracked lips were open at
+    the centre followed a pause, closed 20–110 ms before it). The bounds: stops after a voiced
+    phone, whose closure the aligner sees, last 70 ms (median of all stops on GRID s1; 85 ms for B
+    and P); closures over 120 ms are rare in read speech. A stop never takes more than half of the
+    pause before it. The word that begins with the stop begins with it.
     """
     out = list(phones)
     for i, p in enumerate(out):
-        if (
-            p.label in _STOPS
-            and p.duration > MAX_CLOSURE + 0.03
-            and (i == 0 or out[i - 1].label == _phones.SILENCE)
-        ):
+        if p.label not in _STOPS or not (i == 0 or out[i - 1].label == _phones.SILENCE):
+            continue
+        if p.duration > MAX_CLOSURE + 0.03:
             new_start = p.end - MAX_CLOSURE
-            if i > 0:
-                out[i - 1] = Interval(out[i - 1].label, out[i - 1].start, new_start)
-            out[i] = Interval(p.label, new_start, p.end)
-            words = [
-                Interval(w.label, new_start, w.end) if abs(w.start - p.start) < 1e-6 else w for w in words
-            ]
+        elif p.duration < MIN_CLOSURE and i > 0:
+            pause = out[i - 1]
+            new_start = max(p.end - MIN_CLOSURE, pause.start + 0.5 * pause.duration)
+            if new_start >= p.start:
+                continue
+        else:
+            continue
+        if i > 0:
+            out[i - 1] = Interval(out[i - 1].label, out[i - 1].start, new_start)
+        words = [Interval(w.label, new_start, w.end) if abs(w.start - p.start) < 1e-6 else w for w in words]
+        out[i] = Interval(p.label, new_start, p.end)
     return out, words
 
 
