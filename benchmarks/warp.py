@@ -3,8 +3,9 @@
 For each image size, one warp of a face-like configuration (22 lip and chin points of
 `jaxtalk.synthetic` plus 28 anchors, closed → open mouth) with:
 
-- jaxtalk dense (grid=1), jaxtalk default (grid 8 + exact patch around the lips), and the paper's
-  plain coarse grid (grid 8, patch=None);
+- jaxtalk dense (grid=1), jaxtalk default (grid 8 + exact patch around the lips), the paper's
+  plain coarse grid (grid 8, patch=None), and the renderer's static window (exact only for the
+  sharp kernels, in a window fixed in advance: `warp.window_for`);
 - NumPy, vectorised (dense IMQ evaluation + fancy-index bilinear sampling);
 - scipy ``RBFInterpolator`` (IMQ, identity term, paper radii not available: ε = 1/mean radius) +
   ``scipy.ndimage.map_coordinates``;
@@ -114,12 +115,31 @@ def speed_row(size, repeats):
     def jax_fn(**kw):
         return lambda: warp.warp_image(img_j, src, dst, anchors=anchors, **kw).block_until_ready()
 
+    # the renderer's way: a static window around the sharp kernels, solve + fields and maps +
+    # sampling as two programs (`warp.window_for`, `warp.window_fields`, `warp.compose_window`)
+    stride = warp.auto_grid(size, size)
+    win = warp.window_for((size, size), stride, dst[None], anchors)
+    src_j, dst_j, anc_j = (jnp.asarray(x, jnp.float32) for x in (src, dst, anchors))
+
+    @jax.jit
+    def fields(s, d, a):
+        rbf = warp._fit(jnp.concatenate([d, a]), jnp.concatenate([s, a]), None, "imq", "identity")
+        return warp.window_fields(rbf, (size, size), stride, win)
+
+    @jax.jit
+    def draw(img, f):
+        disp = warp.compose_window(f, (size, size), stride, win)
+        return warp.sample_bilinear(img, warp._pixel_coords(size, size, disp.dtype) + disp)
+
     slow = max(1, repeats // 5)
     row = {
         "size": size,
         "jaxtalk dense": timed(jax_fn(grid=1), repeats=repeats),
         "jaxtalk default": timed(jax_fn(), repeats=repeats),
         "jaxtalk plain grid 8": timed(jax_fn(grid=8, patch=None), repeats=repeats),
+        "jaxtalk static window": timed(
+            lambda: draw(img_j, fields(src_j, dst_j, anc_j)).block_until_ready(), repeats=repeats
+        ),
         "NumPy dense": timed(lambda: numpy_warp(image, src, dst, anchors), repeats=slow),
         "scipy RBF + map_coordinates": timed(scipy_warp, repeats=slow),
         "skimage TPS + warp": timed(skimage_warp, repeats=slow),
