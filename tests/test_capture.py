@@ -169,3 +169,23 @@ def test_capture_command_errors(tmp_path):
     )
     proc = run("--video", str(CLIP), "--out", str(tmp_path / "h"))
     assert proc.returncode != 0 and "each --video needs its --transcript" in proc.stderr
+    proc = run("--video", str(CLIP), "--transcript", TRANSCRIPT, "--out", str(tmp_path / "h"),
+               "--cavity-darkness", "1.5")  # fmt: skip
+    assert proc.returncode != 0 and "--cavity-darkness: expected a fraction in (0, 1)" in proc.stderr
+    assert not (tmp_path / "h").exists()
+
+
+def test_inner_lip_thresholds_and_dlib_option(tmp_path):
+    """Thresholds beyond anything a cavity gives close every mouth; ``lips=None`` keeps dlib's."""
+    img, p = lips_image("dark")
+    assert tracking.mouth_is_open(img, p, redness=0.9, darkness=0.99) is False
+    q = tracking.refine_inner_lips(img, p, redness=0.9, darkness=0.99)
+    assert q[11, 1] - q[10, 1] == pytest.approx(tracking.MIN_LIP_GAP)
+    tr = tracking.Tracker()
+    refined, _ = build.process_clip(CLIP, TRANSCRIPT, tr, None, 128)
+    raw, _ = build.process_clip(CLIP, TRANSCRIPT, tr, None, 128, lips=None)
+    gap = lambda c: c.points[:, 11, 1] - c.points[:, 10, 1]  # noqa: E731
+    # the check only ever closes lips (to MIN_LIP_GAP), and does in a sentence with B and P
+    assert np.all(gap(refined) <= np.maximum(gap(raw), tracking.MIN_LIP_GAP) + 1e-9)
+    assert np.any(gap(refined) < gap(raw) - 0.5)
+    np.testing.assert_array_equal(refined.points[:, :10], raw.points[:, :10])  # outer lips untouched

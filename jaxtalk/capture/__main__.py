@@ -25,6 +25,8 @@ GRID_ATTRIBUTION = (
 
 
 def main(argv: list[str] | None = None) -> int:
+    from jaxtalk.capture import tracking  # numpy only: dlib is imported when a tracker is made
+
     parser = argparse.ArgumentParser(prog="python -m jaxtalk.capture", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     b = sub.add_parser("build", help="build a head folder (and lip tracks) from videos")
@@ -38,11 +40,28 @@ def main(argv: list[str] | None = None) -> int:
         "--size", type=int, default=256, help="side of the stabilised crop in pixels (default 256)"
     )
     b.add_argument("--name", help="name of the head (default: the output folder's name)")
+    b.add_argument(
+        "--cavity-redness", type=float, default=tracking.CAVITY_REDNESS,
+        help="how much less red than the lips an open mouth's inside is, in (R-G)/(R+G+B) "
+        "(default %(default)s)",
+    )  # fmt: skip
+    b.add_argument(
+        "--cavity-darkness", type=float, default=tracking.CAVITY_DARKNESS,
+        help="or how much darker, as a fraction of the lips' luminance (default %(default)s)",
+    )  # fmt: skip
+    b.add_argument(
+        "--dlib-inner-lips", action="store_true",
+        help="keep dlib's inner-lip landmarks as they are (they never quite close)",
+    )  # fmt: skip
     b.add_argument("--force", action="store_true", help="write into an existing head folder")
     b.add_argument("-q", "--quiet", action="store_true")
     args = parser.parse_args(argv)
     if args.size < 64:
         parser.error(f"--size: expected at least 64 pixels, got {args.size}")
+    for opt in ("cavity_redness", "cavity_darkness"):
+        value = getattr(args, opt)
+        if not (0.0 < value < 1.0):
+            parser.error(f"--{opt.replace('_', '-')}: expected a fraction in (0, 1), got {value}")
     if len(args.video) != len(args.transcript):
         parser.error("each --video needs its --transcript (give them in pairs)")
     sources = [(Path(v), t) for v, t in zip(args.video, args.transcript, strict=True)]
@@ -71,6 +90,7 @@ def main(argv: list[str] | None = None) -> int:
         head, report = build_head(
             sources, size=args.size, name=args.name or args.out.name, tracks=args.tracks,
             progress=not args.quiet and sys.stderr.isatty(), **meta,
+            lips=None if args.dlib_inner_lips else (args.cavity_redness, args.cavity_darkness),
         )  # fmt: skip
         head.save(args.out)
     except (ValueError, RuntimeError) as err:

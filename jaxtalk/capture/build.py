@@ -71,10 +71,23 @@ def read_frames(path: Path) -> tuple[list[np.ndarray], float]:
     return frames, fps
 
 
+#: The default `lips` of `process_clip` and `build_head`: (redness, darkness) of `tracking.mouth_is_open`.
+CAVITY = (tracking.CAVITY_REDNESS, tracking.CAVITY_DARKNESS)
+
+
 def process_clip(
-    path: Path, transcript: str, tracker: tracking.Tracker, reference, size: int
+    path: Path,
+    transcript: str,
+    tracker: tracking.Tracker,
+    reference,
+    size: int,
+    lips: tuple[float, float] | None = CAVITY,
 ) -> tuple[Clip, np.ndarray]:
-    """Align, track and stabilise one video; the first clip fixes the `reference` layout."""
+    """Align, track and stabilise one video; the first clip fixes the `reference` layout.
+
+    `lips`: the (redness, darkness) thresholds with which closed inner lips are found from the
+    pixels (`tracking.refine_inner_lips`), or None to keep dlib's inner-lip landmarks as they are.
+    """
     from jaxtalk.speech import aligner, read_audio
 
     frames, fps = read_frames(path)
@@ -92,8 +105,9 @@ def process_clip(
     raw = tracking.smooth_zero_phase(raw, found, 3)
     for i in np.flatnonzero(found):
         pts[i] = tracking.apply(mats[i], raw[i])
-        # the inner lips from the pixels where dlib's landmarks cannot close them
-        pts[i] = tracking.refine_inner_lips(tracking.crop(frames[i], mats[i], size), pts[i])
+        if lips is not None:  # the inner lips from the pixels, where dlib's landmarks cannot close them
+            crop = tracking.crop(frames[i], mats[i], size)
+            pts[i] = tracking.refine_inner_lips(crop, pts[i], redness=lips[0], darkness=lips[1])
     times = np.arange(len(frames)) / fps
     ear = eye_aspect_ratio(landmarks)
     eyes_open = found & (ear >= 0.75 * np.nanmedian(ear[found]))
@@ -230,8 +244,11 @@ def build_head(
     attribution: str = "",
     tracks: Path | None = None,
     progress: bool = False,
+    lips: tuple[float, float] | None = CAVITY,
 ) -> tuple[Head, dict]:
     """Build a `Head` from (video, transcript) pairs; optionally write the lip tracks.
+
+    `lips` as in `process_clip`.
 
     **Returns:** the head and the quality report (`quality`).
     """
@@ -242,7 +259,7 @@ def build_head(
     sources = list(sources)
     for k, (path, transcript) in enumerate(sources):
         try:
-            clip, reference = process_clip(Path(path), transcript, tracker, reference, size)
+            clip, reference = process_clip(Path(path), transcript, tracker, reference, size, lips)
         except ValueError as err:
             failures.append(f"{path}: {err}")
             print(f"warning: skipped {err}", file=sys.stderr)
@@ -278,6 +295,7 @@ def build_head(
         label: {"clip": clips[ci].name, "frame": fi} for label, (ci, fi) in sorted(chosen.items())
     }
     report["missing_phones"] = [p for p in _phones.VISEMES if p not in chosen]
+    report["inner_lips"] = "dlib" if lips is None else {"redness": lips[0], "darkness": lips[1]}
     report["skipped"] = failures
     report["clips_with_other_colour"] = [
         c.name for c, ok in zip(clips, consistent_colour(clips), strict=True) if not ok

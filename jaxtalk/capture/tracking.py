@@ -85,15 +85,21 @@ CAVITY_REDNESS = 0.05
 CAVITY_DARKNESS = 0.36
 
 
-def mouth_is_open(crop: np.ndarray, points: np.ndarray) -> bool | None:
+def mouth_is_open(
+    crop: np.ndarray,
+    points: np.ndarray,
+    *,
+    redness: float = CAVITY_REDNESS,
+    darkness: float = CAVITY_DARKNESS,
+) -> bool | None:
     """Whether the stabilised `crop` shows an open mouth between the lips of `points` (22, 2).
 
     dlib's inner-lip landmarks sit on the inner edge of the lips' red margin even when the lips
     are pressed together, so its inner-lip gap never closes (at the centres of B, P and M its
     median gap is 8 % of the mouth width). The pixels tell: on the column through the inner-lip
     midpoints, the band between the inner-lip points of an open mouth holds the cavity — much
-    less red than the lips, ``(R − G) / (R + G + B)`` lower by `CAVITY_REDNESS`, or darker by
-    `CAVITY_DARKNESS` of the lips' luminance — and that of a closed mouth holds only lip.
+    less red than the lips, ``(R − G) / (R + G + B)`` lower by `redness`, or darker by `darkness`
+    of the lips' luminance — and that of a closed mouth holds only lip.
     Thresholds from 84 B/P/M and AA/AE centre frames of 40 GRID s1 clips: 91 % of the closed
     and all of the open ones classified right. None when the points give no usable column.
     """
@@ -117,7 +123,7 @@ def mouth_is_open(crop: np.ndarray, points: np.ndarray) -> bool | None:
     lip_luma, lip_red = np.median(luma[lips]), np.median(red[lips])
     darker = (lip_luma - luma[band].min()) / max(lip_luma, 1.0)
     less_red = lip_red - red[band].min()
-    return bool(less_red >= CAVITY_REDNESS or darker >= CAVITY_DARKNESS)
+    return bool(less_red >= redness or darker >= darkness)
 
 
 def close_inner_lips(points: np.ndarray, gap: float = MIN_LIP_GAP) -> np.ndarray:
@@ -130,9 +136,16 @@ def close_inner_lips(points: np.ndarray, gap: float = MIN_LIP_GAP) -> np.ndarray
     return p
 
 
-def refine_inner_lips(crop: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """`points` with the inner lips closed where `mouth_is_open` finds no cavity in `crop`."""
-    if mouth_is_open(crop, points) is False:
+def refine_inner_lips(
+    crop: np.ndarray,
+    points: np.ndarray,
+    *,
+    redness: float = CAVITY_REDNESS,
+    darkness: float = CAVITY_DARKNESS,
+) -> np.ndarray:
+    """`points` with the inner lips closed where `mouth_is_open` finds no cavity in `crop`: each
+    pair `MIN_LIP_GAP` apart (as `separate_inner_lips` keeps every head's visemes)."""
+    if mouth_is_open(crop, points, redness=redness, darkness=darkness) is False:
         return close_inner_lips(points)
     return np.asarray(points, np.float64)
 
