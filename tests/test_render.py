@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jaxtalk import render, speech
+from jaxtalk import features, render, speech
 from jaxtalk.head import default_head_path
 
 pytestmark = pytest.mark.skipif(
@@ -46,15 +46,13 @@ def test_text_to_mp4_with_audio(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["hello.mp4", "t.json"]
 
 
-def gap(points):
-    return np.linalg.norm(points[..., 11, :] - points[..., 10, :], axis=-1) / np.linalg.norm(
-        points[..., 2, :] - points[..., 3, :], axis=-1
-    )
-
-
 def test_mouth_closed_at_bilabial_centres_from_an_alignment(tmp_path):
     """A B/P/M-rich sentence from an alignment file: at each bilabial's centre frame the rendered
-    shape is closed, and the rendered image there is the closed viseme's mouth, not an open one."""
+    shape is closed (inner-lip gap under 10 % of the mouth width, the head issue's measure) and so
+    are the rendered pixels (no cavity between the lips, by the head builder's own check), while
+    the open vowels' frames show one."""
+    from jaxtalk.capture import tracking  # numpy only; no tracker is made
+
     utt = speech.say_text("Bob bought a big brown map in Bombay.")
     wav, lab = tmp_path / "b.wav", tmp_path / "b.lab"
     render.write_wav(wav, utt.audio, utt.sample_rate)
@@ -62,20 +60,17 @@ def test_mouth_closed_at_bilabial_centres_from_an_alignment(tmp_path):
     aligned = speech.from_alignment(wav, lab)
     result = render.render_utterance(aligned)
     p = result.plan
-    centres = [(ph.label, ph.centre) for ph in aligned.phones if ph.label in ("B", "P", "M")]
-    assert len(centres) >= 6
-    frames = [round(c * result.fps) for _, c in centres]
-    # dlib never quite closes the inner lips (the head's M has a gap of ~8 % of mouth width), so
-    # "closed" is measured on the head's own scale: within a quarter of the way from M to AA
-    from jaxtalk.head import load_default
-
-    head = load_default()
-    g_closed, g_open = gap(head.shape("M")), gap(head.shape("AA"))
-    assert np.all(gap(p.targets[frames]) < g_closed + 0.25 * (g_open - g_closed)), gap(p.targets[frames])
-    open_frames = [round(ph.centre * result.fps) for ph in aligned.phones if ph.label in ("AA", "AE", "AO")]
-    assert gap(p.targets[open_frames]).mean() > gap(p.targets[frames]).mean() + 0.03
-    # the pixels: the mouth at bilabial centres is darker between the lips far less than when open
     assert result.frames.shape[0] == len(p.times) and result.frames.dtype == np.uint8
+    closed = [round(ph.centre * result.fps) for ph in aligned.phones if ph.label in ("B", "P", "M")]
+    opened = [round(ph.centre * result.fps) for ph in aligned.phones if ph.label in ("AA", "AE", "AO")]
+    assert len(closed) >= 6 and len(opened) >= 3
+    ratio = features.inner_gap_ratio(p.targets)
+    assert np.all(ratio[closed] < 0.10), ratio[closed]
+    assert ratio[opened].mean() > ratio[closed].mean() + 0.03
+    shut = [tracking.mouth_is_open(result.frames[i], p.targets[i]) for i in closed]
+    assert shut == [False] * len(closed), shut
+    seen_open = [tracking.mouth_is_open(result.frames[i], p.targets[i]) for i in opened]
+    assert sum(v is True for v in seen_open) >= 2 * len(opened) / 3, seen_open
 
 
 @pytest.mark.parametrize("mode", render.MODES)
