@@ -164,11 +164,15 @@ class Synthesiser:
     def _linear(self, v0, v1, weight):
         return (1 - weight) * self._points[v0] + weight * self._points[v1]
 
+    def _dest(self, v0, v1, weight, target):
+        """The shape both visemes are warped onto: coarticulated, or linear (linear, paper)."""
+        return target if self.mode == "coarticulated" else self._linear(v0, v1, weight)
+
     def _maps(self, fields, v0, v1, weight, target):
         """The two backward maps of a frame, from its fields (windowed) or directly."""
         if self._window is not None:
             return morph._maps_from_fields(fields, self._shape, self._stride, self._window)
-        dest = target if self.mode == "coarticulated" else self._linear(v0, v1, weight)
+        dest = self._dest(v0, v1, weight, target)
         args = (self._anchors, self._shape, self.kernel, self._stride, None, None)
         return morph._two_maps(self._points[v0], self._points[v1], dest, *args)
 
@@ -176,7 +180,7 @@ class Synthesiser:
         """The frame's RBF solve and small fields (windowed heads only)."""
         if self._window is None or not self._warps:
             return ()
-        dest = target if self.mode == "coarticulated" else self._linear(v0, v1, weight)
+        dest = self._dest(v0, v1, weight, target)
         args = (self._anchors, self._shape, self.kernel, self._stride, None, self._window)
         return morph._two_fields(self._points[v0], self._points[v1], dest, *args)
 
@@ -195,13 +199,7 @@ class Synthesiser:
     def _solve_fix(self, v0, v1, weight, target):
         if self._window is None:
             return ()
-        rbf = _warp._fit(
-            jnp.concatenate([target, self._anchors]),
-            jnp.concatenate([self._linear(v0, v1, weight), self._anchors]),
-            None,
-            self.kernel,
-            _warp._default_polynomial(self.kernel),
-        )
+        rbf = _warp._warp_rbf(self._linear(v0, v1, weight), target, self._anchors, self.kernel, None)
         return _warp.window_fields(rbf, self._shape, self._stride, self._window)
 
     def _correct(self, image, v0, v1, weight, target, fields):

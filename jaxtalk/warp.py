@@ -235,9 +235,8 @@ def _kernel_sum(rbf: RBF, x: jax.Array) -> jax.Array:
     xn = (x - rbf.shift) / rbf.scale
     cn = (rbf.centres - rbf.shift) / rbf.scale
     phi = _phi(_sqdist(xn, cn), (rbf.radii / rbf.scale)[None, :], rbf.kernel)
-    weights = rbf.weights
     # k is 2 or 4: one multiply-add per column beats a skinny matmul on XLA CPU, batched or not
-    return jnp.stack([phi @ weights[:, j] for j in range(weights.shape[1])], axis=1)
+    return jnp.stack([phi @ rbf.weights[:, j] for j in range(rbf.weights.shape[1])], axis=1)
 
 
 def _kernel_sum_streamed(rbf: RBF, x: jax.Array) -> jax.Array:
@@ -480,13 +479,18 @@ def _displacements(
     return jax.lax.dynamic_update_slice(disp, exact, (origin[0], origin[1], jnp.int32(0)))
 
 
-def _map_from(src, dst, anchors, shape, kernel, stride, radii, patch=None):
-    """Backward sampling map (H, W, 2): for each output pixel, where to read the source."""
+def _warp_rbf(src, dst, anchors, kernel: str, radii) -> RBF:
+    """The backward warp's RBF: from `dst` (+ fixed anchors) to `src` (+ the same anchors)."""
     centres, values = dst, src
     if anchors is not None:
         centres = jnp.concatenate([dst, anchors], axis=0)
         values = jnp.concatenate([src, anchors], axis=0)
-    rbf = _fit(centres, values, radii, kernel, _default_polynomial(kernel))
+    return _fit(centres, values, radii, kernel, _default_polynomial(kernel))
+
+
+def _map_from(src, dst, anchors, shape, kernel, stride, radii, patch=None):
+    """Backward sampling map (H, W, 2): for each output pixel, where to read the source."""
+    rbf = _warp_rbf(src, dst, anchors, kernel, radii)
     height, width = shape
     disp = _displacements(rbf, height, width, stride, patch, dst)
     return _pixel_coords(height, width, rbf.weights.dtype) + disp
