@@ -367,6 +367,41 @@ def test_stops_after_a_pause_get_a_closure_of_plausible_length():
     assert all(a.end == pytest.approx(b.start) for a, b in itertools.pairwise(out))
 
 
+def test_stops_are_centred_on_their_closure_at_the_release_burst():
+    from jaxtalk.speech import aligner
+    from jaxtalk.speech.utterance import Interval as iv
+
+    rate = 16000
+    rng = np.random.default_rng(0)
+    t = np.arange(int(1.0 * rate)) / rate
+    audio = 0.3 * np.sin(2 * np.pi * 180 * t) * (t < 0.40)  # a vowel, then the closure (silence)
+    audio = audio + 1e-4 * rng.standard_normal(len(t))
+    burst = 0.50
+    release = (t >= burst) & (t < 0.56)
+    audio[release] += 0.05 * rng.standard_normal(int(release.sum()))  # aspiration
+    click = (t >= burst) & (t < burst + 0.005)
+    audio[click] += 0.3 * rng.standard_normal(int(click.sum()))  # the burst
+    audio += 0.3 * np.sin(2 * np.pi * 180 * t) * (t >= 0.56)  # the next vowel
+    phones = [iv("AA", 0.0, 0.47), iv("P", 0.47, 0.56), iv("AA", 0.56, 0.80), iv("T", 0.80, 0.85),
+              iv("SIL", 0.85, 1.0)]  # fmt: skip
+    words = [iv("ap", 0.0, 0.56), iv("at", 0.56, 0.85)]
+    out, new_words = aligner._cut_at_bursts(phones, words, audio.astype(np.float32), rate)
+    p = out[1]
+    # the burst is found to the ms; the stop ends just after it and its closure is lengthened
+    assert p.end == pytest.approx(burst + aligner.BURST_RELEASE, abs=0.003)
+    assert p.start == pytest.approx(burst - aligner.BURST_CLOSURE, abs=0.003)
+    assert 0.5 * (p.start + p.end) < burst - 0.015  # the centre lies in the closure
+    # the neighbours and the words follow; the aspiration goes to the vowel
+    assert out[0].end == p.start and out[2].start == p.end
+    assert new_words[0].end == p.end and new_words[1].start == p.end
+    # a stop without a burst (the T in steady voicing) is left alone
+    assert (out[3].start, out[3].end) == (0.80, 0.85)
+    assert all(a.end == pytest.approx(b.start) for a, b in itertools.pairwise(out))
+    # nothing to find in silence
+    same, _ = aligner._cut_at_bursts(phones, words, np.zeros(rate, np.float32), rate)
+    assert same == phones
+
+
 def test_forced_alignment_of_a_real_grid_clip():
     utt = speech.from_transcript(CLIP, "Bin blue, at F two now!")
     assert [w.label for w in utt.words] == ["bin", "blue", "at", "f", "two", "now"]

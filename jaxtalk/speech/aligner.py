@@ -83,11 +83,8 @@ def align(audio: np.ndarray, sample_rate: int, transcript: str, *, source: str =
     duration = len(audio) / sample_rate
     if duration < 0.1:
         raise ValueError(f"audio: {duration:.3f} s is too short to align")
-    pcm = (
-        (np.clip(_resample(np.asarray(audio, np.float32), sample_rate), -1, 1) * 32767)
-        .astype("<i2")
-        .tobytes()
-    )
+    samples = np.clip(_resample(np.asarray(audio, np.float32), sample_rate), -1, 1)
+    pcm = (samples * 32767).astype("<i2").tobytes()
     with _lock:
         d = _get_decoder()
         _ensure_words(d, words)
@@ -119,6 +116,7 @@ def align(audio: np.ndarray, sample_rate: int, transcript: str, *, source: str =
         if not n.startswith("<") and not n.startswith("[")
     ]
     phone_iv, word_iv = _trim_closures(phone_iv, word_iv)
+    phone_iv, word_iv = _cut_at_bursts(phone_iv, word_iv, samples, MODEL_RATE)
     return Utterance(
         np.asarray(audio, np.float32),
         sample_rate,
@@ -165,6 +163,85 @@ def _trim_closures(phones: list[Interval], words: list[Interval]):
         words = [Interval(w.label, new_start, w.end) if abs(w.start - p.start) < 1e-6 else w for w in words]
         out[i] = Interval(p.label, new_start, p.end)
     return out, words
+
+
+#: Shortest closure before a stop's release burst, and how much of the release the stop keeps.
+BURST_CLOSURE = 0.06
+BURST_RELEASE = 0.02
+#: A release burst: the high-passed energy rises this many dB within 5–25 ms.
+BURST_RISE_DB = 15.0
+
+
+def release_bursts(samples: np.ndarray, rate: int) -> tuple[np.ndarray, np.ndarray]:
+    """(times, rise in dB) of the audio's onsets, one per ms: the energy of the first difference
+    (a high-pass that keeps a burst's broadband click and drops the voice bar) in 5 ms windows,
+    minus the lowest such energy 5–25 ms earlier."""
+    d = np.diff(np.asarray(samples, np.float64), prepend=float(samples[0]) if len(samples) else 0.0)
+    win, hop = max(int(0.005 * rate), 1), max(int(0.001 * rate), 1)
+    if len(d) <= win:
+        return np.zeros(0), np.zeros(0)
+    c = np.concatenate([[0.0], np.cumsum(d * d)])
+    starts = np.arange(0, len(d) - win, hop)
+    db = 10 * np.log10((c[starts + win] - c[starts]) / win + 1e-12)
+    lo, hi = 5, 25  # hops (ms) back
+    padded = np.concatenate([np.full(hi, db[0]), db])
+    earlier = np.min(np.stack([padded[hi - k : hi - k + len(db)] for k in range(lo, hi + 1)]), axis=0)
+    return (starts + win / 2) / rate, db - earlier
+
+
+def _cut_at_bursts(phones: list[Interval], words: list[Interval], samples: np.ndarray, rate: int):
+    """Centre every released stop on its closure: the stop ends `BURST_RELEASE` after its burst
+    and its closure lasts at least `BURST_CLOSURE`.
+
+    A stop is a closure (silent, or a voice bar) and a release: the burst, then for voiceless stops
+    aspiration. The lips (for B and P) are closed during the closure and open at the burst, and
+    during the aspiration they already take the next phone's shape (it is that vowel's voiceless
+    onset). The aligner's stop often runs 30–60 ms past the burst, so its centre fell on the frames
+    where the lips open again. The burst is the sharpest rise of high-frequency energy
+    (`release_bursts`, at least `BURST_RISE_DB`) from 10 ms before the stop to its end, and its
+    onset is where that rise began; a stop without one (unreleased, or a weak burst) is left as it
+    is. The aspiration goes to the next phone; a short closure takes its start from the phone
+    before, at most half of it. Words follow their first and last phones.
+    """
+    times, rise = release_bursts(samples, rate)
+    if times.size == 0:
+        return phones, words
+    out = list(phones)
+    moved: dict[float, float] = {}  # old boundary → new one
+    for i, p in enumerate(out):
+        if p.label not in _STOPS:
+            continue
+        sel = np.flatnonzero((times >= p.start - 0.01) & (times <= p.end))
+        if sel.size == 0 or rise[sel].max() < BURST_RISE_DB:
+            continue
+        # its onset: back from the sharpest rise to where the rise first passed the threshold (the
+        # rise stays high for ~20 ms after any onset, and aspiration can rise further than the burst)
+        k = int(np.argmax(rise[sel]))
+        while k > 0 and rise[sel[k - 1]] >= BURST_RISE_DB:
+            k -= 1
+        burst = float(times[sel[k]])
+        start, end = p.start, p.end
+        if i + 1 < len(out) and end > burst + BURST_RELEASE:
+            end = burst + BURST_RELEASE
+            nxt = out[i + 1]
+            out[i + 1] = Interval(nxt.label, end, nxt.end)
+            moved[p.end] = end
+        if i > 0 and burst - start < BURST_CLOSURE:
+            prev = out[i - 1]
+            start = min(start, max(burst - BURST_CLOSURE, prev.start + 0.5 * prev.duration))
+            out[i - 1] = Interval(prev.label, prev.start, start)
+            moved[p.start] = start
+        out[i] = Interval(p.label, start, end)
+
+    def follow(t: float) -> float:
+        for _ in range(len(moved)):  # a boundary can move twice (a stop's end, then the next stop's start)
+            new = next((n for o, n in moved.items() if abs(t - o) < 1e-6 and n != o), None)
+            if new is None:
+                break
+            t = new
+        return t
+
+    return out, [Interval(w.label, follow(w.start), follow(w.end)) for w in words]
 
 
 def align_file(audio_path, transcript: str) -> Utterance:
