@@ -50,12 +50,13 @@ def main() -> None:
     priors, options = M.Priors(), S.SolverOptions()
     static, spread = S.head_targets(head), S.spreads(batch)
     weights = jnp.asarray(M.class_weights(S.seen_visemes(batch)))
+    win = M.windows(batch, priors.half_window)  # computed once, as fit_coarticulation does
 
     t0 = time.perf_counter()
     results = []
     for p in range(k):
         out = S._solve_one(options, priors, M.Free.zeros(), jnp.asarray(static[:, p]), jnp.asarray(spread[p]),
-                           batch.observed[..., p], batch, weights)  # fmt: skip
+                           batch.observed[..., p], win, weights)  # fmt: skip
         results.append(jax.block_until_ready(out))
     t_optx = time.perf_counter() - t0
     cost_optx = sum(float(r[4]) for r in results)
@@ -71,7 +72,7 @@ def main() -> None:
             jnp.asarray(static[:, p]),
             jnp.asarray(spread[p]),
             batch.observed[..., p],
-            batch,
+            win,
             weights,
         )
         fun = jax.jit(lambda x: M.residuals(unravel(x), a))

@@ -98,28 +98,42 @@ def tables(free: Free, priors: Priors, static_targets: jax.Array, spread: jax.Ar
     return jnp.exp(log_p), targets
 
 
-def _window_terms(free: Free, priors: Priors, static_targets, spread, batch: Batch):
+@functools.partial(jax.tree_util.register_dataclass, data_fields=["blend", "mask"], meta_fields=[])
+@dataclasses.dataclass(frozen=True)
+class Windows:
+    """What the blend of every frame of a `Batch` needs besides the parameters: the
+    `jaxtalk.coarticulation.BlendWindow` of every sentence, (N, T, K), and the (N, T) mask of
+    tracked frames. The parameters never move it, so a fit computes it once for every PC and step."""
+
+    blend: coarticulation.BlendWindow
+    mask: jax.Array
+
+
+def windows(batch, half_window: int | None = coarticulation.DEFAULT_HALF_WINDOW) -> Windows:
+    """The `Windows` of a `Batch` (a `Windows` is returned as it is)."""
+    if isinstance(batch, Windows):
+        return batch
+    one = functools.partial(coarticulation.window, half_window=half_window)
+    return Windows(jax.vmap(one)(batch.segments, batch.times), batch.mask)
+
+
+def _window_terms(free: Free, priors: Priors, static_targets, spread, batch):
     """Per frame and windowed segment: weights, targets and the logits' derivatives.
 
-    Returns the prediction (N, T), the weights w (N, T, K), the segments' viseme rows (N, T, K), the
-    targets t_v of those rows (N, T, K), and ∂logit/∂log P for P = α, θ←, θ→, c (4, N, T, K).
+    `batch` is a `Batch` or its `Windows`. Returns the prediction (N, T), the weights w (N, T, K),
+    the segments' viseme rows (N, T, K), the targets t_v of those rows (N, T, K), and
+    ∂logit/∂log P for P = α, θ←, θ→, c (4, N, T, K).
     """
+    win = windows(batch, priors.half_window).blend
     p, targets = tables(free, priors, static_targets, spread)
     params = coarticulation.DominanceParams(*(p[i][:, None] for i in range(4)))
-
-    def one(segments, times):
-        j, w = coarticulation.blend_weights(segments, params, times, half_window=priors.half_window)
-        return j, w[..., 0], segments.viseme[j], segments.centre[j] - times[:, None]
-
-    _, w, rows, tau = jax.vmap(one)(batch.segments, batch.times)
+    rows, tau, log_a = win.viseme, win.tau, win.log_abs_tau
+    w = coarticulation.window_weights(params, win)[..., 0]
     t_rows = targets[rows]
     pred = jnp.sum(w * t_rows, axis=-1)
     # eq. 11's logit: log α − θ|τ|^c, θ = θ← for τ ≥ 0, θ→ for τ < 0
-    a = jnp.abs(tau)
-    pos = a > 0
-    log_a = jnp.log(jnp.where(pos, a, 1.0))
     c = p[3][rows]
-    pow_ = jnp.where(pos, jnp.exp(c * log_a), 0.0)
+    pow_ = jnp.where(tau != 0, jnp.exp(c * log_a), 0.0)
     before = tau >= 0
     theta = jnp.where(before, p[1][rows], p[2][rows])
     d_theta = -theta * pow_
@@ -132,37 +146,36 @@ def _window_terms(free: Free, priors: Priors, static_targets, spread, batch: Bat
     return pred, w, rows, t_rows, dlogit
 
 
-def predict_one(free: Free, priors: Priors, static_targets, spread, batch: Batch) -> jax.Array:
-    """(N, T) blended trajectory of one PC for every sentence of the batch (eq. 12)."""
+def predict_one(free: Free, priors: Priors, static_targets, spread, batch) -> jax.Array:
+    """(N, T) blended trajectory of one PC for every sentence of a `Batch` (or its `Windows`), eq. 12."""
     return _window_terms(free, priors, static_targets, spread, batch)[0]
 
 
-def data_jacobian(free: Free, priors: Priors, static_targets, spread, observed, batch: Batch):
+def data_jacobian(free: Free, priors: Priors, static_targets, spread, observed, batch):
     """The data residuals (N·T,) of one PC and their Jacobian, computed from the blend's structure.
 
     Forward-mode differentiation through the blend costs one pass per parameter (≈250 per PC),
     although each frame depends on only the ≈32 segments of its window; here the Jacobian is
     assembled directly: ∂r/∂logit_j = w_j (t_j − r̂)/s (softmax), scattered onto the viseme of each
-    windowed segment. Tested against `jax.jacfwd` of the plain residuals.
+    windowed segment, all five parameters of a slot in one scatter. Tested against `jax.jacfwd`
+    of the plain residuals.
 
-    **Returns:** `(r, J_u, J_d)`: r (N·T,), J_u (N·T, 4, n_visemes) ∂r/∂log P, J_d (N·T, n_visemes) ∂r/∂d.
+    **Returns:** `(r, Jᵀ)`: r (N·T,) and the transposed Jacobian (5·n_visemes, N·T), whose rows are
+    in the order of `jax.flatten_util.ravel_pytree` of a `Free`: ∂r/∂log P for α, θ←, θ→, c
+    (n_visemes each), then ∂r/∂d. Transposed, because the solver's products (`Jᵀ·Jᵀᵀ`, `Jᵀ·r`, one
+    Jacobian row per basis vector) then run over contiguous rows, twice as fast on a CPU.
     """
     pred, w, rows, t_rows, dlogit = _window_terms(free, priors, static_targets, spread, batch)
-    mask = batch.mask[..., None]
-    r = jnp.where(batch.mask, (pred - observed) / spread, 0.0).reshape(-1)
-    g = jnp.where(mask, w * (t_rows - pred[..., None]) / spread, 0.0)  # ∂r/∂logit (N, T, K)
-    n_rows = r.shape[0]
-    k = rows.shape[-1]
-    row = jnp.repeat(jnp.arange(n_rows), k)
-    col = rows.reshape(-1)
+    mask = windows(batch, priors.half_window).mask
+    r = jnp.where(mask, (pred - observed) / spread, 0.0).reshape(-1)
+    g = jnp.where(mask[..., None], w * (t_rows - pred[..., None]) / spread, 0.0)  # ∂r/∂logit (N, T, K)
+    d_target = jnp.where(mask[..., None], w, 0.0) if priors.fit_targets else jnp.zeros_like(w)
+    values = jnp.concatenate([g[None] * dlogit, d_target[None]]).reshape(5, -1).T  # (N·T·K, 5)
+    n_rows, k = r.shape[0], rows.shape[-1]
     n_v = len(_phones.VISEMES)
-    ju = jnp.stack([
-        jnp.zeros((n_rows, n_v), r.dtype).at[row, col].add((g * dlogit[i]).reshape(-1)) for i in range(4)
-    ], axis=1)  # fmt: skip
-    jd = jnp.zeros((n_rows, n_v), r.dtype)
-    if priors.fit_targets:
-        jd = jd.at[row, col].add(jnp.where(mask, w, 0.0).reshape(-1))
-    return r, ju, jd
+    index = (jnp.arange(n_rows, dtype=jnp.int32)[:, None] * n_v + rows.reshape(n_rows, k)).reshape(-1)
+    jac = jnp.zeros((n_rows * n_v, 5), r.dtype).at[index].add(values, indices_are_sorted=False)
+    return r, jac.reshape(n_rows, n_v, 5).transpose(2, 1, 0).reshape(5 * n_v, n_rows)
 
 
 def _data_residuals(free: Free, args) -> jax.Array:
@@ -197,7 +210,8 @@ def residuals(free: Free, args) -> jax.Array:
     """Residual vector of one PC: data (N·T,) then penalties.
 
     `args` = (priors, static, spread, obs, batch, weights): the `Priors`, this PC's static targets
-    (n_visemes,), spread, (N, T) tracked trajectory, the `Batch`, and `class_weights`.
+    (n_visemes,), spread, (N, T) tracked trajectory, the `Batch` or (cheaper: computed once for
+    every PC and step) its `Windows`, and `class_weights`.
     Differentiating it in `free` (as optimistix does) uses the Jacobian of `data_jacobian`: a
     matrix product per direction instead of a pass through the blend.
     """
@@ -214,9 +228,9 @@ def _structured_data(priors, free, static_targets, spread, observed, batch):
 def _structured_data_jvp(priors, primals, tangents):
     free, *rest = primals
     d_free, *d_rest = tangents
-    r, ju, jd = data_jacobian(free, priors, *rest)
+    r, jac_t = data_jacobian(free, priors, *rest)
     d_free = jax.tree_util.tree_map(_instantiate, d_free, free)
-    dr = jnp.einsum("rpv,pv->r", ju, d_free.u) + jd @ d_free.d
+    dr = jnp.concatenate([d_free.u.reshape(-1), d_free.d]) @ jac_t
     if any(not isinstance(t, SymbolicZero) for t in jax.tree_util.tree_leaves(d_rest, is_leaf=_is_zero)):
         # tangents in the data themselves (never the solver's case): plain forward mode
         inexact = [jnp.issubdtype(jnp.result_type(x), jnp.inexact) for x in jax.tree_util.tree_leaves(rest)]

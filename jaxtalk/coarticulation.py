@@ -173,14 +173,24 @@ class Segments:
         return cls(jnp.asarray(vis), jnp.asarray(st, dtype), jnp.asarray(en, dtype), jnp.asarray(mask))
 
 
-def _abs_pow(tau: jax.Array, c: jax.Array) -> jax.Array:
-    """|τ|^c with finite values and gradients everywhere, τ = 0 included."""
+def _abs_pow(tau: jax.Array, c: jax.Array, log_abs_tau: jax.Array | None = None) -> jax.Array:
+    """|τ|^c with finite values and gradients everywhere, τ = 0 included (`log_abs_tau`: log|τ|
+    where τ ≠ 0, computed once when the same τ meet many parameters)."""
     a = jnp.abs(tau)
     pos = a > 0
-    return jnp.where(pos, jnp.exp(c * jnp.log(jnp.where(pos, a, 1.0))), 0.0)
+    if log_abs_tau is None:
+        log_abs_tau = _log_abs(tau)
+    return jnp.where(pos, jnp.exp(c * log_abs_tau), 0.0)
 
 
-def log_dominance(params: DominanceParams, viseme: jax.Array, tau: jax.Array) -> jax.Array:
+def _log_abs(tau: jax.Array) -> jax.Array:
+    a = jnp.abs(tau)
+    return jnp.log(jnp.where(a > 0, a, 1.0))
+
+
+def log_dominance(
+    params: DominanceParams, viseme: jax.Array, tau: jax.Array, log_abs_tau: jax.Array | None = None
+) -> jax.Array:
     """log D(τ) = log α − θ|τ|^c (eq. 11), θ = θ← for τ ≥ 0 and θ→ for τ < 0.
 
     **Arguments:**
@@ -188,12 +198,14 @@ def log_dominance(params: DominanceParams, viseme: jax.Array, tau: jax.Array) ->
     - `params`: the parameter tables.
     - `viseme`: int array (…) of viseme indices.
     - `tau`: float array (…) of τ = t_centre − t, in seconds, broadcastable with `viseme`.
+    - `log_abs_tau`: optionally log|τ| (any value where τ = 0), as `window` gives it.
 
     **Returns:** (…, n_pcs) log-dominance.
     """
+    la = None if log_abs_tau is None else log_abs_tau[..., None]
     tau = tau[..., None]
     theta = jnp.where(tau >= 0, params.theta_anticipation[viseme], params.theta_carryover[viseme])
-    return jnp.log(params.alpha[viseme]) - theta * _abs_pow(tau, params.c[viseme])
+    return jnp.log(params.alpha[viseme]) - theta * _abs_pow(tau, params.c[viseme], la)
 
 
 def dominance(params: DominanceParams, viseme: jax.Array, tau: jax.Array) -> jax.Array:
@@ -213,12 +225,46 @@ def _window(segments: Segments, times: jax.Array, half_window: int):
     return j, segments.mask[j]
 
 
-def _blend_weights(segments: Segments, params: DominanceParams, times: jax.Array, half_window):
+@functools.partial(
+    jax.tree_util.register_dataclass,
+    data_fields=["index", "viseme", "tau", "log_abs_tau", "valid"],
+    meta_fields=[],
+)
+@dataclasses.dataclass(frozen=True)
+class BlendWindow:
+    """The segments that enter the blend at each time (`window`), all (…, K): their `index`,
+    `viseme`, τ = t_centre − t (`tau`), log|τ| (`log_abs_tau`, 0 where τ = 0) and whether the slot
+    holds a real segment (`valid`)."""
+
+    index: jax.Array
+    viseme: jax.Array
+    tau: jax.Array
+    log_abs_tau: jax.Array
+    valid: jax.Array
+
+
+def window(
+    segments: Segments, times: jax.Array, *, half_window: int | None = DEFAULT_HALF_WINDOW
+) -> BlendWindow:
+    """The segments that enter the blend at each of the (T,) `times`: what depends on the timing
+    alone. The parameters do not move it, so a fit computes it once (`fitting`) and
+    `window_weights` then gives the blend's weights for any parameters."""
     j, valid = _window(segments, times, half_window)
     tau = segments.centre[j] - times[:, None]
-    logits = log_dominance(params, segments.viseme[j], tau)
-    logits = jnp.where(valid[..., None], logits, _MASKED)
-    return j, jax.nn.softmax(logits, axis=1)
+    return BlendWindow(j, segments.viseme[j], tau, _log_abs(tau), valid)
+
+
+def window_weights(params: DominanceParams, win: BlendWindow) -> jax.Array:
+    """Eq. 12's normalised weights over the last axis of a `BlendWindow`: a softmax of the
+    log-dominances, padding excluded; (…, K) → (…, K, n_pcs)."""
+    logits = log_dominance(params, win.viseme, win.tau, win.log_abs_tau)
+    logits = jnp.where(win.valid[..., None], logits, _MASKED)
+    return jax.nn.softmax(logits, axis=-2)
+
+
+def _blend_weights(segments: Segments, params: DominanceParams, times: jax.Array, half_window):
+    win = window(segments, times, half_window=half_window)
+    return win.index, window_weights(params, win)
 
 
 def blend_weights(

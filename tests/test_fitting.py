@@ -93,6 +93,29 @@ def test_structured_jacobian_equals_forward_mode(head, rng):
             np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
 
 
+def test_normal_cholesky_solves_tall_least_squares(rng):
+    import lineax as lx
+
+    a, b = rng.standard_normal((300, 7)), rng.standard_normal(300)
+    x = lx.linear_solve(lx.MatrixLinearOperator(jnp.asarray(a)), jnp.asarray(b), S.NormalCholesky()).value
+    np.testing.assert_allclose(x, np.linalg.lstsq(a, b, rcond=None)[0], rtol=1e-10)
+    # pytrees in and out, as optimistix's damped Jacobian [J; √λ I] has
+    damp = 0.3
+
+    def fn(y):
+        return jnp.asarray(a[:, :4]) @ y["p"] + jnp.asarray(a[:, 4:]) @ y["q"], (damp * y["p"], damp * y["q"])
+
+    struct = {"p": jax.ShapeDtypeStruct((4,), jnp.float64), "q": jax.ShapeDtypeStruct((3,), jnp.float64)}
+    op = lx.FunctionLinearOperator(fn, struct)
+    rhs = (jnp.asarray(b), (jnp.zeros(4), jnp.zeros(3)))
+    y = lx.linear_solve(op, rhs, S.NormalCholesky()).value
+    big = np.vstack([a, damp * np.eye(7)])
+    want = np.linalg.lstsq(big, np.concatenate([b, np.zeros(7)]), rcond=None)[0]
+    np.testing.assert_allclose(np.concatenate([y["p"], y["q"]]), want, rtol=1e-10)
+    with pytest.raises(ValueError, match="tall"):
+        lx.linear_solve(lx.MatrixLinearOperator(jnp.asarray(a.T)), jnp.asarray(b[:7]), S.NormalCholesky())
+
+
 def test_recovers_known_parameters_from_noisy_tracks(head, rng):
     k = head.shape_model.n_components
     truth = true_params(k)
