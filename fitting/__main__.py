@@ -102,7 +102,8 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"--out {out}: exists already (use --force to overwrite)")
         if not out.parent.is_dir():
             raise ValueError(f"--out {out}: the folder {out.parent} does not exist")
-        head = Head.load(args.head) if args.head else load_default()
+        # its own parameter file is not needed (and is refused when the head was rebuilt)
+        head = Head.load(args.head, fitted=False) if args.head else load_default(fitted=False)
         held_out = args.held_out if args.held_out is not None else cfg.get("held_out", 0.2)
         seed = args.seed if args.seed is not None else cfg.get("seed", 0)
         rest_offset = bool(cfg.get("rest_offset", True))

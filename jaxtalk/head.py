@@ -134,8 +134,12 @@ class Head:
     # ------------------------------------------------------------------------------ IO
 
     @classmethod
-    def load(cls, path: str | Path) -> Head:
-        """Load and validate a head folder (see the module docstring)."""
+    def load(cls, path: str | Path, *, fitted: bool = True) -> Head:
+        """Load and validate a head folder (see the module docstring).
+
+        With `fitted=False` its ``coarticulation.npz`` is not read: what refitting a head needs,
+        since a rebuilt head's parameter file belongs to its old shape model and is refused.
+        """
         import imageio.v3 as iio
 
         folder = Path(path)
@@ -197,10 +201,10 @@ class Head:
                 (img.astype(np.float32) / 255.0) if img.dtype == np.uint8 else img.astype(np.float32)
             )
             pts[phone] = arr
-        fitted = None
-        if (folder / PARAMS).is_file():
+        params = None
+        if fitted and (folder / PARAMS).is_file():
             try:
-                fitted = FittedParams.load(folder / PARAMS)
+                params = FittedParams.load(folder / PARAMS)
             except ValueError as err:
                 raise HeadError(str(err)) from None
         head = cls(
@@ -213,12 +217,12 @@ class Head:
             licence=str(manifest.get("licence", "")),
             attribution=str(manifest.get("attribution", "")),
             path=folder,
-            fitted=fitted,
+            fitted=params,
         )
         head.validate(points_path)
-        if fitted is not None:
+        if params is not None:
             try:
-                fitted.for_shape_model(head.shape_model, head.size, where=str(folder / PARAMS))
+                params.for_shape_model(head.shape_model, head.size, where=str(folder / PARAMS))
             except ValueError as err:
                 raise HeadError(str(err)) from None
         return head
@@ -294,8 +298,9 @@ def default_head_path() -> Path:
     return Path(__file__).parent / "data" / "heads" / "grid-s1"
 
 
-def load_default() -> Head:
-    return Head.load(default_head_path())
+def load_default(*, fitted: bool = True) -> Head:
+    """The shipped head (`Head.load` of `default_head_path`)."""
+    return Head.load(default_head_path(), fitted=fitted)
 
 
 def contact_sheet(head: Head, *, columns: int = 8, scale: float = 1.0) -> np.ndarray:

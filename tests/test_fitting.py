@@ -368,8 +368,22 @@ def test_default_head_ships_fitted_parameters():
 
 
 def test_command_line_fits_and_the_renderer_reads_the_result(tmp_path, head, rng):
+    from jaxtalk.head import Head, HeadError
+
     head_dir = tmp_path / "head"
     head.save(head_dir)
+    # a parameter file left from an earlier build of the head (another shape model): the head is
+    # refused as it is, but refitting it must not need the stale file
+    other = synthetic_head(96)
+    other = type(other)(
+        other.name, other.images, {p: v[::-1].copy() for p, v in other.points.items()}, other.anchors
+    )
+    om = other.shape_model
+    FittedParams(true_params(om.n_components), om.mean, om.components, other.size, S.head_targets(other),
+                 {}).save(head_dir / "coarticulation.npz")  # fmt: skip
+    with pytest.raises(HeadError, match="fitted for another shape model"):
+        Head.load(head_dir)
+    assert Head.load(head_dir, fitted=False).fitted is None
     tracks = tmp_path / "tracks"
     tracks.mkdir()
     for s in make_sentences(head, true_params(head.shape_model.n_components), rng, n=8, noise=0.1, fps=25):
