@@ -88,7 +88,7 @@ class SolverOptions:
     solver: str = "levenberg-marquardt"
     rtol: float = 1e-2
     atol: float = 1e-3
-    max_steps: int = 100
+    max_steps: int = 200
     learning_rate: float = 1e-3
     linear_solver: str = "cholesky"
     norm: str = "rms"
