@@ -6,7 +6,10 @@ drivers, not of who differentiates better. Prints wall time (compilation include
 excluded for scipy's jitted functions, which are warmed up first — in scipy's favour) and the final
 cost ½‖r‖² summed over the PCs.
 
-    python benchmarks/fit.py --tracks TRACKS/ [--sentences 160] [--pcs 14]
+    python benchmarks/fit.py --tracks TRACKS/ [--sentences 160] [--pcs 14] [--profile]
+
+``--profile`` instead times one Levenberg–Marquardt solve of PC 0 under JAX's profiler and prints
+the operations that take the most time per step (XLA's own trace), then exits.
 
 The tracks come from ``python -m jaxtalk.capture build --grid ../shared/data/grid_s1 --out HEAD
 --tracks TRACKS``.
@@ -38,6 +41,7 @@ def main() -> None:
     ap.add_argument("--tracks", required=True)
     ap.add_argument("--sentences", type=int, default=None, help="first N (default: all, 80 %% fitted)")
     ap.add_argument("--pcs", type=int, default=None, help="fit only the first K PCs")
+    ap.add_argument("--profile", action="store_true", help="profile one PC's solve and exit")
     args = ap.parse_args()
     warnings.simplefilter("ignore", fitting.TrackWarning)
     head = load_default()
@@ -51,6 +55,10 @@ def main() -> None:
     static, spread = S.head_targets(head), S.spreads(batch)
     weights = jnp.asarray(M.class_weights(S.seen_visemes(batch)))
     win = M.windows(batch, priors.half_window)  # computed once, as fit_coarticulation does
+    if args.profile:
+        profile(options, priors, jnp.asarray(static[:, 0]), jnp.asarray(spread[0]), batch.observed[..., 0],
+                win, weights)  # fmt: skip
+        return
 
     t0 = time.perf_counter()
     results = []
@@ -109,6 +117,55 @@ def main() -> None:
     )
     for name, t, c, n in rows:
         print(f"| {name} | {t:.1f} | {c:.1f} | {n} | {t / t_optx:.1f}× |")
+
+
+def profile(options, priors, static, spread, observed, win, weights, top: int = 12) -> None:
+    """Per-step time of the operations of one PC's solve, from a trace of JAX's profiler."""
+    import collections
+    import gzip
+    import json
+    import tempfile
+    from pathlib import Path
+
+    def solve():
+        out = S._solve_one(options, priors, M.Free.zeros(), static, spread, observed, win, weights)
+        return jax.block_until_ready(out)
+
+    solve()  # compile outside the trace
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        with jax.profiler.trace(tmp, create_perfetto_trace=True):
+            steps = int(solve()[2])
+        wall = time.perf_counter() - t0
+        trace = next(Path(tmp).rglob("perfetto_trace.json.gz"))
+        events = json.load(gzip.open(trace))["traceEvents"]
+    total = collections.Counter()
+    for e in events:
+        name = e.get("name", "")
+        # XLA's operations (fusions, dots, scatters, custom calls), not the runtime's own spans
+        if e.get("ph") == "X" and not name.startswith(("$", "Thunk", "Slinky", "Pjit", "while", "cond")):
+            total[name] += e.get("dur", 0)
+    hlo = S._solve_one.lower(options, priors, M.Free.zeros(), static, spread, observed, win, weights)
+    hlo = hlo.compile().as_text()
+    print(f"PC 0: {steps} steps in {wall:.2f} s under the profiler ({1e3 * wall / steps:.1f} ms per step)")
+    print("| operation | result | from | ms per step |")
+    print("|---|---|---|---|")
+    for name, us in total.most_common(top):
+        shape, origin = _describe(hlo, name)
+        print(f"| {name} | {shape} | {origin} | {us / 1e3 / steps:.2f} |")
+
+
+def _describe(hlo: str, name: str) -> tuple[str, str]:
+    """The result type of an HLO instruction and the JAX operation it came from (its metadata)."""
+    import re
+
+    m = re.search(r"%" + re.escape(name) + r" = (\S+) .*", hlo)
+    if not m:
+        return "", ""
+    origin = re.search(r'op_name="([^"]+)"', m.group(0))
+    # the metadata names the traced call stack; its last two parts say what the operation was
+    tail = "/".join(origin.group(1).split("/")[-2:]) if origin else ""
+    return m.group(1), tail
 
 
 if __name__ == "__main__":
