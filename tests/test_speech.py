@@ -400,6 +400,20 @@ def test_stops_are_centred_on_their_closure_at_the_release_burst():
     # nothing to find in silence
     same, _ = aligner._cut_at_bursts(phones, words, np.zeros(rate, np.float32), rate)
     assert same == phones
+    # two stops in a row ("at p"): each is cut at its own burst, the boundaries move once each
+    audio = 0.3 * np.sin(2 * np.pi * 180 * t) * ((t < 0.33) | (t >= 0.60)) + 1e-4 * rng.standard_normal(
+        len(t)
+    )
+    for b in (0.40, 0.55):
+        click = (t >= b) & (t < b + 0.005)
+        audio[click] += 0.3 * rng.standard_normal(int(click.sum()))
+    phones = [iv("AE", 0.0, 0.35), iv("T", 0.35, 0.47), iv("P", 0.47, 0.60), iv("IY", 0.60, 1.0)]
+    words = [iv("at", 0.0, 0.47), iv("p", 0.47, 1.0)]
+    out, new_words = aligner._cut_at_bursts(phones, words, audio.astype(np.float32), rate)
+    assert out[1].end == pytest.approx(0.40 + aligner.BURST_RELEASE, abs=0.003)
+    assert out[2].start == out[1].end and out[2].end == pytest.approx(0.55 + aligner.BURST_RELEASE, abs=0.003)
+    assert new_words[0].end == out[1].end and new_words[1].start == out[2].start
+    assert all(a.end == pytest.approx(b.start) for a, b in itertools.pairwise(out))
 
 
 def test_forced_alignment_of_a_real_grid_clip():

@@ -208,10 +208,11 @@ def _cut_at_bursts(phones: list[Interval], words: list[Interval], samples: np.nd
         return phones, words
     out = list(phones)
     moved: dict[float, float] = {}  # old boundary → new one
+    last = -np.inf  # the previous stop's burst: its rise lasts ~25 ms and must not be found again
     for i, p in enumerate(out):
         if p.label not in _STOPS:
             continue
-        sel = np.flatnonzero((times >= p.start - 0.01) & (times <= p.end))
+        sel = np.flatnonzero((times >= max(p.start - 0.01, last + 0.025)) & (times <= p.end))
         if sel.size == 0 or rise[sel].max() < BURST_RISE_DB:
             continue
         # its onset: back from the sharpest rise to where the rise first passed the threshold (the
@@ -219,7 +220,7 @@ def _cut_at_bursts(phones: list[Interval], words: list[Interval], samples: np.nd
         k = int(np.argmax(rise[sel]))
         while k > 0 and rise[sel[k - 1]] >= BURST_RISE_DB:
             k -= 1
-        burst = float(times[sel[k]])
+        burst = last = float(times[sel[k]])
         start, end = p.start, p.end
         if i + 1 < len(out) and end > burst + BURST_RELEASE:
             end = burst + BURST_RELEASE
