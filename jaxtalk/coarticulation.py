@@ -249,6 +249,14 @@ def window(
     """The segments that enter the blend at each of the (T,) `times`: what depends on the timing
     alone. The parameters do not move it, so a fit computes it once (`fitting`) and
     `window_weights` then gives the blend's weights for any parameters."""
+    times = _checks.float_array(times, "times")
+    if times.ndim != 1:
+        raise ValueError(f"times: expected a 1-D array of seconds, got shape {tuple(times.shape)}")
+    _checks.check_finite(times, "times")
+    dtype = np.result_type(times.dtype, segments.start.dtype)  # the wider, as `blend` does
+    start, end = segments.start.astype(dtype), segments.end.astype(dtype)
+    segments = dataclasses.replace(segments, start=start, end=end)
+    times = times.astype(dtype)
     j, valid = _window(segments, times, half_window)
     tau = segments.centre[j] - times[:, None]
     return BlendWindow(j, segments.viseme[j], tau, _log_abs(tau), valid)

@@ -242,3 +242,20 @@ def test_bad_params_and_shapes(rng):
         co.blend(seg, targets, params, times[:, None])
     with pytest.raises(ValueError, match="times: expected finite"):
         co.blend(seg, targets, params, np.array([np.nan]))
+    # the window alone (what a fit computes once) checks its times too
+    with pytest.raises(ValueError, match="times: expected a 1-D"):
+        co.window(seg, times[:, None])
+    with pytest.raises(ValueError, match="times: expected finite"):
+        co.window(seg, np.array([np.inf]))
+
+
+def test_window_weights_are_the_blend_weights(rng):
+    visemes, starts, ends, targets, params, times = utterance(rng)
+    seg = co.Segments.create(visemes, starts, ends)
+    index, weights = co.blend_weights(seg, params, jnp.asarray(times))
+    win = co.window(seg, times)
+    np.testing.assert_array_equal(win.index, index)
+    np.testing.assert_allclose(co.window_weights(params, win), weights, rtol=1e-12, atol=1e-15)
+    # the blend from them is eq. 12
+    blended = jnp.sum(co.window_weights(params, win) * targets[win.viseme], axis=1)
+    np.testing.assert_allclose(blended, co.blend(seg, targets, params, times), rtol=1e-10, atol=1e-12)
