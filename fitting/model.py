@@ -128,15 +128,15 @@ def _window_terms(free: Free, priors: Priors, static_targets, spread, batch):
     p, targets = tables(free, priors, static_targets, spread)
     params = coarticulation.DominanceParams(*(p[i][:, None] for i in range(4)))
     rows, tau, log_a = win.viseme, win.tau, win.log_abs_tau
-    w = coarticulation.window_weights(params, win)[..., 0]
+    # eq. 11's logit log α − θ|τ|^c (θ = θ← for τ ≥ 0, θ→ for τ < 0) from its parts, which the
+    # derivatives below reuse: the renderer's `log_dominance` is log_alpha − theta · power
+    log_alpha, theta, power = (x[..., 0] for x in coarticulation.dominance_terms(params, rows, tau, log_a))
+    w = coarticulation.window_softmax((log_alpha - theta * power)[..., None], win.valid)[..., 0]
     t_rows = targets[rows]
     pred = jnp.sum(w * t_rows, axis=-1)
-    # eq. 11's logit: log α − θ|τ|^c, θ = θ← for τ ≥ 0, θ→ for τ < 0
     c = p[3][rows]
-    pow_ = jnp.where(tau != 0, jnp.exp(c * log_a), 0.0)
     before = tau >= 0
-    theta = jnp.where(before, p[1][rows], p[2][rows])
-    d_theta = -theta * pow_
+    d_theta = -theta * power
     dlogit = jnp.stack([
         jnp.ones_like(w),
         jnp.where(before, d_theta, 0.0),

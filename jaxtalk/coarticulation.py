@@ -202,10 +202,20 @@ def log_dominance(
 
     **Returns:** (…, n_pcs) log-dominance.
     """
+    log_alpha, theta, power = dominance_terms(params, viseme, tau, log_abs_tau)
+    return log_alpha - theta * power
+
+
+def dominance_terms(
+    params: DominanceParams, viseme: jax.Array, tau: jax.Array, log_abs_tau: jax.Array | None = None
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """The parts of eq. 11's log-dominance log α − θ|τ|^c: `(log α, θ, |τ|^c)`, each (…, n_pcs),
+    θ = θ← for τ ≥ 0 and θ→ for τ < 0; arguments as in `log_dominance`. What a fit differentiates
+    (`fitting.model.data_jacobian`) without computing |τ|^c twice."""
     la = None if log_abs_tau is None else log_abs_tau[..., None]
     tau = tau[..., None]
     theta = jnp.where(tau >= 0, params.theta_anticipation[viseme], params.theta_carryover[viseme])
-    return jnp.log(params.alpha[viseme]) - theta * _abs_pow(tau, params.c[viseme], la)
+    return jnp.log(params.alpha[viseme]), theta, _abs_pow(tau, params.c[viseme], la)
 
 
 def dominance(params: DominanceParams, viseme: jax.Array, tau: jax.Array) -> jax.Array:
@@ -265,9 +275,13 @@ def window(
 def window_weights(params: DominanceParams, win: BlendWindow) -> jax.Array:
     """Eq. 12's normalised weights over the last axis of a `BlendWindow`: a softmax of the
     log-dominances, padding excluded; (…, K) → (…, K, n_pcs)."""
-    logits = log_dominance(params, win.viseme, win.tau, win.log_abs_tau)
-    logits = jnp.where(win.valid[..., None], logits, _MASKED)
-    return jax.nn.softmax(logits, axis=-2)
+    return window_softmax(log_dominance(params, win.viseme, win.tau, win.log_abs_tau), win.valid)
+
+
+def window_softmax(logits: jax.Array, valid: jax.Array) -> jax.Array:
+    """Softmax of (…, K, n_pcs) log-dominances over the window axis K, the (…, K) invalid slots
+    (padding) excluded: eq. 12's normalised weights."""
+    return jax.nn.softmax(jnp.where(valid[..., None], logits, _MASKED), axis=-2)
 
 
 def _blend_weights(segments: Segments, params: DominanceParams, times: jax.Array, half_window):
