@@ -146,6 +146,7 @@ def _trim_closures(phones: list[Interval], words: list[Interval]):
     pause before it. The word that begins with the stop begins with it.
     """
     out = list(phones)
+    moved: dict[float, float] = {}  # old boundary → new one
     for i, p in enumerate(out):
         if p.label not in _STOPS or not (i == 0 or out[i - 1].label == _phones.SILENCE):
             continue
@@ -160,9 +161,24 @@ def _trim_closures(phones: list[Interval], words: list[Interval]):
             continue
         if i > 0:
             out[i - 1] = Interval(out[i - 1].label, out[i - 1].start, new_start)
-        words = [Interval(w.label, new_start, w.end) if abs(w.start - p.start) < 1e-6 else w for w in words]
         out[i] = Interval(p.label, new_start, p.end)
-    return out, words
+        moved[p.start] = new_start
+    return out, _follow(words, moved)
+
+
+def _follow(words: list[Interval], moved: dict[float, float]) -> list[Interval]:
+    """`words` with every boundary that sat on a moved phone boundary (old → new) moved with it;
+    a boundary can move twice (a stop's end, then the next stop's start)."""
+
+    def follow(t: float) -> float:
+        for _ in range(len(moved)):
+            new = next((n for o, n in moved.items() if abs(t - o) < 1e-6 and n != o), None)
+            if new is None:
+                break
+            t = new
+        return t
+
+    return [Interval(w.label, follow(w.start), follow(w.end)) for w in words]
 
 
 #: Shortest closure before a stop's release burst, and how much of the release the stop keeps.
@@ -233,16 +249,7 @@ def _cut_at_bursts(phones: list[Interval], words: list[Interval], samples: np.nd
             out[i - 1] = Interval(prev.label, prev.start, start)
             moved[p.start] = start
         out[i] = Interval(p.label, start, end)
-
-    def follow(t: float) -> float:
-        for _ in range(len(moved)):  # a boundary can move twice (a stop's end, then the next stop's start)
-            new = next((n for o, n in moved.items() if abs(t - o) < 1e-6 and n != o), None)
-            if new is None:
-                break
-            t = new
-        return t
-
-    return out, [Interval(w.label, follow(w.start), follow(w.end)) for w in words]
+    return out, _follow(words, moved)
 
 
 def align_file(audio_path, transcript: str) -> Utterance:
