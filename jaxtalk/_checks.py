@@ -57,14 +57,17 @@ def join(*xs: Any) -> Any:
     return jnp.concatenate(xs)
 
 
+def _index(idx: Any) -> tuple[int, ...]:
+    """An index from `np.argwhere` as plain ints (so that messages read ``(3, 1)``)."""
+    return tuple(int(i) for i in idx)
+
+
 def check_finite(x: Any, name: str) -> None:
     if is_concrete(x):
         a = np.asarray(x)
         if not np.isfinite(a).all():
-            bad = np.argwhere(~np.isfinite(a))
-            raise ValueError(
-                f"{name}: expected finite values, found NaN or infinity at index {tuple(bad[0])}"
-            )
+            bad = _index(np.argwhere(~np.isfinite(a))[0])
+            raise ValueError(f"{name}: expected finite values, found {a[bad].item()} at index {bad}")
 
 
 def points(x: Any, name: str, *, n: int | None = None, dim: int | None = 2) -> Any:
@@ -123,10 +126,19 @@ def positive(x: Any, name: str) -> None:
     if is_concrete(x):
         a = np.asarray(x)
         if not np.all(np.isfinite(a)) or not np.all(a > 0):
-            bad = np.argwhere(~(np.isfinite(a) & (a > 0)))[0]
-            raise ValueError(
-                f"{name}: expected finite values > 0, got {a[tuple(bad)]!r} at index {tuple(bad)}"
-            )
+            bad = _index(np.argwhere(~(np.isfinite(a) & (a > 0)))[0])
+            raise ValueError(f"{name}: expected finite values > 0, got {a[bad].item()} at index {bad}")
+
+
+def per_point(x: Any, name: str, n: int, dtype: Any) -> Any:
+    """A scalar or (n,) array (one value per control point) as an (n,) array of `dtype`."""
+    arr = float_array(x, name)
+    if arr.shape not in ((), (1,), (n,)):
+        raise ValueError(f"{name}: expected a scalar or one value per control point, shape ({n},), "
+                         f"got shape {tuple(arr.shape)}")  # fmt: skip
+    import jax.numpy as jnp
+
+    return jnp.broadcast_to(cast(arr, dtype), (n,))
 
 
 def choice(value: Any, name: str, allowed: tuple[str, ...]) -> str:

@@ -80,6 +80,12 @@ def default_params(
     With θ = 30 s⁻¹ and c = 1, a neighbour 100 ms away has e⁻³ ≈ 5 % of a segment's dominance at
     its centre, so targets are nearly reached at ordinary speaking rates.
     """
+    for name, n in (("n_visemes", n_visemes), ("n_pcs", n_pcs)):
+        if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
+            raise ValueError(f"{name}: expected a positive integer, got {n!r}")
+    for name, v in (("alpha", alpha), ("theta", theta), ("c", c)):
+        if not (isinstance(v, int | float | np.number) and np.isfinite(v) and v > 0):
+            raise ValueError(f"{name}: expected a finite value > 0, got {v!r}")
     full = functools.partial(jnp.full, (n_visemes, n_pcs), dtype=dtype)
     return DominanceParams(full(alpha), full(theta), full(theta), full(c))
 

@@ -221,7 +221,7 @@ def fit_rbf(
     dtype = jnp.result_type(centres.dtype, values.dtype)
     centres, values = centres.astype(dtype), values.astype(dtype)
     if radii is not None:
-        radii = jnp.broadcast_to(_checks.float_array(radii, "radii").astype(dtype), centres.shape[:1])
+        radii = _checks.per_point(radii, "radii", centres.shape[0], dtype)
         if kernel != "tps":
             _checks.positive(radii, "radii")
     return _fit_jit(centres, values, radii, kernel, polynomial)
@@ -585,7 +585,7 @@ def _warp_args(image, src_points, dst_points, kernel, grid, anchors, radii, patc
     grid = _resolve_grid(grid, image.shape[0], image.shape[1])
     patch = _resolve_patch(patch, image.shape[0], image.shape[1], grid, dst)
     if radii is not None:
-        radii = jnp.broadcast_to(_checks.cast(_checks.float_array(radii, "radii"), dtype), centres.shape[:1])
+        radii = _checks.per_point(radii, "radii", centres.shape[0], dtype)
         if kernel != "tps":
             _checks.positive(radii, "radii")
     return image, src, dst, anchors, grid, radii, patch

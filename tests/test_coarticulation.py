@@ -223,6 +223,20 @@ def test_bad_segments(make, match):
         make()
 
 
+@pytest.mark.parametrize(
+    "args, kwargs, match",
+    [
+        ((0, 3), {}, "n_visemes: expected a positive integer, got 0"),
+        ((41, 2.5), {}, "n_pcs: expected a positive integer, got 2.5"),
+        ((41, 3), dict(theta=0.0), "theta: expected a finite value > 0"),
+        ((41, 3), dict(c=float("nan")), "c: expected a finite value > 0"),
+    ],
+)
+def test_default_params_bad_input(args, kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        co.default_params(*args, **kwargs)
+
+
 def test_bad_params_and_shapes(rng):
     visemes, starts, ends, targets, params, times = utterance(rng)
     seg = co.Segments.create(visemes, starts, ends)

@@ -373,7 +373,8 @@ def test_no_recompilation_for_a_fixed_shape(rng):
         (dict(kernel="cubic"), "kernel: expected one of"),
         (dict(grid=0), "grid: expected a positive integer"),
         (dict(grid=2.5), "grid: expected a positive integer"),
-        (dict(radii=-1.0), "radii: expected finite values > 0"),
+        (dict(radii=-1.0), r"radii: expected finite values > 0, got -1.0 at index \(0,\)"),
+        (dict(radii=np.ones(5)), r"radii: expected a scalar or one value per control point, shape \(3,\)"),
         (dict(patch=(100, 4)), "patch: expected 1 ≤ rows"),
         (dict(anchors=np.array([[2.0, 3.0]])), "coincide"),
     ],
@@ -398,6 +399,8 @@ def test_fit_rbf_bad_input():
         warp.fit_rbf(c, np.zeros((4, 2)))
     with pytest.raises(ValueError, match="polynomial: 'identity'"):
         warp.fit_rbf(c, np.zeros((3, 3)))
+    with pytest.raises(ValueError, match=r"radii: expected a scalar or one value per control point"):
+        warp.fit_rbf(c, c, radii=np.ones((3, 1)))
     with pytest.raises(ValueError, match="coincide"):
         warp.fit_rbf(np.zeros((3, 2)), np.zeros((3, 2)))
     with pytest.raises(ValueError, match="values: expected finite"):
