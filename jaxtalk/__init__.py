@@ -22,4 +22,16 @@ from jaxtalk.warp import warp_image as warp_image
 
 # `morph` the function stays in `jaxtalk.morph`: re-exported here it would shadow the module.
 
+_RENDER_API = ("say", "render_utterance", "write_video")
+
+
+def __getattr__(name: str):
+    """`jaxtalk.say`, `jaxtalk.render_utterance` and `jaxtalk.write_video` (from `jaxtalk.render`),
+    imported on first use: the engine alone does not load the speech engine and the head."""
+    if name in _RENDER_API:
+        from jaxtalk import render
+
+        return getattr(render, name)
+    raise AttributeError(f"module 'jaxtalk' has no attribute {name!r}")
+
 __version__ = "0.1.0"

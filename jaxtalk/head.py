@@ -144,7 +144,8 @@ class Head:
 
         folder = Path(path)
         if not folder.is_dir():
-            raise HeadError(f"{folder}: not a head folder (no such directory)")
+            what = "a file, not a folder" if folder.exists() else "no such directory"
+            raise HeadError(f"{folder}: not a head folder ({what})")
         manifest_path = folder / MANIFEST
         if not manifest_path.is_file():
             raise HeadError(f"{manifest_path}: missing manifest")

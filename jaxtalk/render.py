@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import functools
+import math
 import os
 import sys
 import tempfile
@@ -35,7 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxtalk import _io, coarticulation, morph
+from jaxtalk import _checks, _io, coarticulation, morph
 from jaxtalk import phones as _phones
 from jaxtalk import warp as _warp
 from jaxtalk.head import Head, load_default
@@ -59,6 +60,7 @@ class Plan:
 
 def frame_times(duration: float, fps: float) -> np.ndarray:
     """Times of the frames of a video of `duration` seconds: n = round(duration · fps) frames."""
+    fps = _check_fps(fps)
     n = max(1, round(duration * fps))
     return np.arange(n) / fps
 
@@ -267,7 +269,14 @@ def write_video(path: str | Path, frames, audio: np.ndarray, sample_rate: int, *
     """
     path = Path(path)
     suffix = path.suffix.lower()
+    if suffix not in (".mp4", ".gif", ""):
+        raise ValueError(
+            f"{path}: cannot write {suffix!r} files; expected .mp4, .gif or a folder for PNG frames"
+        )
+    fps = _check_fps(fps)
+    frames = _checked_frames(frames)
     if suffix == ".mp4":
+        audio, sample_rate = _checked_audio(audio, sample_rate)
         _write_mp4(path, frames, audio, sample_rate, fps, overwrite)
     elif suffix == ".gif":
         import imageio.v3 as iio
@@ -294,15 +303,60 @@ def write_video(path: str | Path, frames, audio: np.ndarray, sample_rate: int, *
                 import shutil
 
                 shutil.rmtree(tmp)
-    else:
+
+
+def _check_fps(fps) -> float:
+    try:
+        value = float(fps)
+    except (TypeError, ValueError):
+        value = float("nan")
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"fps: expected a positive number of frames per second, got {fps!r}")
+    return value
+
+
+def _checked_frames(frames) -> Iterator[np.ndarray]:
+    """`frames` as uint8 (H, W, 3) arrays, all of the first one's size; a `ValueError` names the
+    first frame that is not (before anything of it reaches the encoder), or says there was none."""
+    if isinstance(frames, np.ndarray) and frames.ndim != 4:
+        raise ValueError(f"frames: expected (T, H, W, 3) uint8 frames, got an array of shape {frames.shape}")
+    shape = None
+    k = -1
+    for k, frame in enumerate(frames):
+        f = np.asarray(frame)
+        if f.dtype != np.uint8 or f.ndim != 3 or f.shape[2] != 3:
+            got = f"{f.dtype} of shape {f.shape}"
+            raise ValueError(f"frames[{k}]: expected a uint8 (H, W, 3) image, got {got}")
+        if shape is None:
+            shape = f.shape
+        elif f.shape != shape:
+            raise ValueError(f"frames[{k}]: expected the size of frame 0, {shape}, got {f.shape}")
+        yield f
+    if k < 0:
+        raise ValueError("frames: expected at least one frame, got none")
+
+
+def _checked_audio(audio, sample_rate) -> tuple[np.ndarray, int]:
+    if isinstance(sample_rate, bool) or not isinstance(sample_rate, int | np.integer) or sample_rate <= 0:
         raise ValueError(
-            f"{path}: cannot write {suffix!r} files; expected .mp4, .gif or a folder for PNG frames"
+            f"sample_rate: expected a positive integer (samples per second), got {sample_rate!r}"
         )
+    try:
+        a = np.asarray(audio, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"audio: expected an array of samples, got {type(audio).__name__}") from None
+    if a.ndim not in (1, 2) or a.shape[0] == 0:
+        raise ValueError(f"audio: expected (n,) or (n, channels) samples with n ≥ 1, got shape {a.shape}")
+    if not np.isfinite(a).all():
+        raise ValueError("audio: expected finite samples, found NaN or infinity")
+    return a, int(sample_rate)
 
 
 def write_wav(path: str | Path, audio: np.ndarray, sample_rate: int, *, overwrite: bool = False) -> None:
+    """Write `audio` ((n,) or (n, channels) floats in [−1, 1]) as 16-bit PCM WAV, atomically."""
     import soundfile
 
+    audio, sample_rate = _checked_audio(audio, sample_rate)
     with _io.atomic_path(path, overwrite=overwrite) as tmp:
         soundfile.write(str(tmp), audio, sample_rate, subtype="PCM_16", format="WAV")
 
@@ -349,6 +403,8 @@ def say(text: str, head: Head | str | None = None, *, mode: str = "coarticulated
     """Say `text` with a head (default: the shipped GRID head) and return frames, audio and timeline."""
     from jaxtalk import speech
 
+    _check_fps(fps)
+    _checks.choice(mode, "mode", MODES)
     utt = speech.say_text(text, voice=voice, rate=rate)
     return render_utterance(utt, head, mode=mode, fps=fps, params=params)
 

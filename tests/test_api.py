@@ -53,6 +53,18 @@ def test_package_reexports_and_module_names_do_not_clash():
     assert inspect.ismodule(morph_module)
 
 
+def test_render_api_at_the_top_level_is_imported_on_first_use():
+    code = (
+        "import sys, jaxtalk; assert 'jaxtalk.render' not in sys.modules; "
+        "from jaxtalk import render; "
+        "assert jaxtalk.say is render.say and jaxtalk.write_video is render.write_video; "
+        "assert jaxtalk.render_utterance is render.render_utterance"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+    with pytest.raises(AttributeError, match="no attribute 'sayy'"):
+        jaxtalk.sayy  # noqa: B018
+
+
 def test_every_module_states_its_conventions():
     for mod in (warp, morph, coarticulation):
         doc = mod.__doc__

@@ -264,3 +264,66 @@ def test_params_option_uniform_versus_the_heads_fitted(tmp_path):
         frames[name] = np.stack([iio.imread(f) for f in sorted(out.glob("*.png"))]).astype(float)
     assert frames["fitted"].shape == frames["uniform"].shape
     assert np.abs(frames["fitted"] - frames["uniform"]).mean() > 0.5
+
+
+def _frames(n, size=(16, 16)):
+    return [np.full((*size, 3), 10 * k, np.uint8) for k in range(n)]
+
+
+FRAME_CASES = [
+    ([], 25, "frames: expected at least one frame, got none"),
+    ([*_frames(2), np.zeros((16, 16))], 25, r"frames\[2\]: expected a uint8 \(H, W, 3\)"),
+    ([*_frames(2), np.zeros((8, 8, 3), np.uint8)], 25, r"frames\[2\]: expected the size of frame 0"),
+    ([np.zeros((16, 16, 3), np.float32)], 25, r"frames\[0\]: expected a uint8"),
+    (np.zeros((16, 16, 3), np.uint8), 25, r"frames: expected \(T, H, W, 3\)"),
+    (_frames(3), 0, "fps: expected a positive number"),
+    (_frames(3), float("inf"), "fps: expected a positive number"),
+]
+
+
+@pytest.mark.parametrize("frames, fps, match", FRAME_CASES)
+@pytest.mark.parametrize("name", ["out.mp4", "out.gif", "frames"])
+def test_write_video_rejects_bad_frames_and_rates(tmp_path, name, frames, fps, match):
+    """The Python API checks what it is given (a bad frame mid-stream included) and, like the
+    command line, leaves no file behind: imageio-ffmpeg itself would encode mis-sized frames."""
+    with pytest.raises(ValueError, match=match):
+        render.write_video(tmp_path / name, iter(frames) if isinstance(frames, list) else frames,
+                           np.zeros(800), 16000, fps=fps)  # fmt: skip
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    "audio, rate, match",
+    [
+        (np.zeros(800), 0, "sample_rate: expected a positive integer"),
+        (np.zeros(800), 16000.0, "sample_rate: expected a positive integer"),
+        (np.zeros((2, 2, 2)), 16000, r"audio: expected \(n,\) or \(n, channels\)"),
+        (np.zeros(0), 16000, r"audio: expected \(n,\) or \(n, channels\) samples with n ≥ 1"),
+        (np.full(800, np.nan), 16000, "audio: expected finite samples"),
+    ],
+)
+def test_write_video_rejects_bad_audio(tmp_path, audio, rate, match):
+    with pytest.raises(ValueError, match=match):
+        render.write_video(tmp_path / "out.mp4", iter(_frames(3)), audio, rate)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_write_video_writes_what_it_checked(tmp_path):
+    render.write_video(tmp_path / "ok.mp4", iter(_frames(5)), np.zeros(3200), 16000, fps=25)
+    out = probe(tmp_path / "ok.mp4")
+    assert "Video: h264" in out and "Audio: aac" in out
+
+
+@pytest.mark.parametrize(
+    "call, match",
+    [
+        (lambda: render.say(5), "text: expected a string, got int"),
+        (lambda: render.say("hi", fps=0), "fps: expected a positive number"),
+        (lambda: render.say("hi", mode="psychedelic"), "mode: expected one of"),
+        (lambda: render.say("hi", head="/etc/hostname"), "not a head folder .a file, not a folder"),
+        (lambda: render.write_wav("x.wav", np.zeros(10), -1), "sample_rate: expected a positive integer"),
+    ],
+)
+def test_python_api_bad_input(call, match):
+    with pytest.raises(ValueError, match=match):
+        call()

@@ -139,7 +139,9 @@ def synthesize(
 
     **Returns:** an `Utterance` whose phones tile the audio and whose words carry their times.
     """
-    if not isinstance(text, str) or not _clean(text).strip():
+    if not isinstance(text, str):
+        raise ValueError(f"text: expected a string, got {type(text).__name__}")
+    if not _clean(text).strip():
         raise ValueError("text: expected something to say, got an empty or blank string")
     if not 80 <= int(rate) <= 450:
         raise ValueError(f"rate: expected 80 … 450 words per minute, got {rate}")

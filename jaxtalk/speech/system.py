@@ -41,7 +41,9 @@ def _require(engine: str) -> str:
 
 
 def _check_text(text: str) -> str:
-    if not isinstance(text, str) or not text.strip():
+    if not isinstance(text, str):
+        raise ValueError(f"text: expected a string, got {type(text).__name__}")
+    if not text.strip():
         raise ValueError("text: expected something to say, got an empty or blank string")
     return " ".join(text.split())
 
