@@ -102,6 +102,18 @@ def test_same_text_in_a_fresh_process_gives_identical_audio(tmp_path):
     assert (tmp_path / "a.wav").read_bytes() == (tmp_path / "b.wav").read_bytes()
 
 
+def test_same_text_twice_in_one_process_gives_identical_audio():
+    """espeak-ng's state carries from one synthesis into the next unless the library is reloaded
+    (its samples and phones drifted by a few samples per call): a manifest or a notebook saying a
+    sentence twice must get the same speech."""
+    text = "The quick brown fox jumps over the lazy dog."
+    first = speech.say_text(text)
+    speech.say_text("Something else, said in between, faster.", rate=220)
+    again = speech.say_text(text)
+    assert np.array_equal(first.audio, again.audio)
+    assert first.phones == again.phones and first.words == again.words
+
+
 def test_long_text_works():
     words = " ".join(["alpha bravo charlie delta echo foxtrot golf hotel india juliet"] * 200)  # 2,000 words
     utt = speech.say_text(words)
@@ -428,6 +440,62 @@ def test_forced_alignment_of_a_real_grid_clip():
     assert spoken[:3] == ["B", "IH", "N"] and spoken[-2:] == ["N", "AW"]
 
 
+def test_an_alignment_does_not_depend_on_what_was_aligned_before():
+    """pocketsphinx carries state from one utterance to the next; every alignment starts a
+    fresh stream, so it equals the alignment of a decoder that never saw anything else."""
+    from jaxtalk.speech import aligner
+
+    grid = speech.from_transcript(CLIP, "bin blue at f two now")
+    other = speech.say_text("Kick the ball straight and follow through.")
+    aligner.align(other.audio, other.sample_rate, "Kick the ball straight and follow through.")
+    again = speech.from_transcript(CLIP, "bin blue at f two now")
+    saved = dict(aligner._decoders)
+    aligner._decoders.clear()  # a decoder that has aligned nothing yet
+    try:
+        fresh = speech.from_transcript(CLIP, "bin blue at f two now")
+    finally:
+        aligner._decoders.clear()
+        aligner._decoders.update(saved)
+    assert grid.phones == again.phones == fresh.phones and grid.words == fresh.words
+
+
+def test_alignment_retries_with_wider_beams(monkeypatch):
+    """Where the default beams find no path (half of a set of espeak-ng sentences did), the
+    aligner retries with equal, then wider, beams; the result is the wider decoder's own."""
+    from jaxtalk.speech import aligner
+
+    text = "Help the woman get back to her feet."
+    utt = speech.say_text(text)
+    plain = aligner._passes
+    tried = []
+
+    def failing_default(decoder, pcm):
+        beam = next(b for b, (d, _) in aligner._decoders.items() if d is decoder)
+        tried.append(beam)
+        return None if beam in (None, aligner.RETRY_BEAMS[0]) else plain(decoder, pcm)
+
+    monkeypatch.setattr(aligner, "_passes", failing_default)
+    found = aligner.align(utt.audio, utt.sample_rate, text)
+    assert tried[:2] == [None, aligner.RETRY_BEAMS[0]] and len(tried) > 2
+    assert [w.label for w in found.words] == ["help", "the", "woman", "get", "back", "to", "her", "feet"]
+    # against espeak-ng's own phone boundaries: paired by label, the spoken phones start within
+    # a few frames of where the synthesiser put them (its stops have shorter closures than the
+    # aligner gives them: `benchmarks/aligner.py --espeak`)
+    a, b = [p.label for p in utt.phones], [p.label for p in found.phones]
+    errors = [
+        abs(found.phones[m.b + k].start - utt.phones[m.a + k].start)
+        for m in difflib.SequenceMatcher(a=a, b=b, autojunk=False).get_matching_blocks()
+        for k in range(m.size)
+        if a[m.a + k] != "SIL"
+    ]
+    assert len(errors) >= 0.8 * sum(p != "SIL" for p in a) and np.median(errors) < 0.06, errors
+    monkeypatch.setattr(aligner, "_passes", lambda decoder, pcm: None)
+    with pytest.raises(
+        ValueError, match=r"does not fit the audio \(no alignment found, beams down to 1e-150"
+    ):
+        aligner.align(utt.audio, utt.sample_rate, text)
+
+
 def test_forced_alignment_adds_words_missing_from_the_dictionary(tmp_path):
     import soundfile
 
@@ -439,8 +507,15 @@ def test_forced_alignment_adds_words_missing_from_the_dictionary(tmp_path):
 
 
 def test_transcript_that_does_not_fit_the_audio():
+    # wide beams force almost any words onto speech: what comes out is warned about by name
+    for wrong, why in (
+        ("place red by p seven soon", r"\d+ % of its phones got the 30 ms minimum, over 45 %"),
+        ("a", r"1 phones for 0\.\d+ s of speech, \d+ ms each"),
+    ):
+        with pytest.warns(UserWarning, match=rf"bbaf2n\.mpg: the transcript may not fit the audio \({why}\)"):
+            speech.from_transcript(CLIP, wrong)
     with pytest.raises(ValueError, match="does not fit the audio"):
-        speech.from_transcript(CLIP, "place red by p seven soon")
+        speech.from_transcript(CLIP, " ".join(["seven"] * 80))
     with pytest.raises(ValueError, match="transcript: expected words"):
         speech.from_transcript(CLIP, " ,.; ")
 

@@ -5,6 +5,14 @@ Two passes of pocketsphinx's alignment mode: the first finds the words in the au
 dictionary are added with their CMUdict pronunciation, or espeak-ng's for words CMUdict lacks.
 The audio is resampled to the model's 16 kHz with ffmpeg; the returned Utterance keeps the
 original audio and rate.
+
+An alignment depends on its audio and transcript only: every one starts a fresh stream
+(`start_stream`), since a decoder otherwise carries state from one utterance into the next (a
+sentence aligned after another came out with a boundary up to 60 ms elsewhere, on 6 of 40 GRID
+sentences). Where pocketsphinx's default beams find no path — its word beam (7e-29) is far
+narrower than its state beam (1e-48) and can prune the only path of a forced alignment (half of
+a set of espeak-ng sentences failed so) — the alignment is retried with equal, then wider,
+beams (`RETRY_BEAMS`).
 """
 
 from __future__ import annotations
@@ -12,6 +20,7 @@ from __future__ import annotations
 import re
 import subprocess
 import threading
+import warnings
 
 import numpy as np
 
@@ -22,19 +31,23 @@ from jaxtalk.speech.utterance import Interval, Utterance, tile
 MODEL_RATE = 16000
 FRAME = 0.01  # seconds per pocketsphinx frame
 
+#: Beams (state, phone and word alike) of the retries when pocketsphinx's defaults find no path.
+RETRY_BEAMS = (1e-48, 1e-80, 1e-150)
+
 _lock = threading.Lock()
-_decoder: dict = {}
+_decoders: dict = {}  # beam (None: pocketsphinx's defaults) -> (decoder, words added to it)
 
 
-def _get_decoder():
-    if "d" not in _decoder:
+def _get_decoder(beam: float | None = None):
+    if beam not in _decoders:
         try:
             import pocketsphinx
         except ImportError as err:
             raise RuntimeError("forced alignment needs pocketsphinx (pip install pocketsphinx)") from err
-        _decoder["d"] = pocketsphinx.Decoder(samprate=MODEL_RATE, loglevel="FATAL", bestpath=False)
-        _decoder["added"] = set()
-    return _decoder["d"]
+        beams = {} if beam is None else {"beam": beam, "pbeam": beam, "wbeam": beam}
+        decoder = pocketsphinx.Decoder(samprate=MODEL_RATE, loglevel="FATAL", bestpath=False, **beams)
+        _decoders[beam] = (decoder, set())
+    return _decoders[beam]
 
 
 def normalise_transcript(text: str) -> list[str]:
@@ -63,12 +76,62 @@ def _resample(audio: np.ndarray, rate: int) -> np.ndarray:
     return np.frombuffer(proc.stdout, "<f4")
 
 
-def _ensure_words(decoder, words: list[str]) -> None:
+def _ensure_words(decoder, added: set, words: list[str]) -> None:
     for w in set(words):
-        if decoder.lookup_word(w) is None and w not in _decoder["added"]:
+        if decoder.lookup_word(w) is None and w not in added:
             pron = " ".join(p for p in dictionary_phones(w) if p != _phones.SILENCE)
             decoder.add_word(w, pron, True)
-            _decoder["added"].add(w)
+            added.add(w)
+
+
+def _passes(decoder, pcm: bytes):
+    """Both passes on a fresh stream: (phones, words) as (name, start frame, frames), or None
+    where no alignment was found."""
+    try:
+        with warnings.catch_warnings():
+            # "deprecated and unnecessary" in pocketsphinx 5.1, yet without it a decoder's result
+            # depends on the utterances before (a test checks that it does not)
+            warnings.simplefilter("ignore", DeprecationWarning)
+            decoder.start_stream()
+        decoder.start_utt()
+        decoder.process_raw(pcm, full_utt=True)
+        decoder.end_utt()
+        if decoder.seg() is None or decoder.hyp() is None:
+            return None
+        decoder.set_alignment()
+        decoder.start_utt()
+        decoder.process_raw(pcm, full_utt=True)
+        decoder.end_utt()
+        al = decoder.get_alignment()
+    except RuntimeError:  # "failed to reach final state in alignment", and the like
+        return None
+    if al is None:
+        return None
+    phones = [(p.name, p.start, p.duration) for p in al.phones()]
+    return phones, [(w.name, w.start, w.duration) for w in al.words()]
+
+
+#: Above this fraction of spoken phones at pocketsphinx's minimum length (3 frames) an alignment
+#: looks forced: at most 38 % on espeak-ng speech at 140–220 wpm, 31 % on GRID s1, and a median of
+#: 50 % (espeak-ng) and 29 % (GRID) with another sentence's transcript (`benchmarks/aligner.py`).
+MAX_SHORT = 0.45
+#: Above this mean length of a spoken phone, in seconds, the transcript lacks words (60–120 ms
+#: in ordinary speech).
+MAX_MEAN_PHONE = 0.25
+
+
+def misfit(phones: list[tuple[str, int]]) -> str:
+    """Why an alignment's (name, frames) phones look forced onto the audio; "" if they do not."""
+    spoken = [k for name, k in phones if name not in ("SIL", "+SPN+", "+NSN+") and not name.startswith("+")]
+    if not spoken:
+        return ""
+    short = np.mean(np.asarray(spoken) <= 3)
+    mean = np.mean(spoken) * FRAME
+    if short > MAX_SHORT:
+        return f"{short * 100:.0f} % of its phones got the 30 ms minimum, over {MAX_SHORT * 100:.0f} %"
+    if mean > MAX_MEAN_PHONE:
+        return f"{len(spoken)} phones for {sum(spoken) * FRAME:.2f} s of speech, {mean * 1000:.0f} ms each"
+    return ""
 
 
 def align(audio: np.ndarray, sample_rate: int, transcript: str, *, source: str = "") -> Utterance:
@@ -77,7 +140,10 @@ def align(audio: np.ndarray, sample_rate: int, transcript: str, *, source: str =
     **Returns:** an `Utterance` with pocketsphinx's phones and words (silence as ``SIL``).
 
     Raises `ValueError` when the transcript does not fit the audio (pocketsphinx finds no
-    alignment) or has no words.
+    alignment, even with the widest beams) or has no words. Forced alignment fits almost any
+    transcript to any speech, so an alignment that looks forced gets a warning naming `source`
+    (`misfit`): most of its phones squeezed to the decoder's 30 ms minimum, or phones far longer
+    than speech has.
     """
     words = normalise_transcript(transcript)
     duration = len(audio) / sample_rate
@@ -86,26 +152,26 @@ def align(audio: np.ndarray, sample_rate: int, transcript: str, *, source: str =
     samples = np.clip(_resample(np.asarray(audio, np.float32), sample_rate), -1, 1)
     pcm = (samples * 32767).astype("<i2").tobytes()
     with _lock:
-        d = _get_decoder()
-        _ensure_words(d, words)
-        try:
-            d.set_align_text(" ".join(words))
-        except RuntimeError as err:
-            raise ValueError(f"transcript: pocketsphinx cannot align {transcript!r} ({err})") from None
-        d.start_utt()
-        d.process_raw(pcm, full_utt=True)
-        d.end_utt()
-        if d.seg() is None or d.hyp() is None:
-            raise ValueError(f"transcript: {transcript!r} does not fit the audio (no alignment found)")
-        d.set_alignment()
-        d.start_utt()
-        d.process_raw(pcm, full_utt=True)
-        d.end_utt()
-        al = d.get_alignment()
-        if al is None:
-            raise ValueError(f"transcript: {transcript!r} does not fit the audio (no phone alignment found)")
-        ph = [(p.name, p.start, p.duration) for p in al.phones()]
-        wd = [(w.name, w.start, w.duration) for w in al.words()]
+        for beam in (None, *RETRY_BEAMS):
+            d, added = _get_decoder(beam)
+            _ensure_words(d, added, words)
+            try:
+                d.set_align_text(" ".join(words))
+            except RuntimeError as err:
+                raise ValueError(f"transcript: pocketsphinx cannot align {transcript!r} ({err})") from None
+            found = _passes(d, pcm)
+            if found is not None:
+                break
+        else:
+            raise ValueError(
+                f"transcript: {transcript!r} does not fit the audio (no alignment found, "
+                f"beams down to {RETRY_BEAMS[-1]:g} tried)"
+            )
+        ph, wd = found
+    why = misfit([(n, k) for n, _, k in ph])
+    if why:
+        where = source.removesuffix(" + pocketsphinx") or "audio"
+        warnings.warn(f"{where}: the transcript may not fit the audio ({why})", stacklevel=2)
     phone_iv = []
     for name, start, dur in ph:
         label = _phones.SILENCE if name in ("SIL", "+SPN+", "+NSN+") or name.startswith("+") else name

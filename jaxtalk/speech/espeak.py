@@ -4,10 +4,17 @@ libespeak-ng is driven with ctypes in synchronous mode: PCM comes from the synth
 phone start times from its `espeakEVENT_PHONEME` events, word times from `espeakEVENT_WORD`.
 Each phone ends where the next begins, so the phones tile the audio exactly. The library is a
 process-wide, non-thread-safe singleton: every call holds one lock.
+
+espeak-ng keeps synthesis state across calls in C statics that `espeak_Initialize` does not reset
+(its pitch flutter runs on from one utterance into the next), so the same text said twice in one
+process came out a few samples apart, its phones up to a millisecond apart. Every synthesis
+therefore runs on a freshly loaded library (unloaded and loaded again, ~6 ms), and identical
+input gives identical audio in a manifest or a notebook as across processes.
 """
 
 from __future__ import annotations
 
+import _ctypes
 import ctypes
 import threading
 import unicodedata
@@ -106,10 +113,26 @@ def _library():
     return lib, rate
 
 
+def _unload() -> None:
+    """Unload libespeak-ng (caller holds `_lock`): the next `_library()` starts from its initial
+    state. Where the platform cannot unload a library, the state simply carries on."""
+    lib = _state.get("lib")
+    if lib is None:
+        return
+    lib.espeak_Terminate()
+    handle = lib._handle
+    _state.clear()
+    close = getattr(_ctypes, "dlclose", None) or getattr(_ctypes, "FreeLibrary", None)
+    if close is not None:
+        close(handle)
+
+
 def _set_voice(lib, voice: str, rate: int, pitch: int) -> None:
     if _state.get("voice") != voice:
         if lib.espeak_SetVoiceByName(voice.encode()) != 0:
-            raise ValueError(f"voice: espeak-ng has no voice {voice!r} (try en-us, en-gb, en-gb-x-rp)")
+            raise ValueError(
+                f"voice: espeak-ng has no voice {voice!r} (try en-us, en (British), en-gb-x-rp, en-us+f3)"
+            )
         _state["voice"] = voice
     lib.espeak_SetParameter(_RATE, int(rate), 0)
     lib.espeak_SetParameter(_PITCH, int(pitch), 0)
@@ -133,7 +156,8 @@ def synthesize(
 
     - `text`: what to say (any length; long texts are synthesised in one pass, audio kept as
       int16 until the end).
-    - `voice`: an espeak-ng voice name, default ``"en-us"`` (also ``"en-gb"``, ``"en-gb-x-rp"``…).
+    - `voice`: an espeak-ng voice name, default ``"en-us"`` (also ``"en"``, British English,
+      ``"en-gb-x-rp"``, ``"en-us+f3"``…).
     - `rate`: speaking rate in words per minute (80 … 450).
     - `pitch`: base pitch, 0 … 100.
 
@@ -149,7 +173,10 @@ def synthesize(
         raise ValueError(f"pitch: expected 0 … 100, got {pitch}")
     text = _clean(text)
     with _lock:
+        if _state.get("spoken"):
+            _unload()
         lib, sample_rate = _library()
+        _state["spoken"] = True
         _set_voice(lib, voice, rate, pitch)
         collected = _state["collected"]
         collected["chunks"].clear()
