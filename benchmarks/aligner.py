@@ -8,11 +8,20 @@ the speech onset is measured from the audio itself (the first 10 ms step where t
 rises 15 dB above the leading silence) and a first-word start that disagrees with ours by more
 than 150 ms is judged against it: the official start is *suspect* when it is over 150 ms from the
 onset while ours is within 100 ms of it; the other way round, it counts as an aligner error.
+
+``--espeak`` measures the phones instead, on speech whose phone boundaries are known: espeak-ng
+says 20 Harvard sentences (IEEE 1969, phonetically balanced) in several voices and rates, its
+phone events give the true boundaries, and the aligner gets only the audio and the text. Phones
+are paired by label along the two sequences (espeak-ng's pronunciations and CMUdict's differ in
+places), and each paired boundary's error is reported, for all phones and for the stops, for the
+aligner as shipped and for pocketsphinx alone (without the closure and release-burst rules of
+`jaxtalk.speech.aligner`); also how many sentences needed wider beams.
 """
 
 from __future__ import annotations
 
 import argparse
+import difflib
 import sys
 import time
 from pathlib import Path
@@ -38,23 +47,166 @@ def speech_onset(audio, rate):
     return None
 
 
+HARVARD = (
+    "The birch canoe slid on the smooth planks.",
+    "Glue the sheet to the dark blue background.",
+    "It's easy to tell the depth of a well.",
+    "These days a chicken leg is a rare dish.",
+    "Rice is often served in round bowls.",
+    "The juice of lemons makes fine punch.",
+    "The box was thrown beside the parked truck.",
+    "The hogs were fed chopped corn and garbage.",
+    "Four hours of steady work faced us.",
+    "A large size in stockings is hard to sell.",
+    "The boy was there when the sun rose.",
+    "A rod is used to catch pink salmon.",
+    "The source of the huge river is the clear spring.",
+    "Kick the ball straight and follow through.",
+    "Help the woman get back to her feet.",
+    "A pot of tea helps to pass the evening.",
+    "Smoky fires lack flame and heat.",
+    "The soft cushion broke the man's fall.",
+    "The salt breeze came across from the sea.",
+    "The girl at the booth sold fifty bonds.",
+)
+VOICES = (("en-us", 175), ("en-us", 140), ("en-us", 220), ("en", 175), ("en-us+f3", 175))
+STOPS = {"B", "P", "T", "D", "K", "G"}
+
+
+def paired_errors(truth, found) -> tuple[list[float], list[float]]:
+    """Signed start-time errors (found − true) of the phones paired by label, all and stops; and
+    the end-time errors of the stops (where the release sits)."""
+    a, b = [p.label for p in truth], [p.label for p in found]
+    starts, stop_ends = [], []
+    for block in difflib.SequenceMatcher(a=a, b=b, autojunk=False).get_matching_blocks():
+        for k in range(block.size):
+            t, f = truth[block.a + k], found[block.b + k]
+            if t.label == "SIL":
+                continue
+            starts.append((f.start - t.start, t.label in STOPS))
+            if t.label in STOPS:
+                stop_ends.append(f.end - t.end)
+    return starts, stop_ends
+
+
+def summary(label: str, starts, stop_ends) -> None:
+    every = np.array([abs(e) for e, _ in starts]) * 1000
+    stops = np.array([abs(e) for e, s in starts if s]) * 1000
+    ends = np.abs(np.array(stop_ends)) * 1000
+    print(
+        f"  {label:24s} {len(every):5d} phones: median {np.median(every):4.0f} ms, within 20 ms "
+        f"{np.mean(every <= 20) * 100:3.0f} %, 40 ms {np.mean(every <= 40) * 100:3.0f} % | stops "
+        f"({len(stops)}) start median {np.median(stops):3.0f} ms, end median {np.median(ends):3.0f} ms, "
+        f"end within 20 ms {np.mean(ends <= 20) * 100:3.0f} %"
+    )
+
+
+def judged(audio, rate, transcript) -> tuple[str, object]:
+    """("error" | "warning" | "silent", the utterance or None) for one alignment."""
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            utt = aligner.align(audio, rate, transcript)
+        except ValueError:
+            return "error", None
+    misfit = any("may not fit" in str(w.message) for w in caught)
+    return ("warning" if misfit else "silent"), utt
+
+
+def verdicts(label: str, kinds: list[str]) -> None:
+    n = len(kinds)
+    shares = ", ".join(
+        f"{k} {kinds.count(k)} ({kinds.count(k) / n * 100:.0f} %)" for k in ("error", "warning", "silent")
+    )
+    print(f"  {label}: {shares}")
+
+
+def espeak_benchmark() -> None:
+    from jaxtalk import speech
+
+    shipped, alone = ([], []), ([], [])
+    retried, failed, n = [], [], 0
+    right, wrong = [], []
+    plain_cut, plain_trim = aligner._cut_at_bursts, aligner._trim_closures
+    get = aligner._get_decoder
+    beams: list = []
+
+    def recording(beam=None):
+        beams.append(beam)
+        return get(beam)
+
+    aligner._get_decoder = recording
+    t0 = time.perf_counter()
+    try:
+        for voice, rate in VOICES:
+            for text in HARVARD:
+                n += 1
+                utt = speech.say_text(text, voice=voice, rate=rate)
+                beams.clear()
+                kind, found = judged(utt.audio, utt.sample_rate, text)
+                beams_right = list(beams)
+                right.append(kind)
+                wrong.append(
+                    judged(utt.audio, utt.sample_rate, HARVARD[(HARVARD.index(text) + 5) % len(HARVARD)])[0]
+                )
+                if found is None:
+                    failed.append((voice, rate, text))
+                    continue
+                if beams_right[-1] is not None:
+                    retried.append((voice, rate, text, beams_right[-1]))
+                for acc, res in zip(shipped, paired_errors(utt.phones, found.phones), strict=True):
+                    acc.extend(res)
+                aligner._cut_at_bursts = lambda p, w, *_: (p, w)
+                aligner._trim_closures = lambda p, w: (p, w)
+                try:
+                    raw = aligner.align(utt.audio, utt.sample_rate, text)
+                finally:
+                    aligner._cut_at_bursts, aligner._trim_closures = plain_cut, plain_trim
+                for acc, res in zip(alone, paired_errors(utt.phones, raw.phones), strict=True):
+                    acc.extend(res)
+    finally:
+        aligner._get_decoder = get
+    wall = time.perf_counter() - t0
+    voices = ", ".join(f"{v} at {r} wpm" for v, r in VOICES)
+    print(f"espeak-ng speech, {n} sentences ({len(HARVARD)} Harvard sentences × {voices}), {wall:.0f} s")
+    print(f"  aligned {n - len(failed)}, failed {len(failed)}; needed wider beams: {len(retried)}")
+    verdicts("the right transcript", right)
+    verdicts("another sentence's transcript", wrong)
+    summary("jaxtalk aligner", *shipped)
+    summary("pocketsphinx alone", *alone)
+    for voice, rate, text, beam in retried:
+        print(f"  retried with beam {beam:g}: {voice} {rate} wpm {text!r}")
+    for voice, rate, text in failed:
+        print(f"  failed: {voice} {rate} wpm {text!r}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--data", type=Path, default=DATA)
     parser.add_argument("--limit", type=int, default=None)
+    parser.add_argument("--espeak", action="store_true", help="phone boundaries on espeak-ng speech instead")
     args = parser.parse_args()
+    if args.espeak:
+        espeak_benchmark()
+        return
     videos = sorted((args.data / "video").glob("*.mpg"))[: args.limit]
     if not videos:
         sys.exit(f"no GRID videos under {args.data}")
     errors, every, first_starts, suspects, failures, aligner_errors = [], [], [], [], [], []
+    wrong = []
     t0 = time.perf_counter()
-    for video in videos:
+    for k, video in enumerate(videos):
         ref = alignment.read_grid_align(args.data / "align" / f"{video.stem}.align")
         try:
             utt = aligner.align_file(video, alignment.grid_transcript(video.stem))
         except ValueError as err:
             failures.append((video.stem, str(err)))
             continue
+        other = videos[(k + 7) % len(videos)].stem
+        if alignment.grid_transcript(other) != alignment.grid_transcript(video.stem):
+            wrong.append(judged(utt.audio, utt.sample_rate, alignment.grid_transcript(other))[0])
         ours = list(utt.words)
         if [w.label for w in ours] != [w.label for w in ref]:
             failures.append((video.stem, f"word mismatch {[w.label for w in ours]}"))
@@ -86,6 +238,7 @@ def main() -> None:
         f"90th percentile {np.percentile(ms, 90):.1f} ms; within 50 ms: {np.mean(ms <= 50) * 100:.1f} %"
     )
     print(f"median over every boundary, nothing set apart: {np.median(np.array(every) * 1000):.1f} ms")
+    verdicts("another sentence's transcript (7 on)", wrong)
     fs = np.array(first_starts) * 1000
     print(f"first-word starts, all: median {np.median(fs):.1f} ms, {np.sum(fs > 150)} over 150 ms")
     for stem, official, ours, onset in suspects:
