@@ -67,3 +67,15 @@ def read_npz(path: str | os.PathLike, what: str, required: tuple[str, ...]) -> d
         if missing:
             raise ValueError(f"{path}: not a {what} (missing {', '.join(missing)})")
         return {k: data[k] for k in data.files}
+
+
+def plain_warnings() -> None:
+    """Print warnings as one line, ``warning: message`` on stderr, as the command lines do (not
+    Python's file, line number and source line)."""
+    import sys
+    import warnings
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        print(f"warning: {message}", file=sys.stderr if file is None else file)
+
+    warnings.showwarning = show

@@ -621,6 +621,7 @@ def main(argv: list[str] | None = None) -> int:
 
     # imageio-ffmpeg starts ffmpeg with subprocess (fork + exec at once): JAX's warning does not apply
     warnings.filterwarnings("ignore", message="os.fork", category=RuntimeWarning)
+    _io.plain_warnings()
     parser = _parser()
     args = parser.parse_args(argv)
     _apply_config(args, parser)

@@ -3,6 +3,7 @@
 import difflib
 import itertools
 import json
+import re
 import subprocess
 import sys
 import threading
@@ -518,6 +519,14 @@ def test_transcript_that_does_not_fit_the_audio():
         speech.from_transcript(CLIP, " ".join(["seven"] * 80))
     with pytest.raises(ValueError, match="transcript: expected words"):
         speech.from_transcript(CLIP, " ,.; ")
+
+
+def test_cli_warning_is_one_line():
+    proc = run_cli("--audio", str(CLIP), "--transcript", "place red by p seven soon", "-q")
+    assert proc.returncode == 0
+    (line,) = proc.stderr.splitlines()  # one line: no file, line number or source of Python's
+    pattern = r"warning: bbaf2n\.mpg: the transcript may not fit the audio \(\d+ % of its phones got .*\)"
+    assert re.fullmatch(pattern, line), line
 
 
 def test_cli_audio_with_transcript(tmp_path):

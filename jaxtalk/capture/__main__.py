@@ -17,6 +17,8 @@ import json
 import sys
 from pathlib import Path
 
+from jaxtalk import _io
+
 GRID_ATTRIBUTION = (
     "Built from speaker s1 of the GRID audio-visual sentence corpus: M. Cooke, J. Barker, "
     "S. Cunningham, X. Shao, 'An audio-visual corpus for speech perception and automatic speech "
@@ -26,6 +28,8 @@ GRID_ATTRIBUTION = (
 
 def main(argv: list[str] | None = None) -> int:
     from jaxtalk.capture import tracking  # numpy only: dlib is imported when a tracker is made
+
+    _io.plain_warnings()
 
     parser = argparse.ArgumentParser(prog="python -m jaxtalk.capture", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)

@@ -74,6 +74,7 @@ def _write_wav(path: str, utt, force: bool) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    _io.plain_warnings()
     parser = _parser()
     args = parser.parse_args(argv)
     if args.timeline and Path(args.timeline).suffix.lower() not in (".json", ".tsv"):
