@@ -34,4 +34,5 @@ def __getattr__(name: str):
         return getattr(render, name)
     raise AttributeError(f"module 'jaxtalk' has no attribute {name!r}")
 
+
 __version__ = "0.1.0"
