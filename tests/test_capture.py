@@ -135,6 +135,32 @@ def test_build_a_head_and_tracks_from_one_clip(tmp_path):
     assert index["clips"][0]["tracked_fraction"] == 1.0
 
 
+def _clip(name, opening, eye_ratio, blink=False):
+    """A synthetic tracked clip of 10 frames at 25 fps saying AA over frames 3–6."""
+    from jaxtalk import synthetic
+    from jaxtalk.speech.utterance import Interval
+
+    n = 10
+    pts = np.repeat(synthetic.face_points(256, opening=opening)[None], n, axis=0)
+    phones = (Interval("SIL", 0.0, 0.1), Interval("AA", 0.1, 0.26), Interval("SIL", 0.26, 0.4))
+    return build.Clip(
+        name, Path(f"{name}.mpg"), np.arange(n) / 25, pts, np.ones(n, bool), np.full(n, not blink),
+        np.full(n, eye_ratio), np.full(3, 128.0), np.repeat(np.eye(3)[None], n, axis=0), phones, (), 25.0,
+    )  # fmt: skip
+
+
+def test_viseme_frames_have_typically_open_eyes():
+    """The medoid of an AA's occurrences is the middle opening; when its eyes are half closed
+    (under 90 % of the corpus' usual eye aspect ratio) or blinking, another occurrence is taken."""
+    shapes = (0.4, 0.6, 0.8)
+    chosen = build.choose_visemes([_clip(f"c{k}", o, 0.3) for k, o in enumerate(shapes)])
+    assert chosen["AA"][0] == 1
+    drooping = [_clip("c0", 0.4, 0.3), _clip("c1", 0.6, 0.25), _clip("c2", 0.8, 0.3)]
+    assert build.choose_visemes(drooping)["AA"][0] != 1
+    blinking = [_clip("c0", 0.4, 0.3), _clip("c1", 0.6, 0.3, blink=True), _clip("c2", 0.8, 0.3)]
+    assert build.choose_visemes(blinking)["AA"][0] != 1
+
+
 def make_video(path, frames, fps=25):
     import imageio.v2 as imageio
 

@@ -8,9 +8,11 @@ reference layout) and express the 22 points in the crop.
 nearest its acoustic centre, except for the phones whose articulation has an apex the centre can
 miss at 25 fps (phones last 2–3 frames): bilabials take the most closed frame within the phone,
 open vowels the most open, rounded vowels the narrowest mouth, spread vowels the widest. Frames
-where the eyes are closed (a blink: eye aspect ratio under 75 % of the clip's median) are never
-used, since the whole image is shown, nor are clips whose colour (white balance) differs from the
-corpus' usual one (`consistent_colour`). For each phone the chosen frame is then the *medoid* of its
+where the eyes are closed (a blink: eye aspect ratio under 75 % of the clip's median) or less open
+than usual (under `EYES_TYPICAL` of the corpus' median: lids half down, or a clip where the speaker
+looks down) are never used, since the whole image is shown and the eyes would droop whenever such
+a viseme is, nor are clips whose colour (white balance) differs from the corpus' usual one
+(`consistent_colour`). For each phone the chosen frame is then the *medoid* of its
 occurrences' shapes: the smallest summed distance (over the 22 points) to all the others, the most
 typical lip shape of that phone in the corpus. Silence takes the medoid of the pause frames whose
 lips are closed (inner-lip gap under 5 % of mouth width). Phones the corpus never says get no image:
@@ -49,6 +51,7 @@ class Clip:
     points: np.ndarray  # (T, 22, 2) crop coordinates, NaN where lost
     tracked: np.ndarray  # (T,) bool
     eyes_open: np.ndarray  # (T,) bool, False during blinks
+    eye_ratio: np.ndarray  # (T,) eye aspect ratio (NaN where the face was lost)
     colour: np.ndarray  # (3,) mean RGB of the clip's frames: recording sessions differ in white balance
     matrices: np.ndarray  # (T, 3, 3) frame → crop
     phones: tuple  # Interval tuple
@@ -112,7 +115,8 @@ def process_clip(
     ear = eye_aspect_ratio(landmarks)
     eyes_open = found & (ear >= 0.75 * np.nanmedian(ear[found]))
     colour = np.mean([f.reshape(-1, 3).mean(0) for f in frames[:: max(1, len(frames) // 8)]], axis=0)
-    clip = Clip(path.stem, path, times, pts, found, eyes_open, colour, mats, utt.phones, utt.words, fps)
+    ear = np.where(found, ear, np.nan)
+    clip = Clip(path.stem, path, times, pts, found, eyes_open, ear, colour, mats, utt.phones, utt.words, fps)
     return clip, reference
 
 
@@ -168,15 +172,23 @@ def consistent_colour(clips: list[Clip], tolerance: float = 25.0) -> np.ndarray:
     return dist <= tolerance
 
 
+#: A viseme frame's eyes are at least this open, as a fraction of the corpus' median eye aspect
+#: ratio. The default head's visemes had four under 0.85 (EH 0.72, AW 0.77, AH 0.79, AO 0.82):
+#: half-closed lids, shown whenever the viseme is.
+EYES_TYPICAL = 0.9
+
+
 def choose_visemes(clips: list[Clip]) -> dict[str, tuple[int, int]]:
     """phone → (clip index, frame index) of its medoid frame (see the module docstring)."""
     cands: dict[str, list[tuple[int, int]]] = {}
     usable = consistent_colour(clips)
+    ratios = [c.eye_ratio[c.tracked] for c, ok in zip(clips, usable, strict=True) if ok]
+    typical = float(np.nanmedian(np.concatenate(ratios))) if ratios else 0.0
     for ci, clip in enumerate(clips):
         if not usable[ci]:
             continue
         for label, fi in centre_frames(clip, apex=True):
-            if not clip.eyes_open[fi]:
+            if not clip.eyes_open[fi] or not clip.eye_ratio[fi] >= EYES_TYPICAL * typical:
                 continue
             if label == _phones.SILENCE and inner_gap_ratio(clip.points[fi]) >= 0.05:
                 continue
