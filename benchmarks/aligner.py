@@ -206,7 +206,9 @@ def main() -> None:
             continue
         other = videos[(k + 7) % len(videos)].stem
         if alignment.grid_transcript(other) != alignment.grid_transcript(video.stem):
+            t_wrong = time.perf_counter()
             wrong.append(judged(utt.audio, utt.sample_rate, alignment.grid_transcript(other))[0])
+            t0 += time.perf_counter() - t_wrong  # the timing is of the right transcripts' alignments
         ours = list(utt.words)
         if [w.label for w in ours] != [w.label for w in ref]:
             failures.append((video.stem, f"word mismatch {[w.label for w in ours]}"))
