@@ -127,6 +127,15 @@ def test_identical_input_gives_identical_frames():
     assert np.array_equal(a, b)
 
 
+def test_the_same_text_twice_in_one_process_gives_the_same_video():
+    """From the text on, as a manifest or a notebook saying a sentence again does: the speech (and
+    so the phones, the frames and the audio) must not drift between the two."""
+    a = render.say("Bob bought a map, maybe.")
+    render.say("Something else in between.")
+    b = render.say("Bob bought a map, maybe.")
+    assert np.array_equal(a.utterance.audio, b.utterance.audio) and np.array_equal(a.frames, b.frames)
+
+
 def test_gif_and_png_folder(tmp_path):
     assert run("--text", "hi", "-o", str(tmp_path / "a.gif"), "-q").returncode == 0
     assert run("--text", "hi", "-o", str(tmp_path / "frames"), "-q").returncode == 0
