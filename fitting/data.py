@@ -125,7 +125,8 @@ def load_tracks(
     """
     folder = Path(folder)
     if not folder.is_dir():
-        raise ValueError(f"{folder}: not a track folder (no such directory)")
+        what = "a file, not a folder" if folder.exists() else "no such directory"
+        raise ValueError(f"{folder}: not a track folder ({what})")
     files = sorted(folder.glob("*.npz"))
     if names is not None:
         wanted = set(names)

@@ -56,6 +56,11 @@ def read_npz(path: str | os.PathLike, what: str, required: tuple[str, ...]) -> d
 
     import numpy as np
 
+    if not os.path.exists(path):
+        raise ValueError(f"{path}: no such {what}")
+    if os.path.isfile(path) and not zipfile.is_zipfile(path):
+        # numpy would guess a pickle and suggest allow_pickle=True, which is never the answer here
+        raise ValueError(f"{path}: not a {what} (not an .npz file: no zip archive)")
     try:
         data = np.load(path, allow_pickle=False)
     except FileNotFoundError:

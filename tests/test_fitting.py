@@ -248,8 +248,13 @@ def test_unknown_phone_is_named(tmp_path, one_sentence):
 
 def test_corrupt_track_file(tmp_path):
     (tmp_path / "c.npz").write_bytes(b"not a zip")
-    with pytest.raises(ValueError, match=r"c\.npz: not a lip-track file"):
+    # plain bytes: numpy would take them for a pickle and suggest allow_pickle=True
+    with pytest.raises(
+        ValueError, match=r"c\.npz: not a lip-track file \(not an \.npz file: no zip archive\)$"
+    ):
         fitting.read_track(tmp_path / "c.npz")
+    with pytest.raises(ValueError, match=r"c\.npz: not a track folder \(a file, not a folder\)"):
+        fitting.load_tracks(tmp_path / "c.npz")
 
 
 def test_unusable_sentences_are_left_out_with_a_warning(tmp_path, one_sentence):
