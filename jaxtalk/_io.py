@@ -63,8 +63,6 @@ def read_npz(path: str | os.PathLike, what: str, required: tuple[str, ...]) -> d
         raise ValueError(f"{path}: not a {what} (not an .npz file: no zip archive)")
     try:
         data = np.load(path, allow_pickle=False)
-    except FileNotFoundError:
-        raise ValueError(f"{path}: no such {what}") from None
     except (OSError, ValueError, zipfile.BadZipFile) as err:
         raise ValueError(f"{path}: not a {what} (.npz): {err}") from None
     with data:

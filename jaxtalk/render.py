@@ -276,7 +276,6 @@ def write_video(path: str | Path, frames, audio: np.ndarray, sample_rate: int, *
     fps = _check_fps(fps)
     frames = _checked_frames(frames)
     if suffix == ".mp4":
-        audio, sample_rate = _checked_audio(audio, sample_rate)
         _write_mp4(path, frames, audio, sample_rate, fps, overwrite)
     elif suffix == ".gif":
         import imageio.v3 as iio
@@ -341,13 +340,12 @@ def _checked_audio(audio, sample_rate) -> tuple[np.ndarray, int]:
         raise ValueError(
             f"sample_rate: expected a positive integer (samples per second), got {sample_rate!r}"
         )
-    try:
-        a = np.asarray(audio, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"audio: expected an array of samples, got {type(audio).__name__}") from None
+    a = np.asarray(audio)  # kept in its dtype: int16 samples are written as they are, not clipped
+    if not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer)):
+        raise ValueError(f"audio: expected an array of samples, got dtype {a.dtype}")
     if a.ndim not in (1, 2) or a.shape[0] == 0:
         raise ValueError(f"audio: expected (n,) or (n, channels) samples with n ≥ 1, got shape {a.shape}")
-    if not np.isfinite(a).all():
+    if np.issubdtype(a.dtype, np.floating) and not np.isfinite(a).all():
         raise ValueError("audio: expected finite samples, found NaN or infinity")
     return a, int(sample_rate)
 

@@ -317,6 +317,14 @@ def test_write_video_rejects_bad_audio(tmp_path, audio, rate, match):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_write_wav_keeps_integer_samples(tmp_path):
+    import soundfile
+
+    pcm = (np.sin(np.arange(1600) / 7) * 20000).astype(np.int16)
+    render.write_wav(tmp_path / "a.wav", pcm, 16000)
+    assert np.array_equal(soundfile.read(str(tmp_path / "a.wav"), dtype="int16")[0], pcm)
+
+
 def test_write_video_writes_what_it_checked(tmp_path):
     render.write_video(tmp_path / "ok.mp4", iter(_frames(5)), np.zeros(3200), 16000, fps=25)
     out = probe(tmp_path / "ok.mp4")

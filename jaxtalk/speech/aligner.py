@@ -120,9 +120,14 @@ MAX_SHORT = 0.45
 MAX_MEAN_PHONE = 0.25
 
 
+def _is_silence(name: str) -> bool:
+    """pocketsphinx's silence and fillers (+SPN+, +NSN+, …), which are all silence to a head."""
+    return name == "SIL" or name.startswith("+")
+
+
 def misfit(phones: list[tuple[str, int]]) -> str:
     """Why an alignment's (name, frames) phones look forced onto the audio; "" if they do not."""
-    spoken = [k for name, k in phones if name not in ("SIL", "+SPN+", "+NSN+") and not name.startswith("+")]
+    spoken = [k for name, k in phones if not _is_silence(name)]
     if not spoken:
         return ""
     short = np.mean(np.asarray(spoken) <= 3)
@@ -174,7 +179,7 @@ def align(audio: np.ndarray, sample_rate: int, transcript: str, *, source: str =
         warnings.warn(f"{where}: the transcript may not fit the audio ({why})", stacklevel=2)
     phone_iv = []
     for name, start, dur in ph:
-        label = _phones.SILENCE if name in ("SIL", "+SPN+", "+NSN+") or name.startswith("+") else name
+        label = _phones.SILENCE if _is_silence(name) else name
         phone_iv.append(Interval(label, start * FRAME, min((start + dur) * FRAME, duration)))
     word_iv = [
         Interval(re.sub(r"\(\d+\)$", "", n), s * FRAME, min((s + k) * FRAME, duration))
