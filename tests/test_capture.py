@@ -133,19 +133,33 @@ def test_build_a_head_and_tracks_from_one_clip(tmp_path):
     assert list(tracks["words"]) == TRANSCRIPT.split()
     index = json.loads((tmp_path / "tracks" / "index.json").read_text())
     assert index["clips"][0]["tracked_fraction"] == 1.0
+    # the viseme images are pose-normalised by default; their points are the same either way
+    assert report["pose_normalised"] is True
+    plain, plain_report = build.build_head([(CLIP, TRANSCRIPT)], size=128, normalise_pose=False)
+    assert plain_report["pose_normalised"] is False and plain_report["visemes"] == report["visemes"]
+    for ph in head.phones:
+        np.testing.assert_array_equal(plain.points[ph], head.points[ph])
+    change = [np.abs(plain.images[ph] - head.images[ph]).mean() for ph in head.phones]
+    assert 0 < max(change) < 0.05  # warped a little, not replaced
 
 
-def _clip(name, opening, eye_ratio, blink=False):
-    """A synthetic tracked clip of 10 frames at 25 fps saying AA over frames 3–6."""
+def _clip(name, opening, eye_ratio, blink=False, turn=0.0):
+    """A synthetic tracked clip of 10 frames at 25 fps saying AA over frames 3–6; `turn` moves the
+    outline by the ears sideways by that many pixels (a head turned from the usual pose)."""
     from jaxtalk import synthetic
     from jaxtalk.speech.utterance import Interval
 
     n = 10
     pts = np.repeat(synthetic.face_points(256, opening=opening)[None], n, axis=0)
+    ears = np.array([[40.0, 90], [42, 115], [46, 140], [210, 140], [214, 115], [216, 90]]) + np.array(
+        [turn, 0]
+    )
+    outline = np.repeat(ears[None], n, axis=0)
     phones = (Interval("SIL", 0.0, 0.1), Interval("AA", 0.1, 0.26), Interval("SIL", 0.26, 0.4))
     return build.Clip(
         name, Path(f"{name}.mpg"), np.arange(n) / 25, pts, np.ones(n, bool), np.full(n, not blink),
-        np.full(n, eye_ratio), np.full(3, 128.0), np.repeat(np.eye(3)[None], n, axis=0), phones, (), 25.0,
+        np.full(n, eye_ratio), outline, np.full(3, 128.0), np.repeat(np.eye(3)[None], n, axis=0), phones,
+        (), 25.0,
     )  # fmt: skip
 
 
@@ -159,6 +173,63 @@ def test_viseme_frames_have_typically_open_eyes():
     assert build.choose_visemes(drooping)["AA"][0] != 1
     blinking = [_clip("c0", 0.4, 0.3), _clip("c1", 0.6, 0.3, blink=True), _clip("c2", 0.8, 0.3)]
     assert build.choose_visemes(blinking)["AA"][0] != 1
+
+
+def test_viseme_frames_have_the_usual_pose():
+    """Of enough occurrences, one whose head is turned (outline by the ears more than
+    POSE_TYPICAL px from the corpus median) is never the viseme, even when its lips are the most
+    typical; where too few occurrences are in the usual pose, the nearest ones compete."""
+    k = build.POSE_CANDIDATES
+    openings = np.linspace(0.3, 0.9, 2 * k + 1)
+    middle = k  # the medoid of evenly spread openings
+    clips = [_clip(f"c{i}", o, 0.3, turn=8.0 if i == middle else 0.0) for i, o in enumerate(openings)]
+    assert build.choose_visemes([_clip(f"c{i}", o, 0.3) for i, o in enumerate(openings)])["AA"][0] == middle
+    assert build.choose_visemes(clips)["AA"][0] != middle
+    # three clips, all but one turned: too few in the usual pose, so the medoid of the nearest
+    few = [_clip("c0", 0.4, 0.3, turn=6.0), _clip("c1", 0.6, 0.3, turn=5.0), _clip("c2", 0.8, 0.3)]
+    assert build.choose_visemes(few)["AA"][0] == 1
+    # the usual pose is the median outline: that of c1 here
+    assert [float(d[0]) for d in build.pose_deviation(few)] == pytest.approx([1.0, 0.0, 5.0])
+
+
+def test_pose_normalised_crop():
+    """With the outline already in its usual place the crop is the plain stabilised one; an
+    outline 4 px off is moved onto the usual one (a dot drawn there follows), and the 22 points
+    and the anchors stay where they are."""
+    from jaxtalk import synthetic
+
+    rng = np.random.default_rng(0)
+    frame = (rng.random((300, 320, 3)) * 60 + 90).astype(np.uint8)
+    matrix = np.array([[0.9, -0.1, 10.0], [0.1, 0.9, -5.0], [0, 0, 1]])
+    points = synthetic.face_points(256).astype(np.float32)
+    anchors = np.concatenate([[[80.0, 70], [176, 70], [128, 100]], build_border()])
+    usual = np.array([[40.0, 90], [42, 115], [46, 140], [210, 140], [214, 115], [216, 90]])
+    plain = tracking.crop(frame, matrix, 256).astype(int)
+    same = build.pose_normalised_crop(frame, matrix, 256, points, usual, usual, anchors).astype(int)
+    assert np.abs(same - plain).max() <= 1 and np.mean(same != plain) < 0.01
+    # a dot in the frame where the crop's outline point 1 is; that point lies 4 px left of usual
+    outline = usual - [4.0, 0.0]
+    inv = np.linalg.inv(matrix)
+    fx, fy = inv[:2, :2] @ outline[1] + inv[:2, 2]
+    frame[:] = 0
+    yy, xx = np.mgrid[:300, :320]
+    frame[(xx - fx) ** 2 + (yy - fy) ** 2 <= 4] = 255
+    moved = build.pose_normalised_crop(frame, matrix, 256, points, outline, usual, anchors)[..., 0]
+    ys, xs = np.nonzero(moved > 128)
+    assert abs(xs.mean() - usual[1, 0]) < 0.7 and abs(ys.mean() - usual[1, 1]) < 0.7
+    # and a dot at a lip point (the outer lip's left corner) stays where the plain crop has it
+    fx, fy = inv[:2, :2] @ points[3] + inv[:2, 2]
+    frame[:] = 0
+    frame[(xx - fx) ** 2 + (yy - fy) ** 2 <= 4] = 255
+    kept = build.pose_normalised_crop(frame, matrix, 256, points, outline, usual, anchors)[..., 0]
+    ys, xs = np.nonzero(kept > 128)
+    assert abs(xs.mean() - points[3, 0]) < 0.7 and abs(ys.mean() - points[3, 1]) < 0.7
+
+
+def build_border():
+    from jaxtalk.warp import border_anchors
+
+    return np.asarray(border_anchors(256, 256, per_side=5), np.float64)
 
 
 def make_video(path, frames, fps=25):

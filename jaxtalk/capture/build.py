@@ -10,13 +10,20 @@ miss at 25 fps (phones last 2–3 frames): bilabials take the most closed frame 
 open vowels the most open, rounded vowels the narrowest mouth, spread vowels the widest. Frames
 where the eyes are closed (a blink: eye aspect ratio under 75 % of the clip's median) or less open
 than usual (under `EYES_TYPICAL` of the corpus' median: lids half down, or a clip where the speaker
-looks down) are never used, since the whole image is shown and the eyes would droop whenever such
-a viseme is, nor are clips whose colour (white balance) differs from the corpus' usual one
-(`consistent_colour`). For each phone the chosen frame is then the *medoid* of its
-occurrences' shapes: the smallest summed distance (over the 22 points) to all the others, the most
-typical lip shape of that phone in the corpus. Silence takes the medoid of the pause frames whose
-lips are closed (inner-lip gap under 5 % of mouth width). Phones the corpus never says get no image:
-they borrow from their viseme class when the head is used.
+looks down) are never used, since the whole image is shown and the eyes would droop whenever such a
+viseme is, nor are clips whose colour (white balance) differs from the corpus' usual one
+(`consistent_colour`). Nor, where a phone has enough other occurrences, are frames in which the
+head is turned or tilted away from its usual pose: the outline by the ears (`OUTLINE`) more than
+`POSE_TYPICAL` pixels (RMS) from its corpus median, after stabilisation. Stabilising on the eyes
+and nose cannot undo a turn of the head, so a viseme from such a frame moves the ears, hair and jaw
+line, and the cross-dissolve between two visemes shows both outlines. What is left of the turn is
+then warped away: each viseme image is warped so that its outline by the ears lands on the usual
+one, its 22 points and the anchors kept in place (`pose_normalised_crop`). For each phone the
+chosen frame is then the *medoid* of its occurrences' shapes: the smallest summed distance (over
+the 22 points) to all the others, the most typical lip shape of that phone in the corpus. Silence
+takes the medoid of the pause frames whose lips are closed (inner-lip gap under 5 % of mouth
+width). Phones the corpus never says get no image: they borrow from their viseme class when the
+head is used.
 
 **Lip tracks** (the training data of `fitting`): one ``<id>.npz`` per video in the tracks folder,
 with ``points`` (T, 22, 2) float32 crop coordinates (NaN where the face was lost), ``times`` (T,)
@@ -52,6 +59,7 @@ class Clip:
     tracked: np.ndarray  # (T,) bool
     eyes_open: np.ndarray  # (T,) bool, False during blinks
     eye_ratio: np.ndarray  # (T,) eye aspect ratio (NaN where the face was lost)
+    outline: np.ndarray  # (T, 6, 2) the outline by the ears (`OUTLINE`) in the crop, NaN where lost
     colour: np.ndarray  # (3,) mean RGB of the clip's frames: recording sessions differ in white balance
     matrices: np.ndarray  # (T, 3, 3) frame → crop
     phones: tuple  # Interval tuple
@@ -73,6 +81,11 @@ def read_frames(path: Path) -> tuple[list[np.ndarray], float]:
         raise ValueError(f"{path}: the video has no frames")
     return frames, fps
 
+
+#: dlib's outline landmarks by the ears (0–2 and 14–16): the jaw's hinge, which opening the mouth
+#: hardly moves, so that where they sit in the crop tells the head's pose (turn, tilt) apart from
+#: the speech.
+OUTLINE = (0, 1, 2, 14, 15, 16)
 
 #: The default `lips` of `process_clip` and `build_head`: (redness, darkness) of `tracking.mouth_is_open`.
 CAVITY = (tracking.CAVITY_REDNESS, tracking.CAVITY_DARKNESS)
@@ -104,10 +117,12 @@ def process_clip(
         reference = tracking.reference_layout(landmarks[first, list(tracking.RIGID)], size)
     mats = tracking.stabilising_transforms(landmarks, found, reference)
     pts = np.full((len(frames), 22, 2), np.nan)
+    outline = np.full((len(frames), len(OUTLINE), 2), np.nan)
     raw = tracking.fdp_points(landmarks)
     raw = tracking.smooth_zero_phase(raw, found, 3)
     for i in np.flatnonzero(found):
         pts[i] = tracking.apply(mats[i], raw[i])
+        outline[i] = tracking.apply(mats[i], landmarks[i, list(OUTLINE)])
         if lips is not None:  # the inner lips from the pixels, where dlib's landmarks cannot close them
             crop = tracking.crop(frames[i], mats[i], size)
             pts[i] = tracking.refine_inner_lips(crop, pts[i], redness=lips[0], darkness=lips[1])
@@ -116,7 +131,9 @@ def process_clip(
     eyes_open = found & (ear >= 0.75 * np.nanmedian(ear[found]))
     colour = np.mean([f.reshape(-1, 3).mean(0) for f in frames[:: max(1, len(frames) // 8)]], axis=0)
     ear = np.where(found, ear, np.nan)
-    clip = Clip(path.stem, path, times, pts, found, eyes_open, ear, colour, mats, utt.phones, utt.words, fps)
+    clip = Clip(
+        path.stem, path, times, pts, found, eyes_open, ear, outline, colour, mats, utt.phones, utt.words, fps
+    )
     return clip, reference
 
 
@@ -178,12 +195,65 @@ def consistent_colour(clips: list[Clip], tolerance: float = 25.0) -> np.ndarray:
 EYES_TYPICAL = 0.9
 
 
+#: A viseme frame's outline by the ears (`OUTLINE`) lies within this many pixels (RMS, in the
+#: crop) of its corpus median, unless fewer than `POSE_CANDIDATES` of the phone's occurrences do
+#: (then the `POSE_CANDIDATES` nearest the usual pose compete). On GRID s1 the deviation is mostly
+#: a clip's (per-clip means 3–8 px, 1 px within a clip); the median frame is 5.2 px off, the 25th
+#: percentile 3.8 px.
+POSE_TYPICAL = 3.0
+POSE_CANDIDATES = 5
+
+
+def usual_outline(clips: list[Clip], usable: np.ndarray | None = None) -> np.ndarray | None:
+    """The (6, 2) median of the `OUTLINE` points over the tracked frames of the `usable` clips
+    (all by default): the head's usual pose. None where no frame is tracked."""
+    usable = np.ones(len(clips), bool) if usable is None else usable
+    pooled = [c.outline[c.tracked] for c, ok in zip(clips, usable, strict=True) if ok]
+    pooled = [o for o in pooled if len(o)]
+    return np.median(np.concatenate(pooled), axis=0) if pooled else None
+
+
+def pose_deviation(clips: list[Clip], usable: np.ndarray | None = None) -> list[np.ndarray]:
+    """Per clip, (T,) RMS distance in pixels of each frame's `OUTLINE` points from the usual
+    outline (`usual_outline`); NaN where the face was lost."""
+    median = usual_outline(clips, usable)
+    if median is None:
+        return [np.full(len(c.times), np.nan) for c in clips]
+    return [np.sqrt(((c.outline - median) ** 2).sum(-1).mean(-1)) for c in clips]
+
+
+def pose_normalised_crop(
+    frame: np.ndarray, matrix: np.ndarray, size: int, points, outline, usual, anchors
+) -> np.ndarray:
+    """The stabilised crop of `frame` (as `tracking.crop`), also warped so that its `outline`
+    lands on the `usual` one while the 22 `points` and the `anchors` stay where they are.
+
+    One resampling of the frame: the RBF warp's backward map (crop → crop, dense) is composed with
+    the crop's own similarity before sampling. Removes what is left of a turned head by the ears,
+    where a similarity from the eyes and nose cannot reach.
+    """
+    from skimage.transform import warp
+
+    from jaxtalk.warp import sampling_map
+
+    src = np.concatenate([points, outline]).astype(np.float32)
+    dst = np.concatenate([points, usual]).astype(np.float32)
+    xy = np.asarray(sampling_map((size, size), src, dst, anchors=anchors, grid=1), np.float64)
+    inv = np.linalg.inv(matrix)
+    fx = xy[..., 0] * inv[0, 0] + xy[..., 1] * inv[0, 1] + inv[0, 2]
+    fy = xy[..., 0] * inv[1, 0] + xy[..., 1] * inv[1, 1] + inv[1, 2]
+    coords = np.stack([fy, fx])
+    channels = [warp(frame[..., k], coords, order=1, mode="edge", preserve_range=True) for k in range(3)]
+    return np.clip(np.stack(channels, axis=-1) + 0.5, 0, 255).astype(np.uint8)
+
+
 def choose_visemes(clips: list[Clip]) -> dict[str, tuple[int, int]]:
     """phone → (clip index, frame index) of its medoid frame (see the module docstring)."""
     cands: dict[str, list[tuple[int, int]]] = {}
     usable = consistent_colour(clips)
     ratios = [c.eye_ratio[c.tracked] for c, ok in zip(clips, usable, strict=True) if ok]
     typical = float(np.nanmedian(np.concatenate(ratios))) if ratios else 0.0
+    pose = pose_deviation(clips, usable)
     for ci, clip in enumerate(clips):
         if not usable[ci]:
             continue
@@ -195,6 +265,11 @@ def choose_visemes(clips: list[Clip]) -> dict[str, tuple[int, int]]:
             cands.setdefault(label, []).append((ci, fi))
     chosen = {}
     for label, items in cands.items():
+        off = np.array([pose[ci][fi] for ci, fi in items])
+        if np.sum(off <= POSE_TYPICAL) >= POSE_CANDIDATES:
+            items = [it for it, d in zip(items, off, strict=True) if d <= POSE_TYPICAL]
+        else:
+            items = [items[k] for k in np.argsort(off, kind="stable")[:POSE_CANDIDATES]]
         shapes = np.stack([clips[ci].points[fi] for ci, fi in items])
         chosen[label] = items[_medoid(shapes)]
     return chosen
@@ -257,10 +332,12 @@ def build_head(
     tracks: Path | None = None,
     progress: bool = False,
     lips: tuple[float, float] | None = CAVITY,
+    normalise_pose: bool = True,
 ) -> tuple[Head, dict]:
     """Build a `Head` from (video, transcript) pairs; optionally write the lip tracks.
 
-    `lips` as in `process_clip`.
+    `lips` as in `process_clip`. `normalise_pose`: warp each viseme's outline by the ears onto the
+    usual one (`pose_normalised_crop`); False keeps the plain stabilised crops.
 
     **Returns:** the head and the quality report (`quality`).
     """
@@ -293,21 +370,32 @@ def build_head(
     by_clip: dict[int, list[tuple[str, int]]] = {}
     for label, (ci, fi) in chosen.items():
         by_clip.setdefault(ci, []).append((label, fi))
+    anchors = _anchors(reference, size)
+    usual = usual_outline(clips, consistent_colour(clips))
     for ci, items in by_clip.items():
         frames, _ = read_frames(clips[ci].path)
         for label, fi in items:
-            images[label] = tracking.crop(frames[fi], clips[ci].matrices[fi], size).astype(np.float32) / 255.0
-            points[label] = tracking.separate_inner_lips(clips[ci].points[fi]).astype(np.float32)
-    anchors = _anchors(reference, size)
+            c = clips[ci]
+            points[label] = tracking.separate_inner_lips(c.points[fi]).astype(np.float32)
+            if normalise_pose and usual is not None:
+                crop = pose_normalised_crop(
+                    frames[fi], c.matrices[fi], size, points[label], c.outline[fi], usual, anchors
+                )
+            else:
+                crop = tracking.crop(frames[fi], c.matrices[fi], size)
+            images[label] = crop.astype(np.float32) / 255.0
     head = Head(name=name, images=images, points=points, anchors=anchors, source=source, licence=licence,
                 attribution=attribution)  # fmt: skip
     head.validate(name)
     report = quality(clips)
+    pose = pose_deviation(clips, consistent_colour(clips))
     report["visemes"] = {
-        label: {"clip": clips[ci].name, "frame": fi} for label, (ci, fi) in sorted(chosen.items())
+        label: {"clip": clips[ci].name, "frame": fi, "pose_px": round(float(pose[ci][fi]), 2)}
+        for label, (ci, fi) in sorted(chosen.items())
     }
     report["missing_phones"] = [p for p in _phones.VISEMES if p not in chosen]
     report["inner_lips"] = "dlib" if lips is None else {"redness": lips[0], "darkness": lips[1]}
+    report["pose_normalised"] = normalise_pose
     report["skipped"] = failures
     report["clips_with_other_colour"] = [
         c.name for c, ok in zip(clips, consistent_colour(clips), strict=True) if not ok
