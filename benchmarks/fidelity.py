@@ -8,9 +8,12 @@ mode; then compare, in the mouth region of the stabilised crop, the synthetic fr
 one: SSIM (scikit-image's metric, averaged over frames), PSNR (from the mean squared error pooled
 over all frames: the head's viseme images are frames of this corpus, so a frame can equal its
 viseme exactly and a per-frame PSNR would be infinite) and the RMS distance between the rendered lip points
-and the tracked ones (22 points, pixels).
+and the tracked ones (22 points, pixels). Away from the mouth (outside its box widened by 30 px) it
+also measures how steady each video is: the mean absolute change of a pixel from one frame to the
+next (0–255), real frames included. A real head keeps still there but for camera noise and small
+movements; a synthetic one changes wherever two viseme images differ (hair, ears, outline).
 
-    python benchmarks/fidelity.py --grid ../shared/data/grid_s1 [--sentences 32] [--out fidelity/]
+    python benchmarks/fidelity.py --grid ../shared/data/grid_s1 [--sentences 32] [--out fidelity/] [--head H]
 
 Writes, for the first sentence tracked in every frame, ``side-by-side.mp4`` (real | fitted
 coarticulated, with the real audio) and ``frames.png`` (a contact sheet: real above, synthetic
@@ -22,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +33,7 @@ from skimage.metrics import structural_similarity
 
 from jaxtalk import _io, render
 from jaxtalk.capture import build, tracking
-from jaxtalk.head import load_default
+from jaxtalk.head import Head, load_default
 from jaxtalk.speech import Utterance, grid_transcript, read_audio
 
 ROWS = (  # (name, mode, params)
@@ -61,12 +65,18 @@ def mouth_box(head, margin: int = 12) -> tuple[slice, slice]:
 
 
 def main() -> None:
+    # ffmpeg and the aligner are started with subprocess (fork + exec at once): JAX's warning does
+    # not apply, and printed once per sentence it buries the progress
+    warnings.filterwarnings("ignore", message="os.fork", category=RuntimeWarning)
     ap = argparse.ArgumentParser()
     ap.add_argument("--grid", type=Path, required=True, help="the GRID s1 folder (video/, align/)")
     ap.add_argument("--sentences", type=int, default=None, help="the first N held-out sentences")
     ap.add_argument("--out", type=Path, default=Path("fidelity"))
+    ap.add_argument("--head", type=Path, help="a head folder with fitted parameters (default: shipped)")
     args = ap.parse_args()
-    head = load_default()
+    head = Head.load(args.head) if args.head else load_default()
+    if head.fitted is None:
+        ap.error(f"--head: {args.head} has no fitted parameters (coarticulation.npz), so no held-out list")
     size = head.size[0]
     names = head.fitted.info["held_out"][: args.sentences]
     videos = sorted((args.grid / "video").glob("*.mpg"))
@@ -77,6 +87,10 @@ def main() -> None:
     rows_y, cols_x = mouth_box(head)
     synths = {mode: render.Synthesiser(head, mode=mode) for _, mode, _ in ROWS}
     scores = {name: {"ssim": [], "mse": [], "px": []} for name, _, _ in ROWS}
+    away = np.ones(head.size, bool)
+    wide_y, wide_x = mouth_box(head, margin=30)
+    away[wide_y, wide_x] = False
+    steady = {name: [] for name in ("real", *(r for r, _, _ in ROWS))}  # per-pair mean changes
     args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     example_written = ""
@@ -88,11 +102,15 @@ def main() -> None:
         utt = Utterance(audio=audio, sample_rate=rate, phones=clip.phones, words=clip.words, source=name)
         real = [tracking.crop(f, m, size) if ok else None
                 for f, m, ok in zip(frames, clip.matrices, clip.tracked, strict=True)]  # fmt: skip
+        for i in range(1, len(real)):
+            if real[i] is not None and real[i - 1] is not None:
+                steady["real"].append(_change(real[i - 1], real[i], away))
         for row, mode, params in ROWS:
             p = render.plan(utt, head, params=params)
             synth = np.stack(list(synths[mode].frames(p)))
             shown = shapes_of(mode, p, stack)
             n = min(len(synth), len(real))
+            steady[row] += [_change(synth[i - 1], synth[i], away) for i in range(1, len(synth))]
             for i in range(n):
                 if real[i] is None:
                     continue
@@ -116,6 +134,17 @@ def main() -> None:
         s = scores[row]
         psnr = 10 * np.log10(255.0**2 / np.mean(s["mse"]))  # pooled: a frame can equal its viseme exactly
         print(f"| {row} | {np.mean(s['ssim']):.3f} | {psnr:.2f} | {np.mean(s['px']):.2f} |")
+    share = f"{away.mean() * 100:.0f} % of the frame"
+    print(f"\nsteadiness away from the mouth ({share}): mean |change| from frame to frame, 0–255")
+    print("| frames | mean | 99th percentile |")
+    print("|---|---|---|")
+    for row, values in steady.items():
+        print(f"| {row} | {np.mean(values):.2f} | {np.percentile(values, 99):.2f} |")
+
+
+def _change(a: np.ndarray, b: np.ndarray, where: np.ndarray) -> float:
+    """Mean absolute change (0–255) between two uint8 frames at the pixels `where`."""
+    return float(np.abs(a[where].astype(np.float32) - b[where]).mean())
 
 
 def write_examples(folder: Path, real: list, synth: np.ndarray, utt) -> None:
