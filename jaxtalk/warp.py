@@ -469,14 +469,40 @@ def _displacements(
     k = rbf.weights.shape[1]
     nodes = _grid_nodes(height, width, stride, rbf.weights.dtype)
     gh, gw = grid_shape(height, width, stride)
+    if stride == 1:  # dense: streamed (see `_displacement`)
+        return _displacement(rbf, nodes).reshape(height, width, k)
+    # the coarse nodes through the kernel matrix: a streamed sum here would be fused into the
+    # upsampling and evaluated again at every pixel (8.7 ms instead of 1.1 at 256²)
     disp = _upsample((_evaluate(rbf, nodes) - _tile(nodes, k)).reshape(gh, gw, -1), height, width, stride)
-    if patch is None or stride == 1:
+    if patch is None:
         return disp
     origin = _patch_origin(focus, height, width, patch)
     local = _pixel_coords(patch[0], patch[1], rbf.weights.dtype).reshape(-1, 2)
-    pix = local + origin[::-1].astype(local.dtype)
-    exact = (_evaluate(rbf, pix) - _tile(pix, k)).reshape(patch[0], patch[1], k)
+    exact = _displacement(rbf, local, origin[::-1].astype(local.dtype)).reshape(patch[0], patch[1], k)
     return jax.lax.dynamic_update_slice(disp, exact, (origin[0], origin[1], jnp.int32(0)))
+
+
+def _displacement(rbf: RBF, x: jax.Array, origin: jax.Array | None = None) -> jax.Array:
+    """f(p) − p at the points p = `x` + `origin` (an (x, y) offset, default none), (m, k).
+
+    The kernel sum is streamed (`_kernel_sum_streamed`), with the centres moved by −`origin`
+    rather than the points by +`origin` (distances do not change): `x` (a pixel grid) stays one
+    constant for every frame of a batch, and XLA fuses the sum into a single pass that never
+    writes the (m, n) kernel matrix. Against `_evaluate`, on 22 points + 28 anchors: a 120 × 104
+    patch of a vmapped batch 2.5× faster, a dense 256² map 4×, 1024² 1.7×.
+    """
+    k = rbf.weights.shape[1]
+    if origin is None:
+        out = _kernel_sum_streamed(rbf, x)
+    else:
+        moved = dataclasses.replace(rbf, centres=rbf.centres - origin, shift=rbf.shift - origin)
+        out = _kernel_sum_streamed(moved, x)
+        x = x + origin
+    if rbf.polynomial == "affine":
+        out = out + rbf.affine[0] + ((x - rbf.shift) / rbf.scale) @ rbf.affine[1:]
+    if not _offset(rbf.polynomial, out, x):
+        out = out - _tile(x, k)
+    return out
 
 
 def _warp_rbf(src, dst, anchors, kernel: str, radii) -> RBF:
