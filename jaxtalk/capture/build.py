@@ -371,7 +371,8 @@ def build_head(
     for label, (ci, fi) in chosen.items():
         by_clip.setdefault(ci, []).append((label, fi))
     anchors = _anchors(reference, size)
-    usual = usual_outline(clips, consistent_colour(clips))
+    usable = consistent_colour(clips)
+    usual = usual_outline(clips, usable)
     for ci, items in by_clip.items():
         frames, _ = read_frames(clips[ci].path)
         for label, fi in items:
@@ -388,7 +389,7 @@ def build_head(
                 attribution=attribution)  # fmt: skip
     head.validate(name)
     report = quality(clips)
-    pose = pose_deviation(clips, consistent_colour(clips))
+    pose = pose_deviation(clips, usable)
     report["visemes"] = {
         label: {"clip": clips[ci].name, "frame": fi, "pose_px": round(float(pose[ci][fi]), 2)}
         for label, (ci, fi) in sorted(chosen.items())
@@ -397,9 +398,7 @@ def build_head(
     report["inner_lips"] = "dlib" if lips is None else {"redness": lips[0], "darkness": lips[1]}
     report["pose_normalised"] = normalise_pose
     report["skipped"] = failures
-    report["clips_with_other_colour"] = [
-        c.name for c, ok in zip(clips, consistent_colour(clips), strict=True) if not ok
-    ]
+    report["clips_with_other_colour"] = [c.name for c, ok in zip(clips, usable, strict=True) if not ok]
     if tracks is not None:
         write_tracks(clips, Path(tracks), size)
     return head, report
