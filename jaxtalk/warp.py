@@ -265,13 +265,25 @@ def _kernel_sum_streamed(rbf: RBF, x: jax.Array) -> jax.Array:
     return out
 
 
-def _evaluate(rbf: RBF, x: jax.Array) -> jax.Array:
-    out = _kernel_sum(rbf, x)
+def _with_polynomial(rbf: RBF, out: jax.Array, x: jax.Array, *, minus_x: bool = False) -> jax.Array:
+    """A kernel sum `out` at the points `x` completed to f(x), or with `minus_x` to f(x) − x.
+
+    Where the fit works on values − x (`_offset`) the kernel sum already is f(x) − x, so the
+    identity is added for f(x) and never added and subtracted again for f(x) − x, which in float32
+    would lose the small displacement's digits to the size of pixel coordinates.
+    """
     if rbf.polynomial == "affine":
         out = out + rbf.affine[0] + ((x - rbf.shift) / rbf.scale) @ rbf.affine[1:]
-    if _offset(rbf.polynomial, out, x):
+    offset = _offset(rbf.polynomial, out, x)
+    if offset and not minus_x:
         out = out + _tile(x, out.shape[1])
+    elif minus_x and not offset:
+        out = out - _tile(x, out.shape[1])
     return out
+
+
+def _evaluate(rbf: RBF, x: jax.Array) -> jax.Array:
+    return _with_polynomial(rbf, _kernel_sum(rbf, x), x)
 
 
 def evaluate(rbf: RBF, query_points: jax.Array) -> jax.Array:
@@ -491,18 +503,10 @@ def _displacement(rbf: RBF, x: jax.Array, origin: jax.Array | None = None) -> ja
     writes the (m, n) kernel matrix. Against `_evaluate`, on 22 points + 28 anchors: a 120 × 104
     patch of a vmapped batch 2.5× faster, a dense 256² map 4×, 1024² 1.7×.
     """
-    k = rbf.weights.shape[1]
     if origin is None:
-        out = _kernel_sum_streamed(rbf, x)
-    else:
-        moved = dataclasses.replace(rbf, centres=rbf.centres - origin, shift=rbf.shift - origin)
-        out = _kernel_sum_streamed(moved, x)
-        x = x + origin
-    if rbf.polynomial == "affine":
-        out = out + rbf.affine[0] + ((x - rbf.shift) / rbf.scale) @ rbf.affine[1:]
-    if not _offset(rbf.polynomial, out, x):
-        out = out - _tile(x, k)
-    return out
+        return _with_polynomial(rbf, _kernel_sum_streamed(rbf, x), x, minus_x=True)
+    moved = dataclasses.replace(rbf, centres=rbf.centres - origin, shift=rbf.shift - origin)
+    return _with_polynomial(rbf, _kernel_sum_streamed(moved, x), x + origin, minus_x=True)
 
 
 def _warp_rbf(src, dst, anchors, kernel: str, radii) -> RBF:
