@@ -59,7 +59,29 @@ def _maps_from_fields(fields, shape, stride: int, window):
     return _split_maps(_warp.compose_window(fields, shape, stride, window), *shape)
 
 
+def _two_patch_fields(points0, points1, target, anchors, shape, kernel: str, stride: int, radii, patch):
+    """`_two_maps` with a patch, first program: the solve and `warp.patch_fields`."""
+    rbf = _two_rbf(points0, points1, target, anchors, kernel, radii)
+    return _warp.patch_fields(rbf, shape, stride, patch, target)
+
+
+def _two_patch_maps(fields, shape, stride: int, patch):
+    """`_two_maps` with a patch, second program: the two maps from the fields."""
+    return _split_maps(_warp.compose_patch(fields, shape, stride, patch), *shape)
+
+
 _two_maps_jit = jax.jit(_two_maps, static_argnums=(4, 5, 6, 8))
+_two_patch_fields_jit = jax.jit(_two_patch_fields, static_argnums=(4, 5, 6, 8))
+_two_patch_maps_jit = jax.jit(_two_patch_maps, static_argnums=(1, 2, 3))
+
+
+def _maps_of(points0, points1, target, anchors, shape, kernel: str, stride: int, radii, patch):
+    """Both backward maps from checked arguments: one program, or two with a patch (as
+    `warp.patch_fields` says, XLA's CPU backend runs the pair faster apart)."""
+    if patch is None or stride == 1:
+        return _two_maps_jit(points0, points1, target, anchors, shape, kernel, stride, radii, patch)
+    fields = _two_patch_fields_jit(points0, points1, target, anchors, shape, kernel, stride, radii, patch)
+    return _two_patch_maps_jit(fields, shape, stride, patch)
 
 
 def _blend_warped(image0, image1, map0, map1, weight1):
@@ -106,7 +128,7 @@ def _layout(target, anchors, grid, patch, shape, kernel, radii):
     if radii is not None:
         radii = jnp.broadcast_to(radii, centres.shape[:1])
     stride = _warp._resolve_grid(grid, shape[0], shape[1])
-    return stride, _warp._resolve_patch(patch, shape[0], shape[1], stride, target), radii
+    return stride, _warp._resolve_patch(patch, shape[0], shape[1], stride, target, anchors), radii
 
 
 def morph_to_shape(
@@ -141,7 +163,7 @@ def morph_to_shape(
     weight = _checks.unit_interval(weight, "weight")
     stride, patch, radii = _layout(target, anchors, grid, patch, image0.shape, kernel, radii)
     shape = tuple(image0.shape[:2])
-    map0, map1 = _two_maps_jit(p0, p1, target, anchors, shape, kernel, stride, radii, patch)
+    map0, map1 = _maps_of(p0, p1, target, anchors, shape, kernel, stride, radii, patch)
     return _blend_warped_jit(image0, image1, map0, map1, _checks.cast(weight, image0.dtype))
 
 
@@ -179,7 +201,7 @@ def morph(
     target = (1 - t) * p0 + t * p1
     stride, patch, radii = _layout(target, anchors, grid, patch, image0.shape, kernel, radii)
     shape = tuple(image0.shape[:2])
-    map0, map1 = _two_maps_jit(p0, p1, target, anchors, shape, kernel, stride, radii, patch)
+    map0, map1 = _maps_of(p0, p1, target, anchors, shape, kernel, stride, radii, patch)
     return _blend_warped_jit(image0, image1, map0, map1, _checks.cast(t, image0.dtype))
 
 

@@ -350,13 +350,18 @@ def _pixel_coords(height: int, width: int, dtype) -> jax.Array:
     return jnp.asarray(np.stack([xs, ys], axis=-1), dtype=dtype)
 
 
-def _patch_origin(focus: jax.Array, height: int, width: int, patch: tuple[int, int]) -> jax.Array:
-    """Top-left (row, col) of a patch of size `patch` centred on the bounding box of `focus`."""
+def _patch_origin(
+    focus: jax.Array, height: int, width: int, patch: tuple[int, int], stride: int = 1
+) -> jax.Array:
+    """Top-left (row, col) of a patch of size `patch` centred on the bounding box of `focus`,
+    moved down to a multiple of `stride` (so that the coarse-grid nodes that cover it are a block
+    of the grid's)."""
     lo, hi = jnp.min(focus, axis=0), jnp.max(focus, axis=0)
     centre = 0.5 * (lo + hi)
     col = jnp.clip(jnp.round(centre[0] - patch[1] / 2), 0, width - patch[1])
     row = jnp.clip(jnp.round(centre[1] - patch[0] / 2), 0, height - patch[0])
-    return jnp.stack([row, col]).astype(jnp.int32)
+    origin = jnp.stack([row, col]).astype(jnp.int32)
+    return (origin // stride) * stride
 
 
 class Window(NamedTuple):
@@ -440,8 +445,7 @@ def window_fields(rbf: RBF, shape: tuple[int, int], stride: int, win: Window):
     k = rbf.weights.shape[1]
     nodes = _grid_nodes(height, width, stride, rbf.weights.dtype)
     node_disp = (_evaluate(rbf, nodes) - _tile(nodes, k)).reshape(gh, gw, k)
-    idx = np.asarray(win.exact, dtype=np.int32)
-    sub = dataclasses.replace(rbf, centres=rbf.centres[idx], weights=rbf.weights[idx], radii=rbf.radii[idx])
+    sub = _subset(rbf, win.exact)
     rest = node_disp - _kernel_sum(sub, nodes).reshape(gh, gw, k)
     ys, xs = np.mgrid[win.row : win.row + win.rows, win.col : win.col + win.cols]
     pix = jnp.asarray(np.stack([xs.ravel(), ys.ravel()], axis=1), rbf.weights.dtype)
@@ -471,27 +475,138 @@ def _displacements(
 ) -> jax.Array:
     """Displacement f(x) − x of every pixel, (H, W, k).
 
-    Evaluated on the coarse grid of `stride` and bilinearly upsampled, then, inside a `patch`
-    (rows, cols) centred on the `focus` points, replaced by the exact (dense) displacement; or
-    inside a static `Window`, by its exact-plus-smooth split.
+    Evaluated on the coarse grid of `stride` and bilinearly upsampled; inside a `patch` (rows, cols)
+    around the `focus` points, or inside a static `Window`, the sharp kernels are evaluated exactly
+    (`patch_fields`, `window_fields`). In one program: the public functions run the two halves as
+    two, which XLA's CPU backend runs faster (`patch_fields` says why).
     """
     if isinstance(patch, Window) and stride > 1:
         fields = window_fields(rbf, (height, width), stride, patch)
         return compose_window(fields, (height, width), stride, patch)
+    if patch is not None and stride > 1:
+        fields = patch_fields(rbf, (height, width), stride, patch, focus)
+        return compose_patch(fields, (height, width), stride, patch)
+    if stride == 1:  # dense: streamed (see `_displacement`)
+        pixels = _grid_nodes(height, width, 1, rbf.weights.dtype)
+        return _displacement(rbf, pixels).reshape(height, width, rbf.weights.shape[1])
+    return _upsample(_node_displacements(rbf, height, width, stride), height, width, stride)
+
+
+def _node_displacements(rbf: RBF, height: int, width: int, stride: int) -> jax.Array:
+    """f(x) − x at the coarse-grid nodes, (gh, gw, k).
+
+    Through the kernel matrix: a streamed sum here would be fused into the upsampling that
+    follows and evaluated again at every pixel (8.7 ms instead of 1.1 at 256²).
+    """
     k = rbf.weights.shape[1]
     nodes = _grid_nodes(height, width, stride, rbf.weights.dtype)
-    gh, gw = grid_shape(height, width, stride)
-    if stride == 1:  # dense: streamed (see `_displacement`)
-        return _displacement(rbf, nodes).reshape(height, width, k)
-    # the coarse nodes through the kernel matrix: a streamed sum here would be fused into the
-    # upsampling and evaluated again at every pixel (8.7 ms instead of 1.1 at 256²)
-    disp = _upsample((_evaluate(rbf, nodes) - _tile(nodes, k)).reshape(gh, gw, -1), height, width, stride)
-    if patch is None:
-        return disp
-    origin = _patch_origin(focus, height, width, patch)
+    return (_evaluate(rbf, nodes) - _tile(nodes, k)).reshape(*grid_shape(height, width, stride), k)
+
+
+class Patch(NamedTuple):
+    """A resolved dense patch: its size, and which anchors' kernels are evaluated exactly in it.
+
+    `anchors`: indices into the anchors of those whose nearest other anchor is within
+    `SHARP_CELLS` grid cells (their kernels are too narrow for the coarse grid), or None for all
+    of them (when the anchors are not known in advance, under a trace). `sharp_anchors` picks them.
+    """
+
+    rows: int
+    cols: int
+    anchors: tuple[int, ...] | None = None
+
+
+#: A kernel is sharp, and needs exact evaluation near its centre, when its radius is under this
+#: many grid cells: the coarse grid's bilinear error on an IMQ kernel of radius r is about
+#: (stride / r)² / 8 of its peak, under 1.4 % from three cells up.
+SHARP_CELLS = 3.0
+
+
+def sharp_anchors(anchors, stride: int) -> tuple[int, ...] | None:
+    """Indices of the `anchors` closer than `SHARP_CELLS` grid cells to another anchor; None when
+    they are traced (not known in advance), which makes every anchor exact."""
+    if anchors is None:
+        return ()
+    if not _checks.is_concrete(anchors):
+        return None
+    a = np.asarray(anchors, np.float64)
+    if len(a) < 2:
+        return ()
+    d2 = ((a[:, None] - a[None]) ** 2).sum(-1)
+    np.fill_diagonal(d2, np.inf)
+    return tuple(int(i) for i in np.flatnonzero(d2.min(axis=1) < (SHARP_CELLS * stride) ** 2))
+
+
+def _subset(rbf: RBF, index) -> RBF:
+    """The kernels of the interpolant's centres `index` alone, for their sum.
+
+    A thin-plate spline's come in pixel units (its normalisation moved into the weights: the
+    kernel is scale-invariant only up to a quadratic, which the side conditions cancel in the full
+    sum but not in a part of it), so that what the rest of the sum leaves to a coarse grid is the
+    same however the spline was solved.
+    """
+    index = np.asarray(index, np.int32)
+    sub = dataclasses.replace(
+        rbf, centres=rbf.centres[index], weights=rbf.weights[index], radii=rbf.radii[index]
+    )
+    if rbf.kernel == "tps":
+        unit = dict(shift=jnp.zeros_like(rbf.shift), scale=jnp.ones_like(rbf.scale))
+        sub = dataclasses.replace(sub, weights=sub.weights / rbf.scale**2, **unit)
+    return sub
+
+
+def patch_fields(
+    rbf: RBF, shape: tuple[int, int], stride: int, patch: tuple[int, int] | Patch, focus: jax.Array
+):
+    """The small arrays that determine a patched displacement field (see `compose_patch`).
+
+    The patch (rows, cols) is centred on the bounding box of the `focus` points, which are the
+    interpolant's first centres (the moving points; any further centres are fixed anchors), and
+    placed on a multiple of the stride. Inside it the kernels of the focus points are evaluated
+    exactly, one pixel at a time: they are close together and move apart (closed lips opening),
+    which no coarse grid follows. So are the kernels of the anchors that `patch` lists (a `Patch`;
+    a plain (rows, cols) lists all of them): those close to another anchor, whose radii (paper
+    eq. 3) are too small for the grid. The other anchors' kernels and the polynomial term are
+    smooth and come, like everywhere else, from the coarse grid.
+
+    **Returns:** ``(nodes, rest, exact, origin)``: the displacement at the coarse-grid nodes
+    (gh, gw, k); the part of it not due to the focus points' kernels; those kernels' sum at every
+    pixel of the patch (rows, cols, k); and the patch's top-left (row, col).
+
+    Kept apart from `compose_patch` in the public functions because XLA's CPU backend, given both
+    in one program, runs the pair about 1.5× slower (at 512²: 3.1 against 1.9 ms for the map).
+    """
+    height, width = shape
+    n = focus.shape[0]
+    listed = patch.anchors if isinstance(patch, Patch) else None
+    listed = range(rbf.centres.shape[0] - n) if listed is None else listed
+    sharp = _subset(rbf, [*range(n), *(n + i for i in listed)])
+    # streamed sums at the nodes: in this program no upsampling follows for XLA to fuse them into
+    grid = _grid_nodes(height, width, stride, rbf.weights.dtype)
+    nodes = _displacement(rbf, grid).reshape(*grid_shape(height, width, stride), -1)
+    rest = nodes - _kernel_sum_streamed(sharp, grid).reshape(nodes.shape)
+    origin = _patch_origin(focus, height, width, patch, stride)
+    # the centres move by −origin rather than the pixels by +origin (distances do not change): the
+    # patch's pixel grid stays one constant for every member of a batch (`_displacement`)
+    shift = origin[::-1].astype(rbf.weights.dtype)
+    moved = dataclasses.replace(sharp, centres=sharp.centres - shift, shift=sharp.shift - shift)
     local = _pixel_coords(patch[0], patch[1], rbf.weights.dtype).reshape(-1, 2)
-    exact = _displacement(rbf, local, origin[::-1].astype(local.dtype)).reshape(patch[0], patch[1], k)
-    return jax.lax.dynamic_update_slice(disp, exact, (origin[0], origin[1], jnp.int32(0)))
+    exact = _kernel_sum_streamed(moved, local).reshape(patch[0], patch[1], -1)
+    return nodes, rest, exact, origin
+
+
+def compose_patch(fields, shape: tuple[int, int], stride: int, patch: tuple[int, int]) -> jax.Array:
+    """The (H, W, k) displacement from `patch_fields`: the nodes upsampled, and inside the patch
+    the exact part plus the rest upsampled from the block of nodes that covers it."""
+    nodes, rest, exact, origin = fields
+    height, width = shape
+    rows, cols = patch[:2]
+    nr, nc = math.ceil((rows - 1) / stride) + 1, math.ceil((cols - 1) / stride) + 1
+    start = (origin[0] // stride, origin[1] // stride, jnp.int32(0))
+    block = jax.lax.dynamic_slice(rest, start, (nr, nc, rest.shape[2]))
+    inside = exact + _upsample(block, rows, cols, stride)
+    disp = _upsample(nodes, height, width, stride)
+    return jax.lax.dynamic_update_slice(disp, inside, (origin[0], origin[1], jnp.int32(0)))
 
 
 def _displacement(rbf: RBF, x: jax.Array, origin: jax.Array | None = None) -> jax.Array:
@@ -526,7 +641,40 @@ def _map_from(src, dst, anchors, shape, kernel, stride, radii, patch=None):
     return _pixel_coords(height, width, rbf.weights.dtype) + disp
 
 
+def _patch_map_fields(src, dst, anchors, shape, kernel, stride, radii, patch):
+    """First program of a patched map: the solve and `patch_fields`."""
+    return patch_fields(_warp_rbf(src, dst, anchors, kernel, radii), shape, stride, patch, dst)
+
+
+def _patch_map_compose(fields, shape, stride, patch):
+    """Second program of a patched map: the map from `patch_fields`' arrays."""
+    return _pixel_coords(*shape, fields[0].dtype) + compose_patch(fields, shape, stride, patch)
+
+
 _map_jit = jax.jit(_map_from, static_argnums=(3, 4, 5, 7))
+_patch_fields_jit = jax.jit(_patch_map_fields, static_argnums=(3, 4, 5, 7))
+_patch_compose_jit = jax.jit(_patch_map_compose, static_argnums=(1, 2, 3))
+_map_batch_jit = jax.jit(
+    jax.vmap(_map_from, in_axes=(0, 0, None, None, None, None, None, None)), static_argnums=(3, 4, 5, 7)
+)
+_patch_fields_batch_jit = jax.jit(
+    jax.vmap(_patch_map_fields, in_axes=(0, 0, None, None, None, None, None, None)),
+    static_argnums=(3, 4, 5, 7),
+)
+_patch_compose_batch_jit = jax.jit(
+    jax.vmap(_patch_map_compose, in_axes=(0, None, None, None)), static_argnums=(1, 2, 3)
+)
+
+
+def _sampling_map(src, dst, anchors, shape, kernel, stride, radii, patch, *, batch: bool = False):
+    """The backward map from checked arguments, as one program, or as two with a patch."""
+    if patch is None or stride == 1:
+        return (_map_batch_jit if batch else _map_jit)(src, dst, anchors, shape, kernel, stride, radii, patch)
+    if batch:
+        fields = _patch_fields_batch_jit(src, dst, anchors, shape, kernel, stride, radii, patch)
+        return _patch_compose_batch_jit(fields, shape, stride, patch)
+    fields = _patch_fields_jit(src, dst, anchors, shape, kernel, stride, radii, patch)
+    return _patch_compose_jit(fields, shape, stride, patch)
 
 
 def sample_bilinear(image: jax.Array, coords: jax.Array) -> jax.Array:
@@ -583,8 +731,10 @@ def auto_patch(height: int, width: int, stride: int, focus) -> tuple[int, int] |
     The map is sharpest between nearby control points that move apart (closed lips opening), where
     no coarse grid can follow it: the paper's plain coarse grid is off by several pixels there
     (`benchmarks/warp.py`). Inside the bounding box of the moving points plus a margin of two grid
-    cells the map is therefore evaluated exactly; outside, the field is smooth and the coarse grid
-    is accurate. Sizes are rounded up to multiples of 8 so that shapes, and so compilations, repeat.
+    cells (less one cell, at most, where the patch is moved onto the grid), the moving points'
+    kernels (and those of anchors close together) are therefore evaluated exactly (`patch_fields`);
+    elsewhere, and for the other kernels, the field is smooth and the coarse grid is accurate.
+    Sizes are rounded up to multiples of 8 so that shapes, and so compilations, repeat.
     """
     if stride == 1:
         return None
@@ -613,7 +763,7 @@ def _warp_args(image, src_points, dst_points, kernel, grid, anchors, radii, patc
         raise ValueError(f"dst_points: too few control points ({centres.shape[0]}) for kernel {kernel!r}")
     _checks.distinct(centres, "dst_points" if anchors is None else "dst_points + anchors")
     grid = _resolve_grid(grid, image.shape[0], image.shape[1])
-    patch = _resolve_patch(patch, image.shape[0], image.shape[1], grid, dst)
+    patch = _resolve_patch(patch, image.shape[0], image.shape[1], grid, dst, anchors)
     if radii is not None:
         radii = _checks.per_point(radii, "radii", centres.shape[0], dtype)
         if kernel != "tps":
@@ -629,18 +779,27 @@ def _resolve_grid(grid, height: int, width: int) -> int:
     return int(grid)
 
 
-def _resolve_patch(patch, height: int, width: int, stride: int, focus) -> tuple[int, int] | None:
-    if patch is None:
+def _resolve_patch(patch, height: int, width: int, stride: int, focus, anchors=None) -> Patch | None:
+    if patch is None or stride == 1:
+        if patch is not None and not (isinstance(patch, str) and patch == "auto"):
+            _patch_size(patch, height, width)  # still checked
         return None
-    if isinstance(patch, str) and patch == "auto":
-        return auto_patch(height, width, stride, focus)
+    size = auto_patch(height, width, stride, focus) if isinstance(patch, str) and patch == "auto" else None
+    if size is None:
+        size = _patch_size(patch, height, width)
+    return Patch(*size, sharp_anchors(anchors, stride))
+
+
+def _patch_size(patch, height: int, width: int) -> tuple[int, int]:
+    if isinstance(patch, str):
+        raise ValueError(f"patch: expected 'auto', None or (rows, cols), got {patch!r}")
     try:
         rows, cols = (int(v) for v in patch)
     except (TypeError, ValueError):
         raise ValueError(f"patch: expected 'auto', None or (rows, cols), got {patch!r}") from None
     if not (1 <= rows <= height and 1 <= cols <= width):
         raise ValueError(f"patch: expected 1 ≤ rows ≤ {height} and 1 ≤ cols ≤ {width}, got {(rows, cols)}")
-    return None if stride == 1 else (rows, cols)
+    return rows, cols
 
 
 def sampling_map(
@@ -657,8 +816,8 @@ def sampling_map(
     """The backward map of a warp: for each output pixel, the (x, y) source position to sample.
 
     The RBF is solved from `dst_points` to `src_points` (plus fixed `anchors`) and evaluated on a
-    coarse grid of stride `grid`, then bilinearly upsampled, and exactly inside `patch`. Arguments
-    as in `warp_image`.
+    coarse grid of stride `grid`, then bilinearly upsampled; inside `patch` its sharp kernels are
+    evaluated exactly. Arguments as in `warp_image`.
 
     **Returns:** (H, W, 2) array of (x, y) source coordinates.
     """
@@ -667,7 +826,7 @@ def sampling_map(
     _, src, dst, anchors, grid, radii, patch = _warp_args(
         dummy, src_points, dst_points, kernel, grid, anchors, radii, patch
     )
-    return _map_jit(src, dst, anchors, (height, width), kernel, grid, radii, patch)
+    return _sampling_map(src, dst, anchors, (height, width), kernel, grid, radii, patch)
 
 
 def warp_image(
@@ -691,10 +850,12 @@ def warp_image(
     - `grid`: stride of the coarse grid on which the map is evaluated and then bilinearly
       upsampled (paper §4.1); ``1`` is dense; ``"auto"`` (default) is 8, less for small images
       (`auto_grid`).
-    - `patch`: size (rows, cols) of a window around `dst_points` where the map is evaluated
-      exactly instead; ``"auto"`` (default) sizes it from their bounding box (`auto_patch`), which
-      keeps the map within 0.5 px of the dense one; ``None`` is the paper's plain coarse grid,
-      faster but off by pixels between nearby moving points such as the lips.
+    - `patch`: size (rows, cols) of a window around `dst_points` where the kernels of the moving
+      points, and of anchors within three grid cells of another anchor, are evaluated exactly at
+      every pixel (the rest of the map, smooth there, still comes from the grid); ``"auto"``
+      (default) sizes it from their bounding box (`auto_patch`), which keeps the map within 0.5 px
+      of the dense one; ``None`` is the paper's plain coarse grid, faster but off by pixels between
+      nearby moving points such as the lips.
     - `anchors`: optional (m, 2) points that stay fixed (image border, upper face), so the rest
       of the head does not drift.
     - `radii`: optional per-centre radii (paper eq. 3 by default).
@@ -705,15 +866,12 @@ def warp_image(
     image, src, dst, anchors, grid, radii, patch = _warp_args(
         image, src_points, dst_points, kernel, grid, anchors, radii, patch
     )
-    coords = _map_jit(src, dst, anchors, tuple(image.shape[:2]), kernel, grid, radii, patch)
+    coords = _sampling_map(src, dst, anchors, tuple(image.shape[:2]), kernel, grid, radii, patch)
     # Two separate programs on purpose: fused into one, XLA's CPU backend recomputes the map
     # inside each of the four gathers (DESIGN.md, performance notes).
     return _sample_jit(image, _checks.cast(coords, image.dtype))
 
 
-_map_batch_jit = jax.jit(
-    jax.vmap(_map_from, in_axes=(0, 0, None, None, None, None, None, None)), static_argnums=(3, 4, 5, 7)
-)
 _sample_batch_jit = jax.jit(jax.vmap(sample_bilinear))
 
 
@@ -769,14 +927,15 @@ def warp_batch(
         anchors = _checks.points(anchors, "anchors").astype(dtype)
     stride = _resolve_grid(grid, images.shape[1], images.shape[2])
     focus = np.asarray(dst).reshape(-1, 2) if _checks.is_concrete(dst) else None
-    patch = _resolve_patch(patch, images.shape[1], images.shape[2], stride, focus)
-    if patch is not None and focus is not None and b > 1:
+    auto = isinstance(patch, str) and patch == "auto"
+    patch = _resolve_patch(patch, images.shape[1], images.shape[2], stride, focus, anchors)
+    if auto and patch is not None and focus is not None and b > 1:
         # one patch size for the whole batch: large enough for every member's bounding box
         extents = np.ptp(np.asarray(dst), axis=1).max(axis=0)
-        patch = auto_patch(images.shape[1], images.shape[2], stride, np.array([[0.0, 0.0], extents]))
-    coords = _map_batch_jit(
-        src.astype(dtype), dst.astype(dtype), anchors, images.shape[1:3], kernel, stride, None, patch
-    )
+        size = auto_patch(images.shape[1], images.shape[2], stride, np.array([[0.0, 0.0], extents]))
+        patch = Patch(*size, patch.anchors)
+    src, dst = src.astype(dtype), dst.astype(dtype)
+    coords = _sampling_map(src, dst, anchors, images.shape[1:3], kernel, stride, None, patch, batch=True)
     return _sample_batch_jit(images, coords.astype(images.dtype))
 
 

@@ -107,10 +107,33 @@ def sampling_map(src, dst, anchors, height, width, name="imq", stride=1, patch=N
         rows, cols = patch
         cx = 0.5 * (dst[:, 0].min() + dst[:, 0].max())
         cy = 0.5 * (dst[:, 1].min() + dst[:, 1].max())
-        c0 = int(np.clip(np.round(cx - cols / 2), 0, width - cols))
-        r0 = int(np.clip(np.round(cy - rows / 2), 0, height - rows))
-        local = pix[r0 : r0 + rows, c0 : c0 + cols].reshape(-1, 2)
-        out[r0 : r0 + rows, c0 : c0 + cols] = f(local).reshape(rows, cols, 2)
+        c0 = int(np.clip(np.round(cx - cols / 2), 0, width - cols)) // stride * stride
+        r0 = int(np.clip(np.round(cy - rows / 2), 0, height - rows)) // stride * stride
+        # exact inside the patch: the kernels of the moving points, and of the anchors that lie
+        # within three grid cells of another anchor; the rest of the map from the grid as outside
+        sharp = list(range(len(dst)))
+        if anchors is not None:
+            a = np.asarray(anchors, np.float64)
+            for i in range(len(a)):
+                near = min((np.hypot(*(a[i] - a[j])) for j in range(len(a)) if j != i), default=math.inf)
+                if near < 3.0 * stride:
+                    sharp.append(len(dst) + i)
+
+        def sharp_sum(x):
+            d = np.sqrt(((x[:, None, :] - f.c[None, sharp, :]) ** 2).sum(-1))
+            return kernel(d, f.r[None, sharp], name) @ f.w[sharp]
+
+        rest = disp - sharp_sum(nodes).reshape(gh, gw, 2)
+        for y in range(r0, r0 + rows):
+            i = min(y // stride, gh - 2)
+            fy = y / stride - i
+            for x in range(c0, c0 + cols):
+                j = min(x // stride, gw - 2)
+                fx = x / stride - j
+                smooth = (1 - fy) * ((1 - fx) * rest[i, j] + fx * rest[i, j + 1]) + fy * (
+                    (1 - fx) * rest[i + 1, j] + fx * rest[i + 1, j + 1]
+                )
+                out[y, x] = pix[y, x] + smooth + sharp_sum(np.array([[x, y]], np.float64))[0]
     return out
 
 

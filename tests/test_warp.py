@@ -127,7 +127,9 @@ def test_property_control_points_reproduced(n, seed):
 
 
 @pytest.mark.parametrize("kernel", ["imq", "tps"])
-@pytest.mark.parametrize("stride, patch", [(1, None), (4, None), (5, None), (4, (14, 18))])
+# at stride 4 no border anchor is within three cells of another; at stride 5, six are (their
+# kernels are then exact in the patch too)
+@pytest.mark.parametrize("stride, patch", [(1, None), (4, None), (5, None), (4, (14, 18)), (5, (14, 18))])
 def test_sampling_map_matches_reference(rng, kernel, stride, patch):
     _, src, dst, anchors = small_case(rng)
     got = np.asarray(
@@ -349,12 +351,14 @@ def test_vmap_over_point_sets_equals_loop(rng):
 
 def test_no_recompilation_for_a_fixed_shape(rng):
     image, src, dst, anchors = small_case(rng)
+    programs = (warp._patch_fields_jit, warp._patch_compose_jit, warp._sample_jit)
     warp.warp_image(image, src, dst, anchors=anchors, grid=4, patch=(16, 16))
-    before = (warp._map_jit._cache_size(), warp._sample_jit._cache_size())
+    before = [p._cache_size() for p in programs]
+    assert min(before) >= 1  # the patched warp runs these programs
     for _ in range(4):
         d = dst + rng.normal(0, 0.5, dst.shape)
         warp.warp_image(rng.random(image.shape), src, d, anchors=anchors, grid=4, patch=(16, 16))
-    assert (warp._map_jit._cache_size(), warp._sample_jit._cache_size()) == before
+    assert [p._cache_size() for p in programs] == before
 
 
 # ---------------------------------------------------------------- bad input
