@@ -873,6 +873,8 @@ def warp_image(
 
 
 _sample_batch_jit = jax.jit(jax.vmap(sample_bilinear))
+# one image warped many ways: sampled where it is, not copied B times first
+_sample_shared_jit = jax.jit(jax.vmap(sample_bilinear, in_axes=(None, 0)))
 
 
 def warp_batch(
@@ -896,6 +898,10 @@ def warp_batch(
     **Returns:** (B, H, W, C) warped images.
     """
     images = _checks.float_array(images, "images")
+    if images.ndim not in (3, 4):
+        raise ValueError(
+            f"images: expected (B, H, W, C) images or one (H, W, C) image, got shape {images.shape}"
+        )
     src = _checks.float_array(src_points, "src_points")
     dst = _checks.float_array(dst_points, "dst_points")
     sizes = {a.shape[0] for a, nd in ((images, 4), (src, 3), (dst, 3)) if a.ndim == nd}
@@ -906,11 +912,11 @@ def warp_batch(
             f"{tuple(images.shape)}, {tuple(src.shape)}, {tuple(dst.shape)}"
         )
     (b,) = sizes
-    if images.ndim == 3:
-        images = jnp.broadcast_to(images, (b, *images.shape))
+    shared = images.ndim == 3
     src = jnp.broadcast_to(src, (b, *src.shape[-2:])) if src.ndim == 2 else src
     dst = jnp.broadcast_to(dst, (b, *dst.shape[-2:])) if dst.ndim == 2 else dst
-    _checks.image(images[0], "images[0]")
+    _checks.image(images if shared else images[0], "images" if shared else "images[0]")
+    height, width = images.shape[-3:-1]
     _checks.check_finite(src, "src_points")
     _checks.check_finite(dst, "dst_points")
     if _checks.is_concrete(dst) and anchors is not None:
@@ -925,18 +931,18 @@ def warp_batch(
     dtype = jnp.result_type(src.dtype, dst.dtype)
     if anchors is not None:
         anchors = _checks.points(anchors, "anchors").astype(dtype)
-    stride = _resolve_grid(grid, images.shape[1], images.shape[2])
+    stride = _resolve_grid(grid, height, width)
     focus = np.asarray(dst).reshape(-1, 2) if _checks.is_concrete(dst) else None
     auto = isinstance(patch, str) and patch == "auto"
-    patch = _resolve_patch(patch, images.shape[1], images.shape[2], stride, focus, anchors)
+    patch = _resolve_patch(patch, height, width, stride, focus, anchors)
     if auto and patch is not None and focus is not None and b > 1:
         # one patch size for the whole batch: large enough for every member's bounding box
         extents = np.ptp(np.asarray(dst), axis=1).max(axis=0)
-        size = auto_patch(images.shape[1], images.shape[2], stride, np.array([[0.0, 0.0], extents]))
+        size = auto_patch(height, width, stride, np.array([[0.0, 0.0], extents]))
         patch = Patch(*size, patch.anchors)
     src, dst = src.astype(dtype), dst.astype(dtype)
-    coords = _sampling_map(src, dst, anchors, images.shape[1:3], kernel, stride, None, patch, batch=True)
-    return _sample_batch_jit(images, coords.astype(images.dtype))
+    coords = _sampling_map(src, dst, anchors, (height, width), kernel, stride, None, patch, batch=True)
+    return (_sample_shared_jit if shared else _sample_batch_jit)(images, coords.astype(images.dtype))
 
 
 def border_anchors(height: int, width: int, *, per_side: int = 5, inset: float = 0.0) -> jax.Array:

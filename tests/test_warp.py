@@ -434,6 +434,16 @@ def test_warp_batch_equals_loop_of_warp_image(rng):
     np.testing.assert_allclose(
         np.asarray(warp.warp_batch(image, src, batch, anchors=anchors, grid=4)), looped, atol=1e-12
     )
+    # a batch of images, each warped its own way (here the image and its negative)
+    images = np.stack([image, 1 - image, image, 1 - image])
+    looped = np.stack(
+        [
+            np.asarray(warp.warp_image(im, src, d, anchors=anchors, grid=4, patch=size))
+            for im, d in zip(images, batch, strict=True)
+        ]
+    )
+    got = np.asarray(warp.warp_batch(images, src, batch, anchors=anchors, grid=4))
+    np.testing.assert_allclose(got, looped, atol=1e-12)
 
 
 def test_warp_batch_bad_input(rng):
@@ -448,3 +458,5 @@ def test_warp_batch_bad_input(rng):
     nan[0, 2, 1] = np.nan
     with pytest.raises(ValueError, match="dst_points: expected finite"):
         warp.warp_batch(image, src, nan)
+    with pytest.raises(ValueError, match=r"images: expected \(B, H, W, C\) images or one"):
+        warp.warp_batch(image[..., 0], src, np.stack([dst] * 2))
