@@ -141,6 +141,16 @@ def test_build_a_head_and_tracks_from_one_clip(tmp_path):
         np.testing.assert_array_equal(plain.points[ph], head.points[ph])
     change = [np.abs(plain.images[ph] - head.images[ph]).mean() for ph in head.phones]
     assert 0 < max(change) < 0.05  # warped a little, not replaced
+    # the hair and background are the silence frame's (where dlib found the face in the crop)
+    assert report["shared_background"] is True
+    shared = [ph for ph, v in report["visemes"].items() if v["background"] == "silence"]
+    assert shared and "SIL" not in shared
+    whole, whole_report = build.build_head([(CLIP, TRANSCRIPT)], size=128, share_background=False)
+    assert {v["background"] for v in whole_report["visemes"].values()} == {"own"}
+    for ph in shared:
+        img, own, sil = head.images[ph], whole.images[ph], head.images["SIL"]
+        np.testing.assert_array_equal(img[:4], sil[:4])  # the top of the hair
+        np.testing.assert_array_equal(img[64, 60:68], own[64, 60:68])  # the middle of the face
 
 
 def _clip(name, opening, eye_ratio, blink=False, turn=0.0):
@@ -224,6 +234,43 @@ def test_pose_normalised_crop():
     kept = build.pose_normalised_crop(frame, matrix, 256, points, outline, usual, anchors)[..., 0]
     ys, xs = np.nonzero(kept > 128)
     assert abs(xs.mean() - points[3, 0]) < 0.7 and abs(ys.mean() - points[3, 1]) < 0.7
+
+
+def test_face_mask_keeps_the_face_and_neck_and_nothing_else(tracked):
+    """On a real frame: weight 1 on the face (inside the jaw line and up to the eyebrows) and on the
+    neck below the chin, 0 at the top of the hair, the background beside the head and the bottom
+    corners (the shoulders), and a soft edge in between."""
+    frames, _, landmarks, _ = tracked
+    lm = landmarks[0]
+    shape = frames[0].shape[:2]
+    m = build.face_mask(lm, shape)
+    assert m.shape == shape and m.min() == 0.0 and m.max() == 1.0
+    at = lambda xy: m[tuple(np.rint(xy[::-1]).astype(int))]  # noqa: E731
+    for k in (8, 30, 48, 54, 19, 24, 36, 45):  # chin, nose tip, mouth corners, brows, eye corners
+        assert at(lm[k]) == 1.0
+    chin = lm[8]
+    assert at(chin + np.array([0.0, 15.0])) == 1.0  # the neck
+    top = lm[17:27, 1].min()
+    assert m[: int(top - build.FACE_MARGIN - build.FACE_FEATHER - 1)].max() == 0.0  # the hair
+    assert m[int(lm[30, 1]), : int(lm[0, 0] - build.FACE_MARGIN - build.FACE_FEATHER - 1)].max() == 0.0
+    assert m[-1, 0] == 0.0 and m[-1, -1] == 0.0  # the shoulders
+    # soft: no step between neighbouring pixels larger than one feather's slope (plus rounding)
+    assert np.abs(np.diff(m, axis=0)).max() <= 1.0 / build.FACE_FEATHER + 0.05
+    assert np.abs(np.diff(m, axis=1)).max() <= 1.0 / build.FACE_FEATHER + 0.05
+
+
+def test_shared_background_takes_the_face_from_the_image_and_the_rest_from_the_background(tracked):
+    frames, _, landmarks, _ = tracked
+    image, background = frames[0], frames[40]
+    out = build.shared_background(image, landmarks[0], background, margin=8.0, feather=10.0)
+    m = build.face_mask(landmarks[0], image.shape[:2], margin=8.0, feather=10.0)
+    assert out.dtype == np.uint8 and out.shape == image.shape
+    assert np.array_equal(out[m == 1.0], image[m == 1.0])
+    assert np.array_equal(out[m == 0.0], background[m == 0.0])
+    between = (m > 0) & (m < 1)
+    lo = np.minimum(image, background)[between].astype(int)
+    hi = np.maximum(image, background)[between].astype(int)
+    assert np.all((out[between] >= lo) & (out[between] <= hi))
 
 
 def build_border():

@@ -62,6 +62,11 @@ def main(argv: list[str] | None = None) -> int:
         help="keep each viseme's plain stabilised crop (default: its outline by the ears is warped "
         "onto the usual one)",
     )  # fmt: skip
+    b.add_argument(
+        "--keep-background", action="store_true",
+        help="keep each viseme's frame whole (default: its hair, background and shoulders are the "
+        "silence frame's, so that they do not flicker between visemes)",
+    )  # fmt: skip
     b.add_argument("--force", action="store_true", help="write into an existing head folder")
     b.add_argument("-q", "--quiet", action="store_true")
     args = parser.parse_args(argv)
@@ -100,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
             sources, size=args.size, name=args.name or args.out.name, tracks=args.tracks,
             progress=not args.quiet and sys.stderr.isatty(), **meta,
             lips=None if args.dlib_inner_lips else (args.cavity_redness, args.cavity_darkness),
-            normalise_pose=not args.keep_pose,
+            normalise_pose=not args.keep_pose, share_background=not args.keep_background,
         )  # fmt: skip
         head.save(args.out)
     except (ValueError, RuntimeError) as err:

@@ -25,6 +25,16 @@ takes the medoid of the pause frames whose lips are closed (inner-lip gap under 
 width). Phones the corpus never says get no image: they borrow from their viseme class when the
 head is used.
 
+**One background.** Each viseme is a frame of its own sentence, so its hair, the background at its
+edges and the shoulders sit a little differently in each, and every cross-dissolve between two
+visemes made them flicker (most of the frame-to-frame change away from the mouth). So only the
+face is taken from the viseme's own frame: the convex hull of dlib's jaw line and eyebrows, grown
+by `FACE_MARGIN` pixels, and the neck below the jaw; the rest (hair, background, shoulders) is the
+silence frame's, with a `FACE_FEATHER`-pixel soft edge in between (`face_mask`,
+`shared_background`). The seam runs through the forehead below the hairline, the blue background
+beside the cheeks and the collar beside the neck, where the frames agree; it never crosses the jaw
+line, which moves with the mouth.
+
 **Lip tracks** (the training data of `fitting`): one ``<id>.npz`` per video in the tracks folder,
 with ``points`` (T, 22, 2) float32 crop coordinates (NaN where the face was lost), ``times`` (T,)
 seconds of each frame, ``tracked`` (T,) bool, ``phones`` / ``phone_start`` / ``phone_end`` (the
@@ -46,6 +56,14 @@ from jaxtalk import phones as _phones
 from jaxtalk.capture import tracking
 from jaxtalk.features import inner_gap_ratio, mouth_width
 from jaxtalk.head import Head
+
+#: dlib's landmarks whose convex hull is the face a viseme keeps from its own frame: the jaw line
+#: (0–16) and the eyebrows (17–26).
+FACE = np.arange(27)
+#: How far the kept face reaches beyond that hull, and the width of the soft edge after it (pixels
+#: of a 256² crop; scaled with the crop size).
+FACE_MARGIN = 8.0
+FACE_FEATHER = 10.0
 
 
 @dataclasses.dataclass
@@ -247,6 +265,53 @@ def pose_normalised_crop(
     return np.clip(np.stack(channels, axis=-1) + 0.5, 0, 255).astype(np.uint8)
 
 
+def face_mask(landmarks: np.ndarray, shape: tuple[int, int], *, margin: float = FACE_MARGIN,
+              feather: float = FACE_FEATHER) -> np.ndarray:  # fmt: skip
+    """(H, W) weights in [0, 1] of a viseme's own pixels against the shared background.
+
+    1 on the face: the convex hull of the `FACE` landmarks (dlib's 68, in crop coordinates) grown
+    by `margin` pixels, and the neck: the strip between the jaw at landmarks 4 and 12 (level with
+    the mouth) grown by `margin` at the sides, from their height down to the bottom of the image.
+    The weight then falls to 0 over `feather` pixels.
+    """
+    from scipy.ndimage import distance_transform_edt
+    from scipy.spatial import ConvexHull
+    from skimage.draw import polygon
+
+    height, width = shape
+    face = np.asarray(landmarks, np.float64)[FACE]
+    hull = face[ConvexHull(face).vertices]
+    inside = np.zeros(shape, bool)
+    rr, cc = polygon(hull[:, 1], hull[:, 0], shape)
+    inside[rr, cc] = True
+    weight = np.clip(1.0 - (distance_transform_edt(~inside) - margin) / feather, 0.0, 1.0)
+    left, right = landmarks[4], landmarks[12]
+    rows = np.arange(height)[:, None]
+    cols = np.arange(width)[None, :]
+    below = np.clip((rows - max(left[1], right[1])) / feather + 0.5, 0.0, 1.0)
+    across = np.clip(
+        (np.minimum(cols - (left[0] - margin), right[0] + margin - cols)) / feather + 0.5, 0.0, 1.0
+    )
+    return np.maximum(weight, below * across)
+
+
+def shared_background(
+    image: np.ndarray, landmarks: np.ndarray, background: np.ndarray, *, margin: float | None = None,
+    feather: float | None = None,
+) -> np.ndarray:  # fmt: skip
+    """`image` (H, W, 3) uint8 with everything outside its `face_mask` taken from `background`.
+
+    `margin` and `feather` default to `FACE_MARGIN` and `FACE_FEATHER` scaled to the image's size
+    (they are given for a 256-pixel-high crop).
+    """
+    scale = image.shape[0] / 256.0
+    margin = FACE_MARGIN * scale if margin is None else margin
+    feather = FACE_FEATHER * scale if feather is None else feather
+    m = face_mask(landmarks, image.shape[:2], margin=margin, feather=feather)[..., None]
+    out = m * image.astype(np.float64) + (1.0 - m) * background.astype(np.float64)
+    return np.clip(out + 0.5, 0, 255).astype(np.uint8)
+
+
 def choose_visemes(clips: list[Clip]) -> dict[str, tuple[int, int]]:
     """phone → (clip index, frame index) of its medoid frame (see the module docstring)."""
     cands: dict[str, list[tuple[int, int]]] = {}
@@ -333,11 +398,14 @@ def build_head(
     progress: bool = False,
     lips: tuple[float, float] | None = CAVITY,
     normalise_pose: bool = True,
+    share_background: bool = True,
 ) -> tuple[Head, dict]:
     """Build a `Head` from (video, transcript) pairs; optionally write the lip tracks.
 
     `lips` as in `process_clip`. `normalise_pose`: warp each viseme's outline by the ears onto the
-    usual one (`pose_normalised_crop`); False keeps the plain stabilised crops.
+    usual one (`pose_normalised_crop`); False keeps the plain stabilised crops. `share_background`:
+    take the hair, background and shoulders of every viseme from the silence frame
+    (`shared_background`); False keeps each frame whole.
 
     **Returns:** the head and the quality report (`quality`).
     """
@@ -384,19 +452,39 @@ def build_head(
                 )
             else:
                 crop = tracking.crop(frames[fi], c.matrices[fi], size)
-            images[label] = crop.astype(np.float32) / 255.0
+            images[label] = crop
+    background = {}
+    if share_background:
+        silence = images[_phones.SILENCE]
+        for label, crop in images.items():
+            if label == _phones.SILENCE:
+                continue
+            landmarks = tracker.landmarks(np.ascontiguousarray(crop))
+            if landmarks is None:  # keep the frame whole rather than guess where its face is
+                print(f"warning: viseme {label}: no face found in its crop; its background is its own",
+                      file=sys.stderr)  # fmt: skip
+                continue
+            images[label] = shared_background(crop, landmarks, silence)
+            background[label] = "silence"
+    images = {label: crop.astype(np.float32) / 255.0 for label, crop in images.items()}
     head = Head(name=name, images=images, points=points, anchors=anchors, source=source, licence=licence,
                 attribution=attribution)  # fmt: skip
     head.validate(name)
     report = quality(clips)
     pose = pose_deviation(clips, usable)
     report["visemes"] = {
-        label: {"clip": clips[ci].name, "frame": fi, "pose_px": round(float(pose[ci][fi]), 2)}
+        label: {
+            "clip": clips[ci].name,
+            "frame": fi,
+            "pose_px": round(float(pose[ci][fi]), 2),
+            "background": background.get(label, "own"),
+        }
         for label, (ci, fi) in sorted(chosen.items())
     }
     report["missing_phones"] = [p for p in _phones.VISEMES if p not in chosen]
     report["inner_lips"] = "dlib" if lips is None else {"redness": lips[0], "darkness": lips[1]}
     report["pose_normalised"] = normalise_pose
+    report["shared_background"] = share_background
     report["skipped"] = failures
     report["clips_with_other_colour"] = [c.name for c, ok in zip(clips, usable, strict=True) if not ok]
     if tracks is not None:
