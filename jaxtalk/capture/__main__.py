@@ -119,7 +119,13 @@ def main(argv: list[str] | None = None) -> int:
             "Rebuilt by `python -m jaxtalk.capture build "
             + ("--grid <GRID speaker folder>" if args.grid else "...")
             + f" --out {args.out.name}`; `build-report.json` records which sentence and frame each "
-            "viseme came from and the tracking figures.\n"
+            "viseme came from and the tracking figures."
+            + (
+                " Every viseme keeps its face from its own frame and takes the hair, background and "
+                "shoulders of `SIL.png`, so that they stay still while the head speaks.\n"
+                if report.get("shared_background")
+                else "\n"
+            )
         )
     if not args.quiet:
         print(f"wrote {args.out}: {len(head.phones)} visemes; missing (borrowed): {report['missing_phones']}")
