@@ -2,7 +2,8 @@
 
 1. Cold wall time of the command line (``python -m jaxtalk.render --text … -o …``) for ~10 s of
    speech in a fresh process: first with an empty compilation cache (a first run ever), then again
-   (JAX's persistent cache warm, as for every later run); and the phases of such a process
+   (JAX's persistent cache warm, as for every later run), then another sentence of about the same
+   length (what a new text costs once the cache is warm); and the phases of such a process
    (imports, TTS, head load + compile, synthesis + encoding), from timestamps a child prints.
 2. Warm throughput of frame synthesis (frames per second and × real time at 25 fps), per mode.
 3. Peak RSS of a full render to mp4 of a 1-minute and a 10-minute utterance, each in a fresh
@@ -25,6 +26,10 @@ from pathlib import Path
 
 SENTENCE = "Bob bought purple marbles, and the talking head says so with its lips. "
 TEN_SECONDS = SENTENCE * 2 + "Then it smiles at the camera and waits."  # 10.7 s with espeak-ng
+OTHER_TEN_SECONDS = (
+    "Seven green apples lie on the kitchen table, and nobody has eaten one of them yet. "
+    "Maybe tomorrow somebody will bake a pie with them."
+)
 
 CHILD = textwrap.dedent(
     """
@@ -84,10 +89,16 @@ def main() -> None:
         t = time.perf_counter()
         subprocess.run([*command, "--force", "-q"], check=True, env=env, capture_output=True)
         walls.append(time.perf_counter() - t)
+    # a sentence of another length: what every new text costs once the cache is warm
+    other = [*command[:4], OTHER_TEN_SECONDS, "-o", str(tmp / "other.mp4")]
+    t = time.perf_counter()
+    subprocess.run([*other, "--force", "-q"], check=True, env=env, capture_output=True)
+    walls.append(time.perf_counter() - t)
     phases, wall, _ = child(TEN_SECONDS, str(tmp / "ten-api.mp4"), env)
     print(f"cold command, {phases['audio_s']:.1f} s of speech ({phases['frames']} frames):")
     print(f"  first run, empty compilation cache {walls[0]:6.2f} s wall")
     print(f"  fresh process, cache warm          {walls[1]:6.2f} s wall")
+    print(f"  another sentence, cache warm       {walls[2]:6.2f} s wall")
     print(f"phases of a fresh process (cache warm), {wall:.2f} s wall:")
     for k in ("import", "tts", "load+compile+first chunk", "synthesis+encoding"):
         print(f"  {k:28s} {phases[k]:6.2f} s")

@@ -111,10 +111,18 @@ def plan(utterance, head: Head, *, fps: float = DEFAULT_FPS, params=None) -> Pla
         targets_pc = np.asarray(model.project(stack_points.reshape(len(_phones.VISEMES), -1)), np.float32)
     else:
         targets_pc = np.asarray(fitted_targets, np.float32)
-    segments = coarticulation.Segments.create(vis, starts, ends, dtype=jnp.float32)
-    pcs = np.asarray(coarticulation.blend(segments, targets_pc, params, times.astype(np.float32)))
-    shapes = np.asarray(model.reconstruct(pcs))
+    # padded to power-of-two lengths, so that one compiled blend serves every sentence up to twice
+    # its length (and JAX's persistent cache serves a new sentence without a compile: 0.5 s)
+    segments = coarticulation.Segments.create(vis, starts, ends, dtype=jnp.float32, pad_to=_bucket(len(vis)))
+    padded = np.concatenate([times, np.full(_bucket(len(times)) - len(times), times[-1])])
+    pcs = coarticulation.blend(segments, targets_pc, params, padded.astype(np.float32))
+    shapes = np.asarray(model.reconstruct(pcs))[: len(times)]
     return Plan(times, vis[i], vis[i1], w.astype(np.float32), vis[inside], shapes.astype(np.float32))
+
+
+def _bucket(n: int, smallest: int = 64) -> int:
+    """The power of two (at least `smallest`) that `n` items are padded to."""
+    return max(smallest, 1 << (max(n, 1) - 1).bit_length())
 
 
 @dataclasses.dataclass
