@@ -120,6 +120,23 @@ def test_synthesiser_frames_match_the_engines_dense_morph(mode):
     assert np.mean(diffs > 1) < 1e-3
 
 
+def test_sentences_of_different_lengths_share_one_compiled_plan():
+    """The plan is padded to power-of-two lengths: a new text of another length within the same
+    bucket reuses the compiled blend (so JAX's persistent cache serves a new sentence too)."""
+    from jaxtalk import coarticulation
+    from jaxtalk.head import load_default
+
+    head = load_default()
+    first = speech.say_text("Bob bought a map.")
+    render.plan(first, head)
+    before = coarticulation._blend_jit._cache_size()
+    second = speech.say_text("Bob bought a bigger map.")
+    p = render.plan(second, head)
+    assert len(p.times) != len(render.plan(first, head).times)  # another length ...
+    assert coarticulation._blend_jit._cache_size() == before  # ... and no new program
+    assert p.targets.shape == (len(p.times), 22, 2) and np.isfinite(p.targets).all()
+
+
 def test_identical_input_gives_identical_frames():
     utt = speech.say_text("the same again")
     a = render.render_utterance(utt).frames
