@@ -364,6 +364,12 @@ def _patch_origin(
     return (origin // stride) * stride
 
 
+#: A kernel is sharp, and needs exact evaluation near its centre, when its radius is under this
+#: many grid cells: the coarse grid's bilinear error on an IMQ kernel of radius r is about
+#: (stride / r)² / 8 of its peak, under 1.4 % from three cells up.
+SHARP_CELLS = 3.0
+
+
 class Window(NamedTuple):
     """A dense patch at a fixed place, for programs that warp many frames of one head.
 
@@ -382,13 +388,13 @@ class Window(NamedTuple):
 
 
 def window_for(
-    shape: tuple[int, int], stride: int, points, anchors=None, *, margin: int = 3, sharp: float = 3.0
-) -> Window | None:
+    shape: tuple[int, int], stride: int, points, anchors=None, *, margin: int = 3,
+    sharp: float = SHARP_CELLS,
+) -> Window | None:  # fmt: skip
     """The static `Window` for every destination shape a program will warp onto.
 
     A centre's kernel needs exact evaluation where its radius (paper eq. 3) is under `sharp` grid
-    cells in any of the shapes: the coarse grid's bilinear error on an IMQ kernel of radius r is
-    about (stride / r)² / 8 of its peak, under 1.4 % from three cells up. The window is the
+    cells (`SHARP_CELLS`) in any of the shapes. The window is the
     bounding box of those points plus `margin` cells; anchors within two cells of it with sharp
     kernels are evaluated exactly too.
 
@@ -457,12 +463,21 @@ def compose_window(fields, shape: tuple[int, int], stride: int, win: Window) -> 
     """The (H, W, k) displacement from `window_fields`: the nodes upsampled, and inside the window
     the exact part plus the rest upsampled from the nodes that cover it."""
     node_disp, rest, exact = fields
-    height, width = shape
-    r0, c0 = win.row // stride, win.col // stride
-    nr, nc = math.ceil((win.rows - 1) / stride) + 1, math.ceil((win.cols - 1) / stride) + 1
-    smooth = _upsample(rest[r0 : r0 + nr, c0 : c0 + nc], win.rows, win.cols, stride)
-    disp = _upsample(node_disp, height, width, stride)
-    return disp.at[win.row : win.row + win.rows, win.col : win.col + win.cols].set(exact + smooth)
+    return _paste(node_disp, rest, exact, (win.row, win.col), (win.rows, win.cols), shape, stride)
+
+
+def _paste(nodes, rest, exact, origin, size: tuple[int, int], shape: tuple[int, int], stride: int):
+    """The upsampled `nodes`, with the block of `size` pixels at `origin` (row, col; a multiple of
+    the stride, fixed or traced) replaced by `exact` plus `rest` upsampled from the nodes that
+    cover it (the halves of `compose_window` and `compose_patch`)."""
+    rows, cols = size
+    nr, nc = math.ceil((rows - 1) / stride) + 1, math.ceil((cols - 1) / stride) + 1
+    row, col = jnp.asarray(origin, jnp.int32)  # one index type, with or without x64
+    zero = jnp.int32(0)
+    block = jax.lax.dynamic_slice(rest, (row // stride, col // stride, zero), (nr, nc, rest.shape[2]))
+    inside = exact + _upsample(block, rows, cols, stride)
+    disp = _upsample(nodes, *shape, stride)
+    return jax.lax.dynamic_update_slice(disp, inside, (row, col, zero))
 
 
 def _displacements(
@@ -514,12 +529,6 @@ class Patch(NamedTuple):
     rows: int
     cols: int
     anchors: tuple[int, ...] | None = None
-
-
-#: A kernel is sharp, and needs exact evaluation near its centre, when its radius is under this
-#: many grid cells: the coarse grid's bilinear error on an IMQ kernel of radius r is about
-#: (stride / r)² / 8 of its peak, under 1.4 % from three cells up.
-SHARP_CELLS = 3.0
 
 
 def sharp_anchors(anchors, stride: int) -> tuple[int, ...] | None:
@@ -587,7 +596,8 @@ def patch_fields(
     rest = nodes - _kernel_sum_streamed(sharp, grid).reshape(nodes.shape)
     origin = _patch_origin(focus, height, width, patch, stride)
     # the centres move by −origin rather than the pixels by +origin (distances do not change): the
-    # patch's pixel grid stays one constant for every member of a batch (`_displacement`)
+    # patch's pixel grid stays one constant for every member of a batch, and XLA fuses the
+    # streamed sum into one pass over it (2.5× faster than the kernel matrix for a vmapped batch)
     shift = origin[::-1].astype(rbf.weights.dtype)
     moved = dataclasses.replace(sharp, centres=sharp.centres - shift, shift=sharp.shift - shift)
     local = _pixel_coords(patch[0], patch[1], rbf.weights.dtype).reshape(-1, 2)
@@ -599,29 +609,17 @@ def compose_patch(fields, shape: tuple[int, int], stride: int, patch: tuple[int,
     """The (H, W, k) displacement from `patch_fields`: the nodes upsampled, and inside the patch
     the exact part plus the rest upsampled from the block of nodes that covers it."""
     nodes, rest, exact, origin = fields
-    height, width = shape
-    rows, cols = patch[:2]
-    nr, nc = math.ceil((rows - 1) / stride) + 1, math.ceil((cols - 1) / stride) + 1
-    start = (origin[0] // stride, origin[1] // stride, jnp.int32(0))
-    block = jax.lax.dynamic_slice(rest, start, (nr, nc, rest.shape[2]))
-    inside = exact + _upsample(block, rows, cols, stride)
-    disp = _upsample(nodes, height, width, stride)
-    return jax.lax.dynamic_update_slice(disp, inside, (origin[0], origin[1], jnp.int32(0)))
+    return _paste(nodes, rest, exact, origin, tuple(patch[:2]), shape, stride)
 
 
-def _displacement(rbf: RBF, x: jax.Array, origin: jax.Array | None = None) -> jax.Array:
-    """f(p) − p at the points p = `x` + `origin` (an (x, y) offset, default none), (m, k).
+def _displacement(rbf: RBF, x: jax.Array) -> jax.Array:
+    """f(x) − x at the points `x`, (m, k).
 
-    The kernel sum is streamed (`_kernel_sum_streamed`), with the centres moved by −`origin`
-    rather than the points by +`origin` (distances do not change): `x` (a pixel grid) stays one
-    constant for every frame of a batch, and XLA fuses the sum into a single pass that never
-    writes the (m, n) kernel matrix. Against `_evaluate`, on 22 points + 28 anchors: a 120 × 104
-    patch of a vmapped batch 2.5× faster, a dense 256² map 4×, 1024² 1.7×.
+    The kernel sum is streamed (`_kernel_sum_streamed`): XLA fuses it into a single pass that never
+    writes the (m, n) kernel matrix. Against `_evaluate`, on 22 points + 28 anchors: a dense 256²
+    map 4× faster, 1024² 1.7×.
     """
-    if origin is None:
-        return _with_polynomial(rbf, _kernel_sum_streamed(rbf, x), x, minus_x=True)
-    moved = dataclasses.replace(rbf, centres=rbf.centres - origin, shift=rbf.shift - origin)
-    return _with_polynomial(rbf, _kernel_sum_streamed(moved, x), x + origin, minus_x=True)
+    return _with_polynomial(rbf, _kernel_sum_streamed(rbf, x), x, minus_x=True)
 
 
 def _warp_rbf(src, dst, anchors, kernel: str, radii) -> RBF:
