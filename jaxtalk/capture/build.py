@@ -231,10 +231,12 @@ def usual_outline(clips: list[Clip], usable: np.ndarray | None = None) -> np.nda
     return np.median(np.concatenate(pooled), axis=0) if pooled else None
 
 
-def pose_deviation(clips: list[Clip], usable: np.ndarray | None = None) -> list[np.ndarray]:
-    """Per clip, (T,) RMS distance in pixels of each frame's `OUTLINE` points from the usual
-    outline (`usual_outline`); NaN where the face was lost."""
-    median = usual_outline(clips, usable)
+def pose_deviation(
+    clips: list[Clip], usable: np.ndarray | None = None, usual: np.ndarray | None = None
+) -> list[np.ndarray]:
+    """Per clip, (T,) RMS distance in pixels of each frame's `OUTLINE` points from the `usual`
+    outline (default: `usual_outline` of the `usable` clips); NaN where the face was lost."""
+    median = usual_outline(clips, usable) if usual is None else usual
     if median is None:
         return [np.full(len(c.times), np.nan) for c in clips]
     return [np.sqrt(((c.outline - median) ** 2).sum(-1).mean(-1)) for c in clips]
@@ -312,13 +314,18 @@ def shared_background(
     return np.clip(out + 0.5, 0, 255).astype(np.uint8)
 
 
-def choose_visemes(clips: list[Clip]) -> dict[str, tuple[int, int]]:
-    """phone → (clip index, frame index) of its medoid frame (see the module docstring)."""
+def choose_visemes(
+    clips: list[Clip], *, usable: np.ndarray | None = None, pose: list[np.ndarray] | None = None
+) -> dict[str, tuple[int, int]]:
+    """phone → (clip index, frame index) of its medoid frame (see the module docstring).
+
+    `usable` (`consistent_colour`) and `pose` (`pose_deviation`) are computed when not given.
+    """
     cands: dict[str, list[tuple[int, int]]] = {}
-    usable = consistent_colour(clips)
+    usable = consistent_colour(clips) if usable is None else usable
     ratios = [c.eye_ratio[c.tracked] for c, ok in zip(clips, usable, strict=True) if ok]
     typical = float(np.nanmedian(np.concatenate(ratios))) if ratios else 0.0
-    pose = pose_deviation(clips, usable)
+    pose = pose_deviation(clips, usable) if pose is None else pose
     for ci, clip in enumerate(clips):
         if not usable[ci]:
             continue
@@ -431,7 +438,10 @@ def build_head(
         print(file=sys.stderr)
     if not clips:
         raise ValueError("no usable video: " + "; ".join(failures))
-    chosen = choose_visemes(clips)
+    usable = consistent_colour(clips)  # computed once: the selection, the warp and the report use them
+    usual = usual_outline(clips, usable)
+    pose = pose_deviation(clips, usable, usual)
+    chosen = choose_visemes(clips, usable=usable, pose=pose)
     if _phones.SILENCE not in chosen:
         raise ValueError("no closed-mouth pause frame found for the silence viseme")
     images, points = {}, {}
@@ -439,8 +449,6 @@ def build_head(
     for label, (ci, fi) in chosen.items():
         by_clip.setdefault(ci, []).append((label, fi))
     anchors = _anchors(reference, size)
-    usable = consistent_colour(clips)
-    usual = usual_outline(clips, usable)
     for ci, items in by_clip.items():
         frames, _ = read_frames(clips[ci].path)
         for label, fi in items:
@@ -471,7 +479,6 @@ def build_head(
                 attribution=attribution)  # fmt: skip
     head.validate(name)
     report = quality(clips)
-    pose = pose_deviation(clips, usable)
     report["visemes"] = {
         label: {
             "clip": clips[ci].name,
