@@ -59,10 +59,9 @@ def main() -> None:
     linear = np.asarray(M.baseline("linear", jnp.asarray(static), batch))
     observed = np.asarray(batch.observed)
     mask = speech_mask(test, batch)
-    comps, mean = np.asarray(model.components), np.asarray(model.mean)
 
     def points(pcs):
-        return (pcs @ comps + mean).reshape(len(pcs), -1, 2)
+        return np.asarray(model.reconstruct(jnp.asarray(pcs)))
 
     def rmse_px(pred):
         d = points(np.concatenate([pred[i][mask[i]] for i in range(len(test))]))
