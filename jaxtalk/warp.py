@@ -120,17 +120,59 @@ def nearest_radii(centres: jax.Array) -> jax.Array:
 # Fitting and evaluation
 
 
+def _gauss_jordan(a: jax.Array, b: jax.Array) -> jax.Array:
+    """x with a x = b, by Gauss–Jordan elimination with partial pivoting, in plain JAX.
+
+    The rows are not swapped: each step picks the largest entry of its column among the rows not
+    yet used, scales that row to a unit pivot and clears the column everywhere else; the rows are
+    put in order once at the end.
+    """
+    n = a.shape[0]
+    rows = jnp.arange(n)
+
+    def step(i, carry):
+        m, free, order = carry
+        column = m[:, i]
+        pivot = jnp.argmax(jnp.where(free, jnp.abs(column), -1.0))
+        row = m[pivot] / m[pivot, i]
+        chosen = rows == pivot
+        m = jnp.where(chosen[:, None], row[None, :], m - column[:, None] * row[None, :])
+        return m, free & ~chosen, order.at[i].set(pivot.astype(rows.dtype))
+
+    start = (jnp.concatenate([a, b], axis=1), jnp.ones(n, bool), jnp.zeros_like(rows))
+    m, _, order = jax.lax.fori_loop(0, n, step, start)
+    return m[order, n:]
+
+
+def _linear_solve(a: jax.Array, b: jax.Array) -> jax.Array:
+    """`jnp.linalg.solve(a, b)` for the small kernel systems of the warps, without LAPACK.
+
+    jaxlib 0.10.2's CPU LAPACK solve deadlocks when the same vmapped program runs from two threads
+    at once (every XLA worker idle, the result never ready; `tests/test_warp.py` runs the case in
+    a subprocess). These systems are small (the points and the anchors, about 50), where the
+    elimination costs about what LAPACK's does. Differentiable, through `custom_linear_solve`
+    as in `jnp.linalg.solve`: the gradient solves with aᵀ rather than unrolling the loop.
+    """
+    fixed = jax.lax.stop_gradient(a)
+    return jax.lax.custom_linear_solve(
+        lambda x: a @ x,
+        b,
+        solve=lambda _, rhs: _gauss_jordan(fixed, rhs),
+        transpose_solve=lambda _, rhs: _gauss_jordan(fixed.T, rhs),
+    )
+
+
 def _solve(centres: jax.Array, values: jax.Array, radii: jax.Array, kernel: str, affine: bool):
     """Weights (and affine coefficients) of the interpolant of `values` at `centres`."""
     n, d = centres.shape
     a = _phi(_sqdist(centres, centres), radii[None, :], kernel)
     if not affine:
-        return jnp.linalg.solve(a, values), jnp.zeros((d + 1, values.shape[1]), values.dtype)
+        return _linear_solve(a, values), jnp.zeros((d + 1, values.shape[1]), values.dtype)
     p = jnp.concatenate([jnp.ones((n, 1), centres.dtype), centres], axis=1)
     top = jnp.concatenate([a, p], axis=1)
     bottom = jnp.concatenate([p.T, jnp.zeros((d + 1, d + 1), centres.dtype)], axis=1)
     rhs = jnp.concatenate([values, jnp.zeros((d + 1, values.shape[1]), values.dtype)], axis=0)
-    sol = jnp.linalg.solve(jnp.concatenate([top, bottom], axis=0), rhs)
+    sol = _linear_solve(jnp.concatenate([top, bottom], axis=0), rhs)
     return sol[:n], sol[n:]
 
 

@@ -361,3 +361,37 @@ def test_write_video_writes_what_it_checked(tmp_path):
 def test_python_api_bad_input(call, match):
     with pytest.raises(ValueError, match=match):
         call()
+
+
+SHARED_SYNTHESISER = """
+import threading
+import numpy as np
+from jaxtalk import render, speech
+from jaxtalk.head import load_default
+head = load_default()
+p = render.plan(speech.say_text("bob bought a map"), head)
+for mode in ("coarticulated", "paper"):
+    synth = render.Synthesiser(head, mode=mode)
+    alone = np.stack(list(synth.frames(p)))
+    out = {}
+    def work(k):
+        for _ in range(3):
+            out[k] = np.stack(list(synth.frames(p)))
+    threads = [threading.Thread(target=work, args=(k,)) for k in range(2)]
+    for t in threads: t.start()
+    for t in threads: t.join()
+    assert len(out) == 2 and all(np.array_equal(f, alone) for f in out.values()), mode
+print("done")
+"""
+
+
+def test_one_synthesiser_shared_by_two_threads():
+    """A server may render two requests at once with one compiled Synthesiser: both finish, with
+    the frames of a render alone. (With jaxlib 0.10.2's LAPACK solve, paper mode hung here.)"""
+    try:
+        run = subprocess.run(
+            [sys.executable, "-c", SHARED_SYNTHESISER], capture_output=True, text=True, timeout=240
+        )
+    except subprocess.TimeoutExpired:
+        pytest.fail("two threads sharing one Synthesiser did not finish in 240 s (deadlock)")
+    assert run.returncode == 0 and run.stdout.strip() == "done", run.stderr[-2000:]

@@ -1,5 +1,8 @@
 """jaxtalk.warp against the NumPy reference, scipy and scikit-image; gradients, vmap, jit, errors."""
 
+import subprocess
+import sys
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -321,6 +324,25 @@ def test_gradients_match_finite_differences(rng):
         np.testing.assert_allclose(float(g_img[y, x, ch]), float(fd), rtol=1e-6, atol=1e-9)
 
 
+def test_fit_weights_forward_and_reverse_derivatives_agree(rng):
+    # the solve's derivative comes from `custom_linear_solve` (a, then aᵀ), not from the loop
+    centres = spread_points(rng, 7, 0.0, 10.0, 1.0)
+    values = rng.normal(size=(7, 2))
+
+    def weights(c):
+        return warp.fit_rbf(c, jnp.asarray(values), polynomial="affine").weights
+
+    forward = np.asarray(jax.jacfwd(weights)(jnp.asarray(centres)))
+    reverse = np.asarray(jax.jacrev(weights)(jnp.asarray(centres)))
+    np.testing.assert_allclose(forward, reverse, rtol=1e-9, atol=1e-9)
+    eps = 1e-6
+    plus, minus = centres.copy(), centres.copy()
+    plus[3, 1] += eps
+    minus[3, 1] -= eps
+    fd = (np.asarray(weights(jnp.asarray(plus))) - np.asarray(weights(jnp.asarray(minus)))) / (2 * eps)
+    np.testing.assert_allclose(forward[:, :, 3, 1], fd, rtol=1e-5, atol=1e-7)
+
+
 def test_public_warp_is_differentiable_under_grad(rng):
     image, src, dst, anchors = small_case(rng, n=4, h=16, w=16)
     g = jax.grad(lambda d: jnp.sum(warp.warp_image(image, src, d, anchors=anchors, grid=4)))(jnp.asarray(dst))
@@ -460,3 +482,38 @@ def test_warp_batch_bad_input(rng):
         warp.warp_batch(image, src, nan)
     with pytest.raises(ValueError, match=r"images: expected \(B, H, W, C\) images or one"):
         warp.warp_batch(image[..., 0], src, np.stack([dst] * 2))
+
+
+CONCURRENT_BATCHES = """
+import threading
+import numpy as np, jax.numpy as jnp
+from jaxtalk import warp
+rng = np.random.default_rng(0)
+image = jnp.asarray(rng.random((64, 64, 3)), jnp.float32)
+base = rng.uniform(20, 44, (22, 2))
+src = jnp.asarray(np.broadcast_to(base, (16, 22, 2)), jnp.float32)
+dst = jnp.asarray(base + rng.normal(0, 1, (16, 22, 2)), jnp.float32)
+anchors = warp.border_anchors(64, 64, per_side=8)
+alone = np.asarray(warp.warp_batch(image, src, dst, anchors=anchors))
+results = {}
+def work(k):
+    for _ in range(10):
+        results[k] = np.asarray(warp.warp_batch(image, src, dst, anchors=anchors))
+threads = [threading.Thread(target=work, args=(k,)) for k in range(2)]
+for t in threads: t.start()
+for t in threads: t.join()
+assert all(np.array_equal(r, alone) for r in results.values()) and len(results) == 2
+print("done")
+"""
+
+
+def test_batches_from_two_threads_at_once_finish():
+    # A vmapped LAPACK solve deadlocked here with jaxlib 0.10.2 (both threads waiting, every XLA
+    # worker idle); the warps' own elimination must not. A fresh process, so a hang is a timeout.
+    try:
+        run = subprocess.run(
+            [sys.executable, "-c", CONCURRENT_BATCHES], capture_output=True, text=True, timeout=120
+        )
+    except subprocess.TimeoutExpired:
+        pytest.fail("two threads running warp_batch at once did not finish in 120 s (deadlock)")
+    assert run.returncode == 0 and run.stdout.strip() == "done", run.stderr[-2000:]
