@@ -163,7 +163,9 @@ class Synthesiser:
         self._draw = jax.jit(jax.vmap(self._one))
         # The paper mode's second warp is a program (pair) of its own: compiled into one program
         # with the morph, XLA's CPU runtime deadlocked on some inputs (every worker idle, the
-        # result never ready) with jaxlib 0.10.2.
+        # result never ready) with jaxlib 0.10.2. That was most likely LAPACK's solve, which
+        # also hung from two threads and which the warps no longer use (`warp._linear_solve`);
+        # the split is kept, as it costs no measurable time.
         self._fix_fields = jax.jit(jax.vmap(self._solve_fix))
         self._fix = jax.jit(jax.vmap(self._correct))
 
