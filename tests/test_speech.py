@@ -441,6 +441,30 @@ def test_forced_alignment_of_a_real_grid_clip():
     assert spoken[:3] == ["B", "IH", "N"] and spoken[-2:] == ["N", "AW"]
 
 
+def test_weak_forms_are_alternatives_to_the_dictionary_form():
+    from jaxtalk.speech import aligner
+
+    decoder, _ = aligner._get_decoder()
+    assert decoder.lookup_word("at") == "AE T" and decoder.lookup_word("at(2)") == "AH T"
+    aligner._add_weak_forms(decoder)  # again: nothing added twice
+    assert decoder.lookup_word("at(3)") is None
+    # a word whose weak form CMUdict already has is left alone
+    assert decoder.lookup_word("that(2)") == "DH AH T" and decoder.lookup_word("that(3)") is None
+
+
+GRID_VIDEO = Path(__file__).resolve().parents[2] / "shared" / "data" / "grid_s1" / "video"
+
+
+@pytest.mark.skipif(not GRID_VIDEO.is_dir(), reason="the shared GRID s1 data is absent")
+@pytest.mark.parametrize("uid, vowel", [("lbayzp", "AH"), ("swao4n", "AE"), ("bbaf2n", "AE")])
+def test_the_audio_chooses_between_the_strong_and_the_weak_at(uid, vowel):
+    """'lay blue at y zero please' says /ət/ in 30 ms; 'set white at o four now' a full /æt/."""
+    utt = speech.from_transcript(GRID_VIDEO / f"{uid}.mpg", alignment.grid_transcript(uid))
+    (at,) = [w for w in utt.words if w.label == "at"]
+    inside = [p.label for p in utt.phones if at.start <= p.start < at.end]
+    assert inside == [vowel, "T"], inside
+
+
 def test_an_alignment_does_not_depend_on_what_was_aligned_before():
     """pocketsphinx carries state from one utterance to the next; every alignment starts a
     fresh stream, so it equals the alignment of a decoder that never saw anything else."""

@@ -34,8 +34,27 @@ FRAME = 0.01  # seconds per pocketsphinx frame
 #: Beams (state, phone and word alike) of the retries when pocketsphinx's defaults find no path.
 RETRY_BEAMS = (1e-48, 1e-80, 1e-150)
 
+#: Weak forms of function words for which pocketsphinx's CMUdict lists only the strong form (it
+#: has them for "a", "an", "and", "can", "than", "that", "them", "to", "was", …). The decoder picks
+#: whichever pronunciation fits the audio: on GRID s1, 32 of the 44 "at"s are said /ət/, and were
+#: aligned as AE, the vowel of "cat", before.
+WEAK_FORMS = {"at": "AH T", "as": "AH Z", "had": "HH AH D", "have": "HH AH V", "shall": "SH AH L"}
+
 _lock = threading.Lock()
 _decoders: dict = {}  # beam (None: pocketsphinx's defaults) -> (decoder, words added to it)
+
+
+def _add_weak_forms(decoder) -> None:
+    for word, pron in WEAK_FORMS.items():
+        if decoder.lookup_word(word) is None:
+            continue
+        k = 2
+        while decoder.lookup_word(f"{word}({k})") is not None:
+            if decoder.lookup_word(f"{word}({k})") == pron:
+                break
+            k += 1
+        else:
+            decoder.add_word(f"{word}({k})", pron, True)
 
 
 def _get_decoder(beam: float | None = None):
@@ -46,6 +65,7 @@ def _get_decoder(beam: float | None = None):
             raise RuntimeError("forced alignment needs pocketsphinx (pip install pocketsphinx)") from err
         beams = {} if beam is None else {"beam": beam, "pbeam": beam, "wbeam": beam}
         decoder = pocketsphinx.Decoder(samprate=MODEL_RATE, loglevel="FATAL", bestpath=False, **beams)
+        _add_weak_forms(decoder)
         _decoders[beam] = (decoder, set())
     return _decoders[beam]
 
