@@ -4,6 +4,9 @@ With x64 enabled, float32 inputs still compute in float32, so each test picks it
 the dtype of what it passes in.
 """
 
+import subprocess
+import sys
+
 import jax
 import numpy as np
 import pytest
@@ -15,3 +18,20 @@ jax.config.update("jax_numpy_dtype_promotion", "strict")
 @pytest.fixture
 def rng():
     return np.random.default_rng(20261213)
+
+
+@pytest.fixture
+def finishes():
+    """Run a Python script in a fresh process; fail the test if it hangs past `timeout` seconds
+    (a deadlock), and check that it printed only "done"."""
+
+    def run(script: str, timeout: float, what: str) -> None:
+        try:
+            proc = subprocess.run(
+                [sys.executable, "-c", script], capture_output=True, text=True, timeout=timeout
+            )
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"{what} did not finish in {timeout:g} s (deadlock)")
+        assert proc.returncode == 0 and proc.stdout.strip() == "done", proc.stderr[-2000:]
+
+    return run

@@ -385,13 +385,7 @@ print("done")
 """
 
 
-def test_one_synthesiser_shared_by_two_threads():
+def test_one_synthesiser_shared_by_two_threads(finishes):
     """A server may render two requests at once with one compiled Synthesiser: both finish, with
     the frames of a render alone. (With jaxlib 0.10.2's LAPACK solve, paper mode hung here.)"""
-    try:
-        run = subprocess.run(
-            [sys.executable, "-c", SHARED_SYNTHESISER], capture_output=True, text=True, timeout=240
-        )
-    except subprocess.TimeoutExpired:
-        pytest.fail("two threads sharing one Synthesiser did not finish in 240 s (deadlock)")
-    assert run.returncode == 0 and run.stdout.strip() == "done", run.stderr[-2000:]
+    finishes(SHARED_SYNTHESISER, 240, "two threads sharing one Synthesiser")

@@ -1,8 +1,5 @@
 """jaxtalk.warp against the NumPy reference, scipy and scikit-image; gradients, vmap, jit, errors."""
 
-import subprocess
-import sys
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -507,13 +504,7 @@ print("done")
 """
 
 
-def test_batches_from_two_threads_at_once_finish():
+def test_batches_from_two_threads_at_once_finish(finishes):
     # A vmapped LAPACK solve deadlocked here with jaxlib 0.10.2 (both threads waiting, every XLA
     # worker idle); the warps' own elimination must not. A fresh process, so a hang is a timeout.
-    try:
-        run = subprocess.run(
-            [sys.executable, "-c", CONCURRENT_BATCHES], capture_output=True, text=True, timeout=120
-        )
-    except subprocess.TimeoutExpired:
-        pytest.fail("two threads running warp_batch at once did not finish in 120 s (deadlock)")
-    assert run.returncode == 0 and run.stdout.strip() == "done", run.stderr[-2000:]
+    finishes(CONCURRENT_BATCHES, 120, "two threads running warp_batch at once")
