@@ -295,6 +295,34 @@ def test_video_without_a_face(tmp_path):
         build.build_head([(video, "hello")], size=64)
 
 
+def test_face_lost_for_part_of_a_clip_is_marked_missing_not_invented(tmp_path, capsys):
+    import imageio_ffmpeg
+
+    frames, fps = build.read_frames(CLIP)
+    frames = np.array(frames)
+    frames[20:30] = 0  # ten black frames: no face to find
+    silent = tmp_path / "silent.mp4"
+    make_video(silent, frames, fps=fps)
+    video = tmp_path / "lost.mp4"  # the clip's own audio back in, for the alignment
+    subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-loglevel", "error", "-i", str(silent), "-i", str(CLIP),
+                    "-map", "0:v", "-map", "1:a", "-c:v", "copy", "-c:a", "aac", str(video)], check=True)  # fmt: skip
+    build.build_head([(video, TRANSCRIPT)], size=128, tracks=tmp_path / "tracks")
+    assert f"{video}: face lost in frames {list(range(20, 30))} (marked missing)" in capsys.readouterr().err
+    tracks = np.load(tmp_path / "tracks" / "lost.npz")
+    assert (
+        not tracks["tracked"][20:30].any() and tracks["tracked"][:20].all() and tracks["tracked"][30:].all()
+    )
+    assert np.isnan(tracks["points"][20:30]).all() and np.isfinite(tracks["points"][:20]).all()
+
+
+def test_transcript_that_does_not_fit_is_named_and_nothing_is_built():
+    wrong = " ".join([TRANSCRIPT] * 8)  # 48 words for 3 s of speech
+    with pytest.raises(
+        ValueError, match=r"no usable video: .*bbaf2n\.mpg: transcript: .* does not fit the audio"
+    ):
+        build.build_head([(CLIP, wrong)], size=128)
+
+
 def test_corrupt_video_is_a_clear_error(tmp_path):
     bad = tmp_path / "broken.mp4"
     bad.write_bytes(b"\x00\x00\x00 not really a video" * 100)
