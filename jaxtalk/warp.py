@@ -149,8 +149,9 @@ def _linear_solve(a: jax.Array, b: jax.Array) -> jax.Array:
 
     jaxlib 0.10.2's CPU LAPACK solve deadlocks when the same vmapped program runs from two threads
     at once (every XLA worker idle, the result never ready; `tests/test_warp.py` runs the case in
-    a subprocess). These systems are small (the points and the anchors, about 50), where the
-    elimination costs about what LAPACK's does. Differentiable, through `custom_linear_solve`
+    a subprocess). These systems are small (the points and the anchors, about 50): the elimination
+    costs what LAPACK's does in batches of 8 and 2× in batches of 32, 0.04 ms more per warp
+    (README, *Speed*). Differentiable, through `custom_linear_solve`
     as in `jnp.linalg.solve`: the gradient solves with aᵀ rather than unrolling the loop.
     """
     fixed = jax.lax.stop_gradient(a)

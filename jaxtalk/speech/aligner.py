@@ -45,15 +45,13 @@ _decoders: dict = {}  # beam (None: pocketsphinx's defaults) -> (decoder, words 
 
 
 def _add_weak_forms(decoder) -> None:
+    """Each `WEAK_FORMS` pronunciation as the next free alternative ``word(k)``, unless it is one."""
     for word, pron in WEAK_FORMS.items():
-        if decoder.lookup_word(word) is None:
-            continue
-        k = 2
-        while decoder.lookup_word(f"{word}({k})") is not None:
-            if decoder.lookup_word(f"{word}({k})") == pron:
-                break
+        k, known = 1, decoder.lookup_word(word)
+        while known is not None and known != pron:
             k += 1
-        else:
+            known = decoder.lookup_word(f"{word}({k})")
+        if known is None and k > 1:
             decoder.add_word(f"{word}({k})", pron, True)
 
 
