@@ -286,8 +286,15 @@ def window_weights(params: DominanceParams, win: BlendWindow) -> jax.Array:
 
 def window_softmax(logits: jax.Array, valid: jax.Array) -> jax.Array:
     """Softmax of (…, K, n_pcs) log-dominances over the window axis K, the (…, K) invalid slots
-    (padding) excluded: eq. 12's normalised weights."""
-    return jax.nn.softmax(jnp.where(valid[..., None], logits, _MASKED), axis=-2)
+    (padding) excluded: eq. 12's normalised weights.
+
+    With one PC the trailing axis is dropped for the softmax: XLA's CPU backend reduces over a
+    (…, K, 1) axis an order of magnitude slower than over a trailing K (4.0 against 0.5 ms for a
+    fit's 128 × 75 × 23 window, most of a Levenberg–Marquardt step's blend)."""
+    masked = jnp.where(valid[..., None], logits, _MASKED)
+    if logits.shape[-1] == 1:
+        return jax.nn.softmax(masked[..., 0], axis=-1)[..., None]
+    return jax.nn.softmax(masked, axis=-2)
 
 
 def _blend_weights(segments: Segments, params: DominanceParams, times: jax.Array, half_window):
