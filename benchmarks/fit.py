@@ -1,10 +1,13 @@
 """Fitting speed: optimistix against scipy.optimize.least_squares on the same residuals.
 
-Both solve the same per-PC problems (`fitting.model.residuals`) from the same start, and scipy
-gets the same structured JAX Jacobian, jitted, so the comparison is of the solvers and their
-drivers, not of who differentiates better. Prints wall time (compilation included for optimistix,
-excluded for scipy's jitted functions, which are warmed up first — in scipy's favour) and the final
-cost ½‖r‖² summed over the PCs.
+Both solve the same per-PC problems (`fitting.model.residuals`) from the same start. optimistix's
+Levenberg–Marquardt runs twice: as `fitting` runs it (the default: the normal equations JᵀJ from
+the fit's per-sentence structure, `fitting.solve.StructuredNormalDescent`) and with optimistix's
+own damped Newton descent on the materialised Jacobian (`fitting.solve.NormalCholesky`). scipy
+gets the dense structured JAX Jacobian (`fitting.model.data_jacobian` and the penalties' own),
+jitted, the cheapest dense J there is, as its solvers need J itself. Prints wall time (compilation
+included for optimistix, excluded for scipy's jitted functions, which are warmed up first — in
+scipy's favour) and the final cost ½‖r‖² summed over the PCs.
 
     python benchmarks/fit.py --tracks TRACKS/ [--sentences 160] [--pcs 14] [--profile]
 
@@ -60,15 +63,22 @@ def main() -> None:
                 win, weights)  # fmt: skip
         return
 
-    t0 = time.perf_counter()
-    results = []
-    for p in range(k):
-        out = S._solve_one(options, priors, M.Free.zeros(), jnp.asarray(static[:, p]), jnp.asarray(spread[p]),
-                           batch.observed[..., p], win, weights)  # fmt: skip
-        results.append(jax.block_until_ready(out))
-    t_optx = time.perf_counter() - t0
-    cost_optx = sum(float(r[4]) for r in results)
-    steps_optx = sum(int(r[2]) for r in results)
+    lay = M.layout(win)
+    optx_rows = []
+    for label, opts in (
+        ("structured normal equations, the default", options),
+        ("materialised Jacobian, `NormalCholesky`", S.SolverOptions(linear_solver="cholesky")),
+        ("structured, rtol 2e-2 (stops sooner)", S.SolverOptions(rtol=2e-2)),
+    ):
+        t0 = time.perf_counter()
+        results = []
+        for p in range(k):
+            st, sp, obs = jnp.asarray(static[:, p]), jnp.asarray(spread[p]), batch.observed[..., p]
+            out = S._solve_one(opts, priors, M.Free.zeros(), st, sp, obs, win, weights, lay)
+            results.append(jax.block_until_ready(out))
+        t = time.perf_counter() - t0
+        optx_rows.append((label, t, sum(float(r[4]) for r in results), sum(int(r[2]) for r in results)))
+    t_optx = optx_rows[0][1]
 
     from scipy.optimize import least_squares
 
@@ -84,7 +94,15 @@ def main() -> None:
             weights,
         )
         fun = jax.jit(lambda x: M.residuals(unravel(x), a))
-        jac = jax.jit(jax.jacfwd(lambda x: M.residuals(unravel(x), a)))
+
+        @jax.jit
+        def jac(x):
+            # the dense structured Jacobian as it is built (`data_jacobian`), not through
+            # `jax.jacfwd`, which would multiply it by the identity first: in scipy's favour
+            _, jac_t = M.data_jacobian(unravel(x), priors, *a[1:5])
+            penalty = jax.jacfwd(lambda z: M._penalties(unravel(z), priors, weights))(x)
+            return jnp.concatenate([jac_t.T, penalty])
+
         return fun, jac
 
     rows = []
@@ -111,16 +129,16 @@ def main() -> None:
     print()
     print("| solver | wall s | final cost | steps / evaluations | time vs optimistix |")
     print("|---|---|---|---|---|")
-    print(
-        f"| optimistix Levenberg–Marquardt (jit, incl. compile) | {t_optx:.1f} | {cost_optx:.1f} "
-        f"| {steps_optx} | 1.0× |"
-    )
+    for label, t, c, n in optx_rows:
+        print(f"| optimistix Levenberg–Marquardt, {label} (jit, incl. compile) | {t:.1f} | {c:.1f} | {n} "
+              f"| {t / t_optx:.1f}× |")  # fmt: skip
     for name, t, c, n in rows:
         print(f"| {name} | {t:.1f} | {c:.1f} | {n} | {t / t_optx:.1f}× |")
 
 
 def profile(options, priors, static, spread, observed, win, weights, top: int = 12) -> None:
     """Per-step time of the operations of one PC's solve, from a trace of JAX's profiler."""
+    lay = M.layout(win)
     import collections
     import gzip
     import json
@@ -128,7 +146,7 @@ def profile(options, priors, static, spread, observed, win, weights, top: int = 
     from pathlib import Path
 
     def solve():
-        out = S._solve_one(options, priors, M.Free.zeros(), static, spread, observed, win, weights)
+        out = S._solve_one(options, priors, M.Free.zeros(), static, spread, observed, win, weights, lay)
         return jax.block_until_ready(out)
 
     solve()  # compile outside the trace
@@ -145,7 +163,7 @@ def profile(options, priors, static, spread, observed, win, weights, top: int = 
         # XLA's operations (fusions, dots, scatters, custom calls), not the runtime's own spans
         if e.get("ph") == "X" and not name.startswith(("$", "Thunk", "Slinky", "Pjit", "while", "cond")):
             total[name] += e.get("dur", 0)
-    hlo = S._solve_one.lower(options, priors, M.Free.zeros(), static, spread, observed, win, weights)
+    hlo = S._solve_one.lower(options, priors, M.Free.zeros(), static, spread, observed, win, weights, lay)
     hlo = hlo.compile().as_text()
     print(f"PC 0: {steps} steps in {wall:.2f} s under the profiler ({1e3 * wall / steps:.1f} ms per step)")
     print("| operation | result | from | ms per step |")

@@ -32,6 +32,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.custom_derivatives import SymbolicZero
+from jax.flatten_util import ravel_pytree
 
 from fitting.data import Batch
 from jaxtalk import coarticulation
@@ -178,6 +179,102 @@ def data_jacobian(free: Free, priors: Priors, static_targets, spread, observed, 
     return r, jac.reshape(n_rows, n_v, 5).transpose(2, 1, 0).reshape(5 * n_v, n_rows)
 
 
+@functools.partial(
+    jax.tree_util.register_dataclass, data_fields=["slot", "members", "rows", "pairs"], meta_fields=[]
+)
+@dataclasses.dataclass(frozen=True)
+class Layout:
+    """Which visemes each sentence says, for the normal equations (`normal_equations`).
+
+    **Fields:** `members` (N, V): the distinct visemes of every sentence's window slots, padded
+    with n_visemes (V the most any sentence has, ≈ 18 on GRID against 40 in all); `slot`
+    (N, T, K): where each windowed segment's viseme sits in its sentence's `members` (V for
+    padding slots); `rows` (N, 5·V): the row of JᵀJ (order of a raveled `Free`) of each
+    parameter of each member (5·n_visemes, a dropped row, for padding); `pairs` (N, (5·V)²): the
+    flat index in the (5·n_visemes + 1)² normal matrix of each pair of them.
+    """
+
+    slot: jax.Array
+    members: jax.Array
+    rows: jax.Array
+    pairs: jax.Array
+
+
+def layout(win: Windows) -> Layout:
+    """The `Layout` of concrete `Windows` (computed once, outside any trace, like the windows)."""
+    rows, valid = np.asarray(win.blend.viseme), np.asarray(win.blend.valid)
+    n_v = len(_phones.VISEMES)
+    lists = [np.unique(r[ok]) for r, ok in zip(rows, valid, strict=True)]
+    width = max([1, *(len(m) for m in lists)])
+    members = np.full((len(lists), width), n_v, np.int32)
+    slot = np.full(rows.shape, width, np.int32)
+    for i, m in enumerate(lists):
+        if len(m):
+            members[i, : len(m)] = m
+            pos = np.searchsorted(m, rows[i]).clip(max=len(m) - 1)
+            slot[i] = np.where(valid[i] & (m[pos] == rows[i]), pos, width)
+    m = 5 * n_v
+    param_rows = np.arange(5)[None, :, None] * n_v + members[:, None, :]
+    param_rows = np.where(members[:, None, :] < n_v, param_rows, m).reshape(len(lists), 5 * width)
+    pairs = (param_rows[:, :, None] * (m + 1) + param_rows[:, None, :]).reshape(len(lists), -1)
+    return Layout(*(jnp.asarray(a.astype(np.int32)) for a in (slot, members, param_rows, pairs)))
+
+
+def _jacobian_values(free: Free, priors: Priors, static_targets, spread, observed, win: Windows):
+    """The data residuals (N, T) and their derivatives per windowed segment: (5, N, T, K) ∂r/∂log P
+    for P = α, θ←, θ→, c and ∂r/∂d, each belonging to the viseme of its slot (`rows`, (N, T, K))."""
+    pred, w, rows, t_rows, dlogit = _window_terms(free, priors, static_targets, spread, win)
+    r = jnp.where(win.mask, (pred - observed) / spread, 0.0)
+    w = jnp.where(win.mask[..., None], w, 0.0)  # masked frames have no residual to move
+    g = w * (t_rows - pred[..., None]) / spread  # ∂r/∂logit
+    d_target = w if priors.fit_targets else jnp.zeros_like(w)
+    return r, jnp.concatenate([g[None] * dlogit, d_target[None]]), rows
+
+
+def normal_equations(free: Free, priors: Priors, static_targets, spread, observed, win: Windows,
+                     lay: Layout, weights) -> tuple[jax.Array, jax.Array]:  # fmt: skip
+    """JᵀJ and Jᵀr of one PC's `residuals` (data and penalties), without forming J.
+
+    Each sentence's frames depend on the few visemes it says (`Layout`), so its part of J is a
+    (T, 5·V) block: the derivatives of every windowed segment summed onto its sentence's viseme
+    (one scatter), a small Gram matrix per sentence, then the sum of those onto the (5·n_visemes)²
+    normal matrix (a second scatter). On GRID s1 that is 128 Gram matrices of 90 × 90 over 75
+    frames against one of 200 × 200 over 9,600. The penalties are linear in the parameters; their
+    part, PᵀP and Pᵀp, comes from their own (small) Jacobian.
+
+    **Returns:** `(JᵀJ, Jᵀr)`, (5·n_v, 5·n_v) and (5·n_v,), in the order of
+    `jax.flatten_util.ravel_pytree` of a `Free`. Tested against `jax.jacfwd` of `residuals`.
+    """
+    r, values, _ = _jacobian_values(free, priors, static_targets, spread, observed, win)
+    n, t = r.shape
+    width = lay.members.shape[1]
+    n_v = len(_phones.VISEMES)
+    index = (jnp.arange(n * t, dtype=jnp.int32).reshape(n, t, 1) * (width + 1) + lay.slot).reshape(-1)
+    block = jnp.zeros((n * t * (width + 1), 5), r.dtype)
+    block = block.at[index].add(values.reshape(5, -1).T, mode="promise_in_bounds")
+    # (N, 5·V, T): rows parameter-major like a `Free`, frames contiguous for the products
+    block = block.reshape(n, t, width + 1, 5)[:, :, :width].transpose(0, 3, 2, 1).reshape(n, 5 * width, t)
+    gram = jnp.einsum("nat,nbt->nab", block, block)
+    grad = jnp.einsum("nat,nt->na", block, r)
+    m = 5 * n_v  # padding goes to row and column m, dropped
+    jtj = (
+        jnp.zeros((m + 1) ** 2, r.dtype)
+        .at[lay.pairs.reshape(-1)]
+        .add(gram.reshape(-1), mode="promise_in_bounds")
+    )
+    jtj = jtj.reshape(m + 1, m + 1)[:m, :m]
+    jtr = (
+        jnp.zeros(m + 1, r.dtype).at[lay.rows.reshape(-1)].add(grad.reshape(-1), mode="promise_in_bounds")[:m]
+    )
+    flat, unravel = ravel_pytree(free)
+
+    def penalties(x):
+        return _penalties(unravel(x), priors, weights)
+
+    p = jax.jacfwd(penalties)(flat)
+    return jtj + p.T @ p, jtr + p.T @ penalties(flat)
+
+
 def _data_residuals(free: Free, args) -> jax.Array:
     priors, static_targets, spread, observed, batch = args[:5]
     pred = predict_one(free, priors, static_targets, spread, batch)
@@ -258,6 +355,41 @@ def _instantiate(t, like):
 
 
 _structured_data.defjvp(_structured_data_jvp, symbolic_zeros=True)
+
+
+def residuals_gathered(free: Free, args) -> jax.Array:
+    """`residuals` again, with a derivative that is cheap to linearise and to apply once.
+
+    Its Jacobian–vector product gathers each windowed segment's derivatives at its viseme
+    (`_jacobian_values`): what `jax.linearize` keeps is those values, one pass over the window, not
+    the dense Jacobian of `residuals`' derivative. Materialising J through it costs a pass per
+    parameter, so it is for solvers that only apply J: `fitting.solve.StructuredNormalDescent`
+    (which forms JᵀJ with `normal_equations`) inside optimistix's trust region.
+    """
+    priors, static_targets, spread, observed, batch, weights = args
+    data = _gathered_data(priors, free, static_targets, spread, observed, batch)
+    return jnp.concatenate([data, _penalties(free, priors, weights)])
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
+def _gathered_data(priors, free, static_targets, spread, observed, batch):
+    return _data_residuals(free, (priors, static_targets, spread, observed, batch))
+
+
+def _gathered_data_jvp(priors, primals, tangents):
+    free, static_targets, spread, observed, batch = primals
+    d_free = jax.tree_util.tree_map(_instantiate, tangents[0], free)
+    if any(
+        not isinstance(t, SymbolicZero) for t in jax.tree_util.tree_leaves(tangents[1:], is_leaf=_is_zero)
+    ):
+        raise NotImplementedError("residuals_gathered: derivatives in the data are not supported")
+    win = windows(batch, priors.half_window)
+    r, values, rows = _jacobian_values(free, priors, static_targets, spread, observed, win)
+    d = jnp.concatenate([d_free.u, d_free.d[None]])[:, rows]  # (5, N, T, K)
+    return r.reshape(-1), jnp.sum(values * d, axis=(0, 3)).reshape(-1)
+
+
+_gathered_data.defjvp(_gathered_data_jvp, symbolic_zeros=True)
 
 
 def assemble(free: Free, priors: Priors, static_targets: np.ndarray, spread: np.ndarray):

@@ -8,6 +8,7 @@ import time
 import warnings
 from collections.abc import Callable, Sequence
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import jax.scipy as jsp
@@ -20,7 +21,7 @@ from fitting import model as _model
 from fitting.data import Batch, Sentence, make_batch
 from jaxtalk import coarticulation
 
-LINEAR_SOLVERS = ("qr", "cholesky")
+LINEAR_SOLVERS = ("structured", "cholesky", "qr")
 SOLVERS = ("levenberg-marquardt", "gauss-newton", "bfgs", "gradient-descent")
 
 
@@ -69,6 +70,49 @@ class NormalCholesky(lx.AbstractLinearSolver):
         return True
 
 
+class _NormalState(eqx.Module):
+    jtj: jax.Array
+    jtr: jax.Array
+
+
+class StructuredNormalDescent(optx.AbstractDescent):
+    """optimistix's damped Newton (Levenberg–Marquardt) descent on normal equations formed from
+    the fit's structure, once per accepted point.
+
+    `optimistix.DampedNewtonDescent` solves [J; √λ I] δ = [r; 0] afresh at every step, each new λ
+    included, which materialises J (a product with the identity, as optimistix hands the linear
+    solver a function) and forms JᵀJ again. This descent forms JᵀJ and Jᵀr when the solver accepts
+    a point (`fitting.model.normal_equations`, from the per-sentence blocks of J, never J itself)
+    and solves (JᵀJ + λI) δ = Jᵀr by Cholesky for each λ the trust region tries: the same steps
+    (the same λ = 1/step size), to rounding. It holds the problem's data, so it is made for one
+    PC's solve (`SolverOptions.make` with `data`).
+    """
+
+    data: tuple
+    priors: _model.Priors = eqx.field(static=True)
+
+    def init(self, y, f_info_struct):
+        del f_info_struct
+        flat = ravel_pytree(y)[0]
+        return _NormalState(jnp.zeros((flat.size, flat.size), flat.dtype), jnp.zeros_like(flat))
+
+    def query(self, y, f_info, state):
+        del f_info, state
+        static, spread, observed, win, lay, weights = self.data
+        return _NormalState(
+            *_model.normal_equations(y, self.priors, static, spread, observed, win, lay, weights)
+        )
+
+    def step(self, step_size, state):
+        # λ = 1/step size, as optimistix's `damped_newton_step` (with its guard for tiny steps)
+        ok = step_size > jnp.finfo(step_size.dtype).eps
+        lam = jnp.where(ok, 1 / jnp.where(ok, step_size, 1), jnp.finfo(step_size.dtype).max)
+        a = state.jtj + lam * jnp.eye(state.jtj.shape[0], dtype=state.jtj.dtype)
+        x = jsp.linalg.cho_solve(jsp.linalg.cho_factor(a), state.jtr)
+        unravel = ravel_pytree(_model.Free.zeros(state.jtr.dtype))[1]
+        return unravel(-x), optx.RESULTS.successful
+
+
 @dataclasses.dataclass(frozen=True)
 class SolverOptions:
     """How the least-squares problems are solved.
@@ -81,8 +125,11 @@ class SolverOptions:
       over all parameters and over all residuals) or ``"max"`` (every one of them, much stricter:
       weakly determined parameters then keep a solve going long after the cost has settled).
     - `max_steps`: the most iterations per PC.
-    - `linear_solver`: ``"cholesky"`` (normal equations; default, faster) or ``"qr"`` (steadier
-      on ill-conditioned problems), for Levenberg–Marquardt and Gauss–Newton.
+    - `linear_solver`: ``"structured"`` (default: the normal equations from the fit's structure,
+      formed once per accepted point, `StructuredNormalDescent`; Levenberg–Marquardt only, and
+      Gauss–Newton falls back to ``"cholesky"``), ``"cholesky"`` (normal equations of the
+      materialised Jacobian, `NormalCholesky`) or ``"qr"`` (steadier on ill-conditioned
+      problems), for Levenberg–Marquardt and Gauss–Newton.
     """
 
     solver: str = "levenberg-marquardt"
@@ -90,10 +137,17 @@ class SolverOptions:
     atol: float = 1e-3
     max_steps: int = 200
     learning_rate: float = 1e-3
-    linear_solver: str = "cholesky"
+    linear_solver: str = "structured"
     norm: str = "rms"
 
-    def make(self):
+    @property
+    def uses_structure(self) -> bool:
+        """Whether the solve forms its normal equations from the fit's structure."""
+        return self.solver == "levenberg-marquardt" and self.linear_solver == "structured"
+
+    def make(self, data: tuple | None = None, priors: _model.Priors | None = None):
+        """The optimistix solver; with `data` (one PC's static targets, spread, tracks, `Windows`,
+        `Layout` and class weights) and `priors`, the structured descent can be used."""
         if self.solver not in SOLVERS:
             raise ValueError(f"solver: expected one of {', '.join(SOLVERS)}, got {self.solver!r}")
         if not (self.rtol > 0 and self.atol > 0 and self.max_steps >= 1):
@@ -107,8 +161,13 @@ class SolverOptions:
         lin = lx.QR() if self.linear_solver == "qr" else NormalCholesky()
         norm = optx.rms_norm if self.norm == "rms" else optx.max_norm
         tol = dict(rtol=self.rtol, atol=self.atol, norm=norm)
+        structured = self.uses_structure and data is not None
         inner = {
-            "levenberg-marquardt": lambda: optx.LevenbergMarquardt(**tol, linear_solver=lin),
+            "levenberg-marquardt": lambda: (
+                _structured_lm(tol, data, priors)
+                if structured
+                else optx.LevenbergMarquardt(**tol, linear_solver=lin)
+            ),
             "gauss-newton": lambda: optx.GaussNewton(**tol, linear_solver=lin),
             "bfgs": lambda: optx.BFGS(**tol),
             "gradient-descent": lambda: optx.GradientDescent(self.learning_rate, **tol),
@@ -117,6 +176,13 @@ class SolverOptions:
         if isinstance(inner, optx.AbstractMinimiser):
             return optx.BestSoFarMinimiser(inner)
         return optx.BestSoFarLeastSquares(inner)
+
+
+def _structured_lm(tol: dict, data: tuple, priors: _model.Priors):
+    """optimistix's Levenberg–Marquardt (its classical trust region, its termination) with the
+    structured descent in place of `DampedNewtonDescent`."""
+    lm = optx.LevenbergMarquardt(**tol)
+    return eqx.tree_at(lambda s: s.descent, lm, StructuredNormalDescent(data, priors))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -177,13 +243,19 @@ def _cost(free, args):
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1))
-def _solve_one(options: SolverOptions, priors: _model.Priors, y0, static, spread, observed, win, weights):
+def _solve_one(options: SolverOptions, priors: _model.Priors, y0, static, spread, observed, win, weights,
+               lay: _model.Layout | None = None):  # fmt: skip
     """One PC's solve: each PC is its own problem (see `fitting.model`), solved in turn so that
-    every solve stops when it converges rather than when the slowest PC does."""
+    every solve stops when it converges rather than when the slowest PC does. With a `Layout`
+    and the structured option, the descent forms the normal equations itself and J is only ever
+    applied (`fitting.model.residuals_gathered`)."""
     args = (priors, static, spread, observed, win, weights)
-    sol = optx.least_squares(
-        _model.residuals, options.make(), y0, args, max_steps=options.max_steps, throw=False
-    )
+    if options.uses_structure and lay is not None:
+        solver = options.make((static, spread, observed, win, lay, weights), priors)
+        fn = _model.residuals_gathered
+    else:
+        solver, fn = options.make(), _model.residuals
+    sol = optx.least_squares(fn, solver, y0, args, max_steps=options.max_steps, throw=False)
     return sol.value, sol.result._value, sol.stats["num_steps"], _cost(y0, args), _cost(sol.value, args)
 
 
@@ -234,6 +306,7 @@ def fit_coarticulation(
     weights = jnp.asarray(_model.class_weights(seen_visemes(batch)))
     t0 = time.perf_counter()
     win = _model.windows(batch, priors.half_window)  # the same for every PC and step
+    lay = _model.layout(win) if options.uses_structure else None
     if progress:
         progress(f"fitting {k} PCs on {batch.times.shape[0]} sentences ({batch.n_frames} frames) "
                  f"with {options.solver}")  # fmt: skip
@@ -241,7 +314,7 @@ def fit_coarticulation(
     for p in range(k):
         y0 = jax.tree_util.tree_map(lambda a, p=p: a[..., p], init)
         out = _solve_one(options, priors, y0, jnp.asarray(static[:, p]), jnp.asarray(spread[p]),
-                         batch.observed[..., p], win, weights)  # fmt: skip
+                         batch.observed[..., p], win, weights, lay)  # fmt: skip
         value, code, steps, c0, c1 = jax.block_until_ready(out)
         finite = all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree_util.tree_leaves(value))
         good = finite and bool(np.isfinite(c1))

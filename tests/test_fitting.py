@@ -93,6 +93,72 @@ def test_structured_jacobian_equals_forward_mode(head, rng):
             np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
 
 
+def _pc_problem(head, rng, n=4, fit_targets=True):
+    """One PC's residual arguments on a few synthetic sentences, and a point away from the start."""
+    sentences = make_sentences(head, true_params(head.shape_model.n_components), rng, n=n, noise=0.2, fps=25)
+    batch = fitting.make_batch(sentences, head.shape_model)
+    static, spread = S.head_targets(head), S.spreads(batch)
+    priors = M.Priors(fit_targets=fit_targets)
+    win = M.windows(batch, priors.half_window)
+    weights = jnp.asarray(M.class_weights(S.seen_visemes(batch)))
+    args = (priors, jnp.asarray(static[:, 0]), jnp.asarray(spread[0]), batch.observed[..., 0], win, weights)
+    y = jax.tree_util.tree_map(lambda a: 0.2 * jnp.asarray(rng.standard_normal(a.shape)), M.Free.zeros())
+    return args, y, M.layout(win), sentences
+
+
+def test_layout_lists_each_sentences_visemes(head, rng):
+    args, _, lay, sentences = _pc_problem(head, rng)
+    win = args[4]
+    n_v = len(phones.VISEMES)
+    for i, s in enumerate(sentences):
+        said = sorted({phones.VISEME_INDEX[p] for p in s.phones})
+        members = np.asarray(lay.members[i])
+        assert list(members[members < n_v]) == said
+        valid = np.asarray(win.blend.valid[i])
+        slot = np.asarray(lay.slot[i])
+        np.testing.assert_array_equal(members[slot[valid]], np.asarray(win.blend.viseme[i])[valid])
+        assert np.all(slot[~valid] == lay.members.shape[1])
+
+
+@pytest.mark.parametrize("fit_targets", [True, False])
+def test_normal_equations_equal_those_of_the_forward_mode_jacobian(head, rng, fit_targets):
+    """JᵀJ and Jᵀr from the per-sentence blocks equal those of `jax.jacfwd` of the plain residuals,
+    and `residuals_gathered` has the residuals and the Jacobian of `residuals`."""
+    from jax.flatten_util import ravel_pytree
+
+    args, y, lay, _ = _pc_problem(head, rng, fit_targets=fit_targets)
+    priors, static, spread, observed, win, weights = args
+    flat, unravel = ravel_pytree(y)
+    jac = np.asarray(jax.jacfwd(lambda x: M.plain_residuals(unravel(x), args))(flat))
+    r = np.asarray(M.plain_residuals(y, args))
+    jtj, jtr = M.normal_equations(y, priors, static, spread, observed, win, lay, weights)
+    np.testing.assert_allclose(jtj, jac.T @ jac, rtol=1e-9, atol=1e-9 * np.abs(jac.T @ jac).max())
+    np.testing.assert_allclose(jtr, jac.T @ r, rtol=1e-9, atol=1e-9 * np.abs(jac.T @ r).max())
+    np.testing.assert_allclose(M.residuals_gathered(y, args), r, rtol=1e-12, atol=1e-12)
+    gathered = jax.jacfwd(lambda x: M.residuals_gathered(unravel(x), args))(flat)
+    np.testing.assert_allclose(gathered, jac, rtol=1e-9, atol=1e-10)
+
+
+def test_structured_descent_takes_the_steps_of_optimistix_levenberg_marquardt(head, rng):
+    """The normal equations formed once per accepted point give optimistix's own
+    Levenberg–Marquardt iterates (`DampedNewtonDescent`, which rebuilds them at every step)."""
+    args, _, lay, _ = _pc_problem(head, rng, n=6)
+    priors, static, spread, observed, win, weights = args
+    outs = {}
+    for solver in ("structured", "cholesky", "qr"):
+        opts = S.SolverOptions(linear_solver=solver, max_steps=50)
+        outs[solver] = S._solve_one(opts, priors, M.Free.zeros(), static, spread, observed, win, weights, lay)
+    value, code, steps, c0, c1 = outs["structured"]
+    assert int(code) == 0 and float(c1) < 0.5 * float(c0)
+    for other in ("cholesky", "qr"):
+        assert int(outs[other][2]) == int(steps)
+        np.testing.assert_allclose(float(outs[other][4]), float(c1), rtol=1e-8)
+        for a, b in zip(
+            jax.tree_util.tree_leaves(outs[other][0]), jax.tree_util.tree_leaves(value), strict=True
+        ):
+            np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
+
+
 def test_normal_cholesky_solves_tall_least_squares(rng):
     import lineax as lx
 
