@@ -312,14 +312,21 @@ def residuals(free: Free, args) -> jax.Array:
     Differentiating it in `free` (as optimistix does) uses the Jacobian of `data_jacobian`: a
     matrix product per direction instead of a pass through the blend.
     """
+    return _with_penalties(_structured_data, free, args)
+
+
+def _with_penalties(data_fn, free: Free, args) -> jax.Array:
     priors, static_targets, spread, observed, batch, weights = args
-    data = _structured_data(priors, free, static_targets, spread, observed, batch)
+    data = data_fn(priors, free, static_targets, spread, observed, batch)
     return jnp.concatenate([data, _penalties(free, priors, weights)])
 
 
-@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
-def _structured_data(priors, free, static_targets, spread, observed, batch):
+def _data(priors, free, static_targets, spread, observed, batch):
     return _data_residuals(free, (priors, static_targets, spread, observed, batch))
+
+
+# the data residuals with the dense structured Jacobian as derivative (below)
+_structured_data = jax.custom_jvp(_data, nondiff_argnums=(0,))
 
 
 def _structured_data_jvp(priors, primals, tangents):
@@ -366,14 +373,11 @@ def residuals_gathered(free: Free, args) -> jax.Array:
     parameter, so it is for solvers that only apply J: `fitting.solve.StructuredNormalDescent`
     (which forms JᵀJ with `normal_equations`) inside optimistix's trust region.
     """
-    priors, static_targets, spread, observed, batch, weights = args
-    data = _gathered_data(priors, free, static_targets, spread, observed, batch)
-    return jnp.concatenate([data, _penalties(free, priors, weights)])
+    return _with_penalties(_gathered_data, free, args)
 
 
-@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
-def _gathered_data(priors, free, static_targets, spread, observed, batch):
-    return _data_residuals(free, (priors, static_targets, spread, observed, batch))
+# the same data residuals, the derivative applied by gathering (below)
+_gathered_data = jax.custom_jvp(_data, nondiff_argnums=(0,))
 
 
 def _gathered_data_jvp(priors, primals, tangents):
