@@ -152,6 +152,17 @@ def predict_one(free: Free, priors: Priors, static_targets, spread, batch) -> ja
     return _window_terms(free, priors, static_targets, spread, batch)[0]
 
 
+def _jacobian_values(free: Free, priors: Priors, static_targets, spread, observed, win: Windows):
+    """The data residuals (N, T) and their derivatives per windowed segment: (5, N, T, K) ∂r/∂log P
+    for P = α, θ←, θ→, c and ∂r/∂d, each belonging to the viseme of its slot (`rows`, (N, T, K))."""
+    pred, w, rows, t_rows, dlogit = _window_terms(free, priors, static_targets, spread, win)
+    r = jnp.where(win.mask, (pred - observed) / spread, 0.0)
+    w = jnp.where(win.mask[..., None], w, 0.0)  # masked frames have no residual to move
+    g = w * (t_rows - pred[..., None]) / spread  # ∂r/∂logit
+    d_target = w if priors.fit_targets else jnp.zeros_like(w)
+    return r, jnp.concatenate([g[None] * dlogit, d_target[None]]), rows
+
+
 def data_jacobian(free: Free, priors: Priors, static_targets, spread, observed, batch):
     """The data residuals (N·T,) of one PC and their Jacobian, computed from the blend's structure.
 
@@ -166,12 +177,9 @@ def data_jacobian(free: Free, priors: Priors, static_targets, spread, observed, 
     (n_visemes each), then ∂r/∂d. Transposed, because the solver's products (`Jᵀ·Jᵀᵀ`, `Jᵀ·r`, one
     Jacobian row per basis vector) then run over contiguous rows, twice as fast on a CPU.
     """
-    pred, w, rows, t_rows, dlogit = _window_terms(free, priors, static_targets, spread, batch)
-    mask = windows(batch, priors.half_window).mask
-    r = jnp.where(mask, (pred - observed) / spread, 0.0).reshape(-1)
-    g = jnp.where(mask[..., None], w * (t_rows - pred[..., None]) / spread, 0.0)  # ∂r/∂logit (N, T, K)
-    d_target = jnp.where(mask[..., None], w, 0.0) if priors.fit_targets else jnp.zeros_like(w)
-    values = jnp.concatenate([g[None] * dlogit, d_target[None]]).reshape(5, -1).T  # (N·T·K, 5)
+    win = windows(batch, priors.half_window)
+    r, values, rows = _jacobian_values(free, priors, static_targets, spread, observed, win)
+    r, values = r.reshape(-1), values.reshape(5, -1).T  # (N·T,), (N·T·K, 5)
     n_rows, k = r.shape[0], rows.shape[-1]
     n_v = len(_phones.VISEMES)
     index = (jnp.arange(n_rows, dtype=jnp.int32)[:, None] * n_v + rows.reshape(n_rows, k)).reshape(-1)
@@ -218,17 +226,6 @@ def layout(win: Windows) -> Layout:
     param_rows = np.where(members[:, None, :] < n_v, param_rows, m).reshape(len(lists), 5 * width)
     pairs = (param_rows[:, :, None] * (m + 1) + param_rows[:, None, :]).reshape(len(lists), -1)
     return Layout(*(jnp.asarray(a.astype(np.int32)) for a in (slot, members, param_rows, pairs)))
-
-
-def _jacobian_values(free: Free, priors: Priors, static_targets, spread, observed, win: Windows):
-    """The data residuals (N, T) and their derivatives per windowed segment: (5, N, T, K) ∂r/∂log P
-    for P = α, θ←, θ→, c and ∂r/∂d, each belonging to the viseme of its slot (`rows`, (N, T, K))."""
-    pred, w, rows, t_rows, dlogit = _window_terms(free, priors, static_targets, spread, win)
-    r = jnp.where(win.mask, (pred - observed) / spread, 0.0)
-    w = jnp.where(win.mask[..., None], w, 0.0)  # masked frames have no residual to move
-    g = w * (t_rows - pred[..., None]) / spread  # ∂r/∂logit
-    d_target = w if priors.fit_targets else jnp.zeros_like(w)
-    return r, jnp.concatenate([g[None] * dlogit, d_target[None]]), rows
 
 
 def normal_equations(free: Free, priors: Priors, static_targets, spread, observed, win: Windows,
