@@ -228,16 +228,25 @@ def layout(win: Windows) -> Layout:
     return Layout(*(jnp.asarray(a.astype(np.int32)) for a in (slot, members, param_rows, pairs)))
 
 
+def penalty_gram(priors: Priors, weights) -> jax.Array:
+    """PᵀP of the penalties (`_penalties`), which are linear in the parameters, p = P·x with no
+    constant term: their whole share of the normal equations is PᵀP and PᵀP·x."""
+    zero, unravel = ravel_pytree(Free.zeros(weights.dtype))
+    p = jax.jacfwd(lambda x: _penalties(unravel(x), priors, weights))(zero)
+    return p.T @ p
+
+
 def normal_equations(free: Free, priors: Priors, static_targets, spread, observed, win: Windows,
-                     lay: Layout, weights) -> tuple[jax.Array, jax.Array]:  # fmt: skip
+                     lay: Layout, weights, pen_gram: jax.Array | None = None,
+                     ) -> tuple[jax.Array, jax.Array]:  # fmt: skip
     """JᵀJ and Jᵀr of one PC's `residuals` (data and penalties), without forming J.
 
     Each sentence's frames depend on the few visemes it says (`Layout`), so its part of J is a
     (T, 5·V) block: the derivatives of every windowed segment summed onto its sentence's viseme
     (one scatter), a small Gram matrix per sentence, then the sum of those onto the (5·n_visemes)²
     normal matrix (a second scatter). On GRID s1 that is 128 Gram matrices of 90 × 90 over 75
-    frames against one of 200 × 200 over 9,600. The penalties are linear in the parameters; their
-    part, PᵀP and Pᵀp, comes from their own (small) Jacobian.
+    frames against one of 200 × 200 over 9,600. The penalties' part is `penalty_gram`'s PᵀP (pass
+    it as `pen_gram` to compute it once per solve rather than on every call) and PᵀP·x.
 
     **Returns:** `(JᵀJ, Jᵀr)`, (5·n_v, 5·n_v) and (5·n_v,), in the order of
     `jax.flatten_util.ravel_pytree` of a `Free`. Tested against `jax.jacfwd` of `residuals`.
@@ -263,13 +272,8 @@ def normal_equations(free: Free, priors: Priors, static_targets, spread, observe
     jtr = (
         jnp.zeros(m + 1, r.dtype).at[lay.rows.reshape(-1)].add(grad.reshape(-1), mode="promise_in_bounds")[:m]
     )
-    flat, unravel = ravel_pytree(free)
-
-    def penalties(x):
-        return _penalties(unravel(x), priors, weights)
-
-    p = jax.jacfwd(penalties)(flat)
-    return jtj + p.T @ p, jtr + p.T @ penalties(flat)
+    pen = penalty_gram(priors, weights) if pen_gram is None else pen_gram
+    return jtj + pen, jtr + pen @ ravel_pytree(free)[0]
 
 
 def _data_residuals(free: Free, args) -> jax.Array:

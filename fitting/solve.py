@@ -98,10 +98,7 @@ class StructuredNormalDescent(optx.AbstractDescent):
 
     def query(self, y, f_info, state):
         del f_info, state
-        static, spread, observed, win, lay, weights = self.data
-        return _NormalState(
-            *_model.normal_equations(y, self.priors, static, spread, observed, win, lay, weights)
-        )
+        return _NormalState(*_model.normal_equations(y, self.priors, *self.data))
 
     def step(self, step_size, state):
         # λ = 1/step size, as optimistix's `damped_newton_step` (with its guard for tiny steps)
@@ -147,7 +144,8 @@ class SolverOptions:
 
     def make(self, data: tuple | None = None, priors: _model.Priors | None = None):
         """The optimistix solver; with `data` (one PC's static targets, spread, tracks, `Windows`,
-        `Layout` and class weights) and `priors`, the structured descent can be used."""
+        `Layout`, class weights and `penalty_gram`) and `priors`, the structured descent can be
+        used."""
         if self.solver not in SOLVERS:
             raise ValueError(f"solver: expected one of {', '.join(SOLVERS)}, got {self.solver!r}")
         if not (self.rtol > 0 and self.atol > 0 and self.max_steps >= 1):
@@ -251,7 +249,8 @@ def _solve_one(options: SolverOptions, priors: _model.Priors, y0, static, spread
     applied (`fitting.model.residuals_gathered`)."""
     args = (priors, static, spread, observed, win, weights)
     if options.uses_structure and lay is not None:
-        solver = options.make((static, spread, observed, win, lay, weights), priors)
+        pen_gram = _model.penalty_gram(priors, weights)  # constant: once per solve, not per step
+        solver = options.make((static, spread, observed, win, lay, weights, pen_gram), priors)
         fn = _model.residuals_gathered
     else:
         solver, fn = options.make(), _model.residuals

@@ -134,6 +134,11 @@ def test_normal_equations_equal_those_of_the_forward_mode_jacobian(head, rng, fi
     jtj, jtr = M.normal_equations(y, priors, static, spread, observed, win, lay, weights)
     np.testing.assert_allclose(jtj, jac.T @ jac, rtol=1e-9, atol=1e-9 * np.abs(jac.T @ jac).max())
     np.testing.assert_allclose(jtr, jac.T @ r, rtol=1e-9, atol=1e-9 * np.abs(jac.T @ r).max())
+    # the penalties' share computed once, as the solver passes it
+    pen = M.penalty_gram(priors, weights)
+    again = M.normal_equations(y, priors, static, spread, observed, win, lay, weights, pen)
+    np.testing.assert_allclose(again[0], jtj, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(again[1], jtr, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(M.residuals_gathered(y, args), r, rtol=1e-12, atol=1e-12)
     gathered = jax.jacfwd(lambda x: M.residuals_gathered(unravel(x), args))(flat)
     np.testing.assert_allclose(gathered, jac, rtol=1e-9, atol=1e-10)
