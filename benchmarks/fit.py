@@ -1,18 +1,21 @@
 """Fitting speed: optimistix against scipy.optimize.least_squares on the same residuals.
 
 Both solve the same per-PC problems (`fitting.model.residuals`) from the same start. optimistix's
-Levenberg–Marquardt runs twice: as `fitting` runs it (the default: the normal equations JᵀJ from
-the fit's per-sentence structure, `fitting.solve.StructuredNormalDescent`) and with optimistix's
-own damped Newton descent on the materialised Jacobian (`fitting.solve.NormalCholesky`). scipy
-gets the dense structured JAX Jacobian (`fitting.model.data_jacobian` and the penalties' own),
-jitted, the cheapest dense J there is, as its solvers need J itself. Prints wall time (compilation
-included for optimistix, excluded for scipy's jitted functions, which are warmed up first — in
-scipy's favour) and the final cost ½‖r‖² summed over the PCs.
+Levenberg–Marquardt runs as `fitting` runs it (the default: float32, the normal equations JᵀJ from
+the fit's per-sentence structure, `fitting.solve.StructuredNormalDescent`), then in float64, then
+with optimistix's own damped Newton descent on the materialised Jacobian
+(`fitting.solve.NormalCholesky`), then with a looser and with a tighter tolerance. scipy gets the
+dense structured JAX Jacobian (`fitting.model.data_jacobian` and the penalties' own), jitted, the
+cheapest dense J there is, as its solvers need J itself; its functions are evaluated in float64
+and, in further rows, in float32 (scipy's own arithmetic is float64 either way). Prints wall time
+(compilation included for optimistix, excluded for scipy's jitted functions, which are warmed up
+first — in scipy's favour) and the final cost ½‖r‖² summed over the PCs.
 
     python benchmarks/fit.py --tracks TRACKS/ [--sentences 160] [--pcs 14] [--profile]
 
-``--profile`` instead times one Levenberg–Marquardt solve of PC 0 under JAX's profiler and prints
-the operations that take the most time per step (XLA's own trace), then exits.
+``--profile`` instead times one Levenberg–Marquardt solve of PC 0 (the default options) under
+JAX's profiler and prints the operations that take the most time per step (XLA's own trace), then
+exits.
 
 The tracks come from ``python -m jaxtalk.capture build --grid ../shared/data/grid_s1 --out HEAD
 --tracks TRACKS``.
@@ -66,33 +69,28 @@ def main() -> None:
     lay = M.layout(win)
     optx_rows = []
     for label, opts in (
-        ("structured normal equations, the default", options),
-        ("materialised Jacobian, `NormalCholesky`", S.SolverOptions(linear_solver="cholesky")),
-        ("structured, rtol 2e-2 (stops sooner)", S.SolverOptions(rtol=2e-2)),
+        ("structured normal equations, float32: the default", options),
+        ("the same in float64", S.SolverOptions(precision="float64")),
+        ("float32, optimistix's descent on the materialised J", S.SolverOptions(linear_solver="cholesky")),
+        ("float32, rtol 2e-2 (stops sooner)", S.SolverOptions(rtol=2e-2)),
+        ("float32, rtol 1e-3, atol 1e-4 (stops later)", S.SolverOptions(rtol=1e-3, atol=1e-4, max_steps=999)),
     ):
         t0 = time.perf_counter()
         results = []
         for p in range(k):
-            st, sp, obs = jnp.asarray(static[:, p]), jnp.asarray(spread[p]), batch.observed[..., p]
-            out = S._solve_one(opts, priors, M.Free.zeros(), st, sp, obs, win, weights, lay)
-            results.append(jax.block_until_ready(out))
+            results.append(S.solve_pc(opts, priors, M.Free.zeros(), static[:, p], spread[p],
+                                      batch.observed[..., p], win, weights, lay))  # fmt: skip
         t = time.perf_counter() - t0
-        optx_rows.append((label, t, sum(float(r[4]) for r in results), sum(int(r[2]) for r in results)))
+        optx_rows.append((label, t, sum(r[4] for r in results), sum(r[2] for r in results)))
     t_optx = optx_rows[0][1]
 
     from scipy.optimize import least_squares
 
-    flat0, unravel = ravel_pytree(M.Free.zeros())
-
-    def make(p):
-        a = (
-            priors,
-            jnp.asarray(static[:, p]),
-            jnp.asarray(spread[p]),
-            batch.observed[..., p],
-            win,
-            weights,
-        )
+    def make(p, dtype):
+        """scipy's residual and Jacobian functions of PC p, evaluated by JAX in `dtype` (scipy's
+        own arithmetic is float64 either way)."""
+        unravel = ravel_pytree(M.Free.zeros(dtype))[1]
+        a = (priors, *S._cast((static[:, p], spread[p], batch.observed[..., p], win, weights), dtype))
         fun = jax.jit(lambda x: M.residuals(unravel(x), a))
 
         @jax.jit
@@ -100,37 +98,38 @@ def main() -> None:
             # the dense structured Jacobian as it is built (`data_jacobian`), not through
             # `jax.jacfwd`, which would multiply it by the identity first: in scipy's favour
             _, jac_t = M.data_jacobian(unravel(x), priors, *a[1:5])
-            penalty = jax.jacfwd(lambda z: M._penalties(unravel(z), priors, weights))(x)
+            penalty = jax.jacfwd(lambda z: M._penalties(unravel(z), priors, a[5]))(x)
             return jnp.concatenate([jac_t.T, penalty])
 
-        return fun, jac
+        def call(f, x):
+            with jax.enable_x64(dtype == jnp.float64):
+                return np.asarray(f(jnp.asarray(x, dtype)), np.float64)
 
+        return (lambda x: call(fun, x)), (lambda x: call(jac, x))
+
+    x0 = np.asarray(ravel_pytree(M.Free.zeros())[0])
     rows = []
-    for method in ("trf", "lm"):
-        fns = [make(p) for p in range(k)]
+    f32, f64 = jnp.float32, jnp.float64
+    for method, dtype in (("trf", f64), ("lm", f64), ("trf", f32), ("lm", f32)):
+        fns = [make(p, dtype) for p in range(k)]
         for fun, jac in fns:  # warm up: compile outside the timing
-            jax.block_until_ready(fun(flat0))
-            jax.block_until_ready(jac(flat0))
+            fun(x0), jac(x0)
         t0 = time.perf_counter()
         cost, nfev = 0.0, 0
         for fun, jac in fns:
-            res = least_squares(
-                lambda x, fun=fun: np.asarray(fun(jnp.asarray(x))),
-                np.asarray(flat0),
-                jac=lambda x, jac=jac: np.asarray(jac(jnp.asarray(x))),
-                method=method,
-                xtol=1e-8,
-                ftol=1e-4,  # relative cost change: the cost settles as in optimistix's rtol = 1e-2
-            )
+            # ftol: relative cost change, the cost settles as in optimistix's rtol = 1e-2
+            res = least_squares(fun, x0, jac=jac, method=method, xtol=1e-8, ftol=1e-4)
             cost += float(res.cost)
             nfev += int(res.nfev)
-        rows.append((f"scipy least_squares ({method})", time.perf_counter() - t0, cost, nfev))
+        name = {"trf": "trf", "lm": "lm, MINPACK"}[method]
+        label = f"scipy least_squares ({name}), JAX functions in {jnp.dtype(dtype).name}"
+        rows.append((label, time.perf_counter() - t0, cost, nfev))
 
     print()
     print("| solver | wall s | final cost | steps / evaluations | time vs optimistix |")
     print("|---|---|---|---|---|")
     for label, t, c, n in optx_rows:
-        print(f"| optimistix Levenberg–Marquardt, {label} (jit, incl. compile) | {t:.1f} | {c:.1f} | {n} "
+        print(f"| optimistix Levenberg–Marquardt, {label} (incl. compile) | {t:.1f} | {c:.1f} | {n} "
               f"| {t / t_optx:.1f}× |")  # fmt: skip
     for name, t, c, n in rows:
         print(f"| {name} | {t:.1f} | {c:.1f} | {n} | {t / t_optx:.1f}× |")
@@ -146,14 +145,13 @@ def profile(options, priors, static, spread, observed, win, weights, top: int = 
     from pathlib import Path
 
     def solve():
-        out = S._solve_one(options, priors, M.Free.zeros(), static, spread, observed, win, weights, lay)
-        return jax.block_until_ready(out)
+        return S.solve_pc(options, priors, M.Free.zeros(), static, spread, observed, win, weights, lay)
 
     solve()  # compile outside the trace
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         with jax.profiler.trace(tmp, create_perfetto_trace=True):
-            steps = int(solve()[2])
+            steps = solve()[2]
         wall = time.perf_counter() - t0
         trace = next(Path(tmp).rglob("perfetto_trace.json.gz"))
         events = json.load(gzip.open(trace))["traceEvents"]
@@ -163,8 +161,9 @@ def profile(options, priors, static, spread, observed, win, weights, top: int = 
         # XLA's operations (fusions, dots, scatters, custom calls), not the runtime's own spans
         if e.get("ph") == "X" and not name.startswith(("$", "Thunk", "Slinky", "Pjit", "while", "cond")):
             total[name] += e.get("dur", 0)
-    hlo = S._solve_one.lower(options, priors, M.Free.zeros(), static, spread, observed, win, weights, lay)
-    hlo = hlo.compile().as_text()
+    with jax.enable_x64(options.precision == "float64"):  # the program `solve_pc` runs
+        inputs = S._cast((M.Free.zeros(), static, spread, observed, win, weights), options.dtype)
+        hlo = S._solve_one.lower(options, priors, *inputs, lay).compile().as_text()
     print(f"PC 0: {steps} steps in {wall:.2f} s under the profiler ({1e3 * wall / steps:.1f} ms per step)")
     print("| operation | result | from | ms per step |")
     print("|---|---|---|---|")

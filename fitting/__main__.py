@@ -1,7 +1,8 @@
 """``python -m fitting``: fit coarticulation parameters to lip tracks and evaluate them held out.
 
     python -m fitting --tracks TRACKS/ --out params.npz [--head PATH] [--config configs/fit.toml]
-                      [--plots DIR] [--sentences N] [--solver NAME] [--max-steps N] [-q] [--force]
+                      [--plots DIR] [--sentences N] [--solver NAME] [--max-steps N]
+                      [--precision float32|float64] [-q] [--force]
 
 Prints the held-out table and writes the parameter file that ``python -m jaxtalk.render --params``
 reads (with the table in its ``info``).
@@ -20,7 +21,7 @@ from pathlib import Path
 from fitting import model as _model
 from fitting.data import load_tracks, make_batch, split
 from fitting.evaluate import evaluate
-from fitting.solve import LINEAR_SOLVERS, SOLVERS, SolverOptions, fit_coarticulation
+from fitting.solve import LINEAR_SOLVERS, PRECISIONS, SOLVERS, SolverOptions, fit_coarticulation
 from jaxtalk import phones as _phones
 from jaxtalk.coarticulation import FittedParams
 
@@ -43,6 +44,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--solver", choices=SOLVERS, default=None)
     p.add_argument("--linear-solver", choices=LINEAR_SOLVERS, default=None)
     p.add_argument("--max-steps", type=int, default=None)
+    p.add_argument("--precision", choices=PRECISIONS, default=None, help="arithmetic of the solves")
     p.add_argument("--no-targets", action="store_true", help="keep the head's static targets")
     p.add_argument("-q", "--quiet", action="store_true")
     p.add_argument("--force", action="store_true", help="overwrite --out")
@@ -74,6 +76,8 @@ def _options(cfg: dict, args) -> tuple[SolverOptions, _model.Priors]:
         sol["linear_solver"] = args.linear_solver
     if args.max_steps is not None:
         sol["max_steps"] = args.max_steps
+    if args.precision:
+        sol["precision"] = args.precision
     try:
         options = SolverOptions(solver=name, **sol)
         priors = dict(cfg.get("priors", {}))
@@ -92,7 +96,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         import jax
 
-        jax.config.update("jax_enable_x64", True)  # the solve is better conditioned in float64
+        # the data, the evaluation and the file in float64; the solves in the configured precision
+        jax.config.update("jax_enable_x64", True)
         from jaxtalk.head import Head, load_default
 
         cfg = _config(args.config)
@@ -141,6 +146,7 @@ def main(argv: list[str] | None = None) -> int:
             "fitted_on": [s.name for s in train],
             "held_out": [s.name for s in test],
             "solver": options.solver,
+            "precision": options.precision,
             "seconds": round(fit.seconds, 2),
             "converged": [r.converged for r in fit.results],
             "steps": steps,

@@ -94,7 +94,7 @@ def class_weights(seen: np.ndarray) -> np.ndarray:
 
 def tables(free: Free, priors: Priors, static_targets: jax.Array, spread: jax.Array):
     """(4, n_visemes) positive parameters and (n_visemes,) targets of one PC."""
-    log_p = priors.log_start()[:, None] + free.u
+    log_p = priors.log_start().astype(free.u.dtype)[:, None] + free.u
     targets = static_targets + (spread * free.d if priors.fit_targets else 0.0)
     return jnp.exp(log_p), targets
 

@@ -187,18 +187,22 @@ def test_normal_cholesky_solves_tall_least_squares(rng):
         lx.linear_solve(lx.MatrixLinearOperator(jnp.asarray(a.T)), jnp.asarray(b[:7]), S.NormalCholesky())
 
 
-def test_recovers_known_parameters_from_noisy_tracks(head, rng):
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_recovers_known_parameters_from_noisy_tracks(head, rng, precision):
     k = head.shape_model.n_components
     truth = true_params(k)
     noise = 0.05  # px per coordinate
     sentences = make_sentences(head, truth, rng, n=40, noise=noise)
     # start away from the truth: uniform θ = 30, α = 1, c = 1 for every viseme
     priors = M.Priors(fit_targets=False, shrink_viseme=1e-4, shrink_class=1e-4, shrink_global=1e-4)
-    # tight tolerances (the max norm: every parameter settled) for a recovery test
+    # float64: tight tolerances (the max norm: every parameter settled); float32: the defaults
+    if precision == "float64":
+        options = S.SolverOptions(rtol=1e-7, atol=1e-9, max_steps=200, norm="max", precision=precision)
+    else:
+        options = S.SolverOptions(precision=precision)
     with warnings.catch_warnings():
         warnings.simplefilter("error", S.FitWarning)
-        fit = fitting.fit_coarticulation(sentences, head, priors=priors,
-                                         options=S.SolverOptions(rtol=1e-7, atol=1e-9, max_steps=200, norm="max"))  # fmt: skip
+        fit = fitting.fit_coarticulation(sentences, head, priors=priors, options=options)
     assert fit.converged, fit.results
     assert all(r.final_cost < r.initial_cost for r in fit.results)
     # trajectory RMSE at the noise level: the residual per PC coordinate is the noise projected
@@ -223,7 +227,10 @@ def test_recovers_known_parameters_from_noisy_tracks(head, rng):
     # are said; D and CH are not: D's class is alveolar with T, CH's class has nobody said)
     said_alveolar = [phones.VISEME_INDEX["T"]]
     d = phones.VISEME_INDEX["D"]
-    np.testing.assert_allclose(fit.free.u[:, d], np.mean(fit.free.u[:, said_alveolar], axis=1), atol=1e-6)
+    # (to the tolerance: the shrinkage here is 1e-4 against data terms of order 1, so the class
+    # offsets are much less well determined than the rest, and the float32 solve stops sooner)
+    tol = 1e-6 if precision == "float64" else 1e-2
+    np.testing.assert_allclose(fit.free.u[:, d], np.mean(fit.free.u[:, said_alveolar], axis=1), atol=tol)
     ch = phones.VISEME_INDEX["CH"]
     assert np.all(np.isfinite(fit.free.u[:, ch]))
 
@@ -274,6 +281,39 @@ def test_unknown_solver_is_an_error(head, rng):
     sentences = make_sentences(head, true_params(head.shape_model.n_components), rng, n=2, fps=25)
     with pytest.raises(ValueError, match="solver: expected one of"):
         fitting.fit_coarticulation(sentences, head, options=S.SolverOptions(solver="adam"))
+    with pytest.raises(ValueError, match="precision: expected one of float32, float64, got 'float16'"):
+        fitting.fit_coarticulation(sentences, head, options=S.SolverOptions(precision="float16"))
+
+
+def test_solve_runs_in_its_precision_whatever_x64_says(head, rng, monkeypatch):
+    """`solve_pc` hands the jitted solve arrays of its precision, with x64 on (the suite's
+    setting) or off, and both precisions reach the same cost on the same problem."""
+    sentences = make_sentences(head, true_params(head.shape_model.n_components), rng, n=4, fps=25)
+    batch = fitting.make_batch(sentences, head.shape_model)
+    static, spread, priors = S.head_targets(head), S.spreads(batch), M.Priors()
+    win = M.windows(batch, priors.half_window)
+    weights, lay = M.class_weights(S.seen_visemes(batch)), M.layout(win)
+    data = (static[:, 0], spread[0], batch.observed[..., 0], win, weights)
+    seen = []
+    solve = S._solve_one
+
+    def spy(options, priors, *arrays):
+        floats = [a.dtype for a in jax.tree_util.tree_leaves(arrays) if jnp.issubdtype(a.dtype, jnp.floating)]
+        seen.append((options.precision, set(floats)))
+        return solve(options, priors, *arrays)
+
+    monkeypatch.setattr(S, "_solve_one", spy)
+    costs = {}
+    for x64 in (True, False):
+        for precision in ("float32", "float64"):
+            opts = S.SolverOptions(precision=precision)
+            with jax.enable_x64(x64):
+                value, code, _, c0, c1 = S.solve_pc(opts, priors, M.Free.zeros(np.float32), *data, lay)
+            assert code == 0 and value.u.dtype == np.float64 and c1 < c0
+            assert seen[-1] == (precision, {jnp.dtype(precision)})
+            costs.setdefault(precision, c1)
+            assert c1 == costs[precision]  # the same program either way
+    assert costs["float32"] == pytest.approx(costs["float64"], rel=1e-4)
 
 
 # ------------------------------------------------------------------------------------------- data
