@@ -126,9 +126,9 @@ class SolverOptions:
       weakly determined parameters then keep a solve going long after the cost has settled).
     - `max_steps`: the most iterations per PC.
     - `precision`: ``"float32"`` (default) or ``"float64"``, the arithmetic of the solves, whatever
-      `jax_enable_x64` says outside them. On GRID s1 single precision takes the same steps to the
-      same cost (41,503.5 against 41,504.6, summed over 13 PCs) in 0.6× the time: the residuals
-      are in units of the tracks' spread, and the damped normal matrices that are factorised are
+      `jax_enable_x64` says outside them. On GRID s1 single precision takes the same 712 steps to
+      the same cost (41,504.6, summed over 13 PCs) in 0.54–0.55× the time: the residuals are in
+      units of the tracks' spread, and the damped normal matrices that are factorised are
       200 × 200.
     - `linear_solver`: ``"structured"`` (default: the normal equations from the fit's structure,
       formed once per accepted point, `StructuredNormalDescent`; Levenberg–Marquardt only, and
@@ -274,6 +274,11 @@ def _solve_one(options: SolverOptions, priors: _model.Priors, y0, static, spread
     return sol.value, sol.result._value, sol.stats["num_steps"], _cost(y0, args), _cost(sol.value, args)
 
 
+def _to_host(free: _model.Free) -> _model.Free:
+    """A `Free` of float64 NumPy arrays."""
+    return jax.tree_util.tree_map(lambda a: np.asarray(a, np.float64), free)
+
+
 def _cast(tree, dtype):
     """The floating-point leaves of a pytree in `dtype` (the others as they are)."""
 
@@ -294,8 +299,7 @@ def solve_pc(options: SolverOptions, priors: _model.Priors, y0: _model.Free, sta
         dtype = options.dtype
         inputs = _cast((y0, static, spread, observed, win, weights), dtype)
         value, code, steps, c0, c1 = jax.block_until_ready(_solve_one(options, priors, *inputs, lay))
-        value = jax.tree_util.tree_map(lambda a: np.asarray(a, np.float64), value)
-        return value, int(code), int(steps), float(c0), float(c1)
+        return _to_host(value), int(code), int(steps), float(c0), float(c1)
 
 
 def seen_visemes(batch: Batch) -> np.ndarray:
@@ -357,7 +361,7 @@ def fit_coarticulation(
         finite = all(bool(np.all(np.isfinite(x))) for x in jax.tree_util.tree_leaves(value))
         good = finite and bool(np.isfinite(c1))
         if not good:  # cannot happen with BestSoFar unless the start itself is bad: keep the start
-            value, c1 = jax.tree_util.tree_map(lambda a: np.asarray(a, np.float64), y0), c0
+            value, c1 = _to_host(y0), c0
         message = _message(code)
         ok = code == 0 and good
         results.append(PCResult(p, ok, message, int(steps), float(c0), float(c1)))
