@@ -104,11 +104,16 @@ def image(x: Any, name: str) -> Any:
     Pixel values are not scanned (that would cost a pass over every frame); the shape is checked.
     """
     arr = float_array(x, name)
-    if arr.ndim != 3:
-        raise ValueError(f"{name}: expected an image of shape (H, W, C), got shape {tuple(arr.shape)}")
-    if arr.shape[0] < 2 or arr.shape[1] < 2 or arr.shape[2] < 1:
-        raise ValueError(f"{name}: expected H ≥ 2, W ≥ 2 and C ≥ 1, got shape {tuple(arr.shape)}")
+    image_shape(arr.shape, name)
     return arr
+
+
+def image_shape(shape: tuple[int, ...], name: str) -> None:
+    """The shape check of `image` alone (for a batch's images, without slicing one out)."""
+    if len(shape) != 3:
+        raise ValueError(f"{name}: expected an image of shape (H, W, C), got shape {tuple(shape)}")
+    if shape[0] < 2 or shape[1] < 2 or shape[2] < 1:
+        raise ValueError(f"{name}: expected H ≥ 2, W ≥ 2 and C ≥ 1, got shape {tuple(shape)}")
 
 
 def unit_interval(t: Any, name: str) -> Any:

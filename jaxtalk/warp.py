@@ -695,7 +695,30 @@ def _patch_map_compose(fields, shape, stride, patch):
     return _pixel_coords(*shape, fields[0].dtype) + compose_patch(fields, shape, stride, patch)
 
 
+def _plain_nodes(src, dst, anchors, shape, kernel, stride, radii):
+    """First program of a plain coarse-grid map: the solve and the displacement at the nodes.
+
+    Streamed sums, as in `patch_fields`: with no upsampling in this program for XLA to fuse them
+    into, they beat the kernel matrix of `_node_displacements` (2.2 against 3.2 ms for a batch of
+    32 at 256²).
+    """
+    rbf = _warp_rbf(src, dst, anchors, kernel, radii)
+    nodes = _grid_nodes(*shape, stride, rbf.weights.dtype)
+    return _displacement(rbf, nodes).reshape(*grid_shape(*shape, stride), -1)
+
+
+def _plain_compose(nodes, shape, stride):
+    """Second program of a plain coarse-grid map: the nodes upsampled, plus the pixel grid."""
+    return _pixel_coords(*shape, nodes.dtype) + _upsample(nodes, *shape, stride)
+
+
 _map_jit = jax.jit(_map_from, static_argnums=(3, 4, 5, 7))
+_plain_nodes_jit = jax.jit(_plain_nodes, static_argnums=(3, 4, 5))
+_plain_compose_jit = jax.jit(_plain_compose, static_argnums=(1, 2))
+_plain_nodes_batch_jit = jax.jit(
+    jax.vmap(_plain_nodes, in_axes=(0, 0, None, None, None, None, None)), static_argnums=(3, 4, 5)
+)
+_plain_compose_batch_jit = jax.jit(jax.vmap(_plain_compose, in_axes=(0, None, None)), static_argnums=(1, 2))
 _patch_fields_jit = jax.jit(_patch_map_fields, static_argnums=(3, 4, 5, 7))
 _patch_compose_jit = jax.jit(_patch_map_compose, static_argnums=(1, 2, 3))
 _map_batch_jit = jax.jit(
@@ -711,9 +734,14 @@ _patch_compose_batch_jit = jax.jit(
 
 
 def _sampling_map(src, dst, anchors, shape, kernel, stride, radii, patch, *, batch: bool = False):
-    """The backward map from checked arguments, as one program, or as two with a patch."""
-    if patch is None or stride == 1:
+    """The backward map from checked arguments: as one program when dense, otherwise as two (the
+    small fields, then the full-resolution map), which XLA's CPU backend runs faster."""
+    if stride == 1:
         return (_map_batch_jit if batch else _map_jit)(src, dst, anchors, shape, kernel, stride, radii, patch)
+    if patch is None:
+        solve = _plain_nodes_batch_jit if batch else _plain_nodes_jit
+        nodes = solve(src, dst, anchors, shape, kernel, stride, radii)
+        return (_plain_compose_batch_jit if batch else _plain_compose_jit)(nodes, shape, stride)
     if batch:
         fields = _patch_fields_batch_jit(src, dst, anchors, shape, kernel, stride, radii, patch)
         return _patch_compose_batch_jit(fields, shape, stride, patch)
@@ -957,9 +985,8 @@ def warp_batch(
         )
     (b,) = sizes
     shared = images.ndim == 3
-    src = jnp.broadcast_to(src, (b, *src.shape[-2:])) if src.ndim == 2 else src
-    dst = jnp.broadcast_to(dst, (b, *dst.shape[-2:])) if dst.ndim == 2 else dst
-    _checks.image(images if shared else images[0], "images" if shared else "images[0]")
+    src, dst = _broadcast_batch(src, b), _broadcast_batch(dst, b)
+    _checks.image_shape(images.shape[-3:], "images" if shared else "images[0]")
     height, width = images.shape[-3:-1]
     _checks.check_finite(src, "src_points")
     _checks.check_finite(dst, "dst_points")
@@ -974,7 +1001,7 @@ def warp_batch(
     kernel = _checks.choice(kernel, "kernel", KERNELS)
     dtype = jnp.result_type(src.dtype, dst.dtype)
     if anchors is not None:
-        anchors = _checks.points(anchors, "anchors").astype(dtype)
+        anchors = _checks.cast(_checks.points(anchors, "anchors"), dtype)
     stride = _resolve_grid(grid, height, width)
     focus = np.asarray(dst).reshape(-1, 2) if _checks.is_concrete(dst) else None
     auto = isinstance(patch, str) and patch == "auto"
@@ -984,9 +1011,19 @@ def warp_batch(
         extents = np.ptp(np.asarray(dst), axis=1).max(axis=0)
         size = auto_patch(height, width, stride, np.array([[0.0, 0.0], extents]))
         patch = Patch(*size, patch.anchors)
-    src, dst = src.astype(dtype), dst.astype(dtype)
+    src, dst = _checks.cast(src, dtype), _checks.cast(dst, dtype)
     coords = _sampling_map(src, dst, anchors, (height, width), kernel, stride, None, patch, batch=True)
-    return (_sample_shared_jit if shared else _sample_batch_jit)(images, coords.astype(images.dtype))
+    return (_sample_shared_jit if shared else _sample_batch_jit)(images, _checks.cast(coords, images.dtype))
+
+
+def _broadcast_batch(points, b: int):
+    """(n, 2) points shared by a batch as (b, n, 2); on the host when concrete (a view, no
+    device dispatch)."""
+    if points.ndim != 2:
+        return points
+    if _checks.is_concrete(points):
+        return np.broadcast_to(np.asarray(points), (b, *points.shape))
+    return jnp.broadcast_to(points, (b, *points.shape))
 
 
 def border_anchors(height: int, width: int, *, per_side: int = 5, inset: float = 0.0) -> jax.Array:
