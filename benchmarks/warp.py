@@ -172,7 +172,7 @@ def print_speed(rows):
         print(f"| {name:30s} |{cells}")
 
 
-def batch_throughput(size=256, batch=32, repeats=5):
+def batch_throughput(size=256, batch=32, repeats=30):
     _, src, _, anchors = case(size)
     opens = np.linspace(0.0, 1.0, batch)
     dst = np.stack([synthetic.face_points(size, opening=o) for o in opens]).astype(np.float32)
@@ -229,7 +229,7 @@ def main() -> None:
         args.sizes, args.repeats = [128], 3
     print(f"jax {jax.__version__} on {jax.devices()[0].platform}, {jax.device_count()} device(s)")
     print_speed(speed_table(args.sizes, args.repeats))
-    batch_throughput(repeats=args.repeats // 4 + 1)
+    batch_throughput(repeats=args.repeats + 10)  # each batch is ~20 ms: cheap to repeat, and noisy
     accuracy_table(args.sizes)
 
 

@@ -624,12 +624,16 @@ def patch_fields(
     eq. 3) are too small for the grid. The other anchors' kernels and the polynomial term are
     smooth and come, like everywhere else, from the coarse grid.
 
-    **Returns:** ``(nodes, rest, exact, origin)``: the displacement at the coarse-grid nodes
-    (gh, gw, k); the part of it not due to the focus points' kernels; those kernels' sum at every
-    pixel of the patch (rows, cols, k); and the patch's top-left (row, col).
+    **Returns:** ``(nodes, sharp, exact, origin)``: the displacement at the coarse-grid nodes
+    (gh, gw, k); the part of it due to the exact kernels (the focus points' and the listed
+    anchors'), at the nodes; those kernels' sum at every pixel of the patch (rows, cols, k); and
+    the patch's top-left (row, col).
 
     Kept apart from `compose_patch` in the public functions because XLA's CPU backend, given both
     in one program, runs the pair about 1.5× slower (at 512²: 3.1 against 1.9 ms for the map).
+    The difference ``nodes − sharp`` is left to `compose_patch` for the same reason: a streamed
+    sum used twice in one program (returned, and subtracted from) is not fused into one pass but
+    split into a pass per centre, 4.0 against 2.7 ms of node sums for a batch of 32 at 256².
     """
     height, width = shape
     n = focus.shape[0]
@@ -639,7 +643,7 @@ def patch_fields(
     # streamed sums at the nodes: in this program no upsampling follows for XLA to fuse them into
     grid = _grid_nodes(height, width, stride, rbf.weights.dtype)
     nodes = _displacement(rbf, grid).reshape(*grid_shape(height, width, stride), -1)
-    rest = nodes - _kernel_sum_streamed(sharp, grid).reshape(nodes.shape)
+    at_nodes = _kernel_sum_streamed(sharp, grid).reshape(nodes.shape)
     origin = _patch_origin(focus, height, width, patch, stride)
     # the centres move by −origin rather than the pixels by +origin (distances do not change): the
     # patch's pixel grid stays one constant for every member of a batch, and XLA fuses the
@@ -648,14 +652,14 @@ def patch_fields(
     moved = dataclasses.replace(sharp, centres=sharp.centres - shift, shift=sharp.shift - shift)
     local = _pixel_coords(patch[0], patch[1], rbf.weights.dtype).reshape(-1, 2)
     exact = _kernel_sum_streamed(moved, local).reshape(patch[0], patch[1], -1)
-    return nodes, rest, exact, origin
+    return nodes, at_nodes, exact, origin
 
 
 def compose_patch(fields, shape: tuple[int, int], stride: int, patch: tuple[int, int]) -> jax.Array:
     """The (H, W, k) displacement from `patch_fields`: the nodes upsampled, and inside the patch
-    the exact part plus the rest upsampled from the block of nodes that covers it."""
-    nodes, rest, exact, origin = fields
-    return _paste(nodes, rest, exact, origin, tuple(patch[:2]), shape, stride)
+    the exact part plus the rest (nodes − sharp) upsampled from the block of nodes that covers it."""
+    nodes, sharp, exact, origin = fields
+    return _paste(nodes, nodes - sharp, exact, origin, tuple(patch[:2]), shape, stride)
 
 
 def _displacement(rbf: RBF, x: jax.Array) -> jax.Array:
