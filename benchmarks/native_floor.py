@@ -1,0 +1,171 @@
+"""Is XLA's bilinear gather the floor of the warp? ``python benchmarks/native_floor.py``.
+
+Samples one image at one sampling map (the default warp's, 22 points + 28 anchors) four ways, in
+one run, per image size:
+
+- ``warp.sample_bilinear`` under `jax.jit` (XLA's gather: what every jaxtalk warp uses);
+- the same arithmetic as a plain C++ loop, compiled here with the system's ``g++``
+  (``-O3 -march=native -ffast-math``) and called inside `jax.jit` through `jax.ffi`, on one and on two
+  threads;
+- OpenCV ``remap`` with the same map (float32, bilinear, border replicated), where installed.
+
+It needs a C++ compiler and jaxlib's FFI headers (``jax.ffi.include_dir()``) and skips the C++
+rows without them. The loop is not a jaxtalk code path: it only measures how much a hand-written
+kernel outside XLA would buy. Prints a table and the largest difference from XLA's result;
+asserts nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import shutil
+import statistics
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxtalk import synthetic, warp
+
+SOURCE = r"""
+#include <cmath>
+#include <cstdint>
+#include <thread>
+#include <vector>
+#include "xla/ffi/api/ffi.h"
+namespace ffi = xla::ffi;
+
+// rows [r0, r1) of the output: the arithmetic of jaxtalk.warp.sample_bilinear, pixel by pixel
+static void rows(const float* img, const float* xy, float* out, int64_t h, int64_t w, int64_t c,
+                 int64_t ow, int64_t r0, int64_t r1) {
+  const float xmax = float(w - 1), ymax = float(h - 1);
+  for (int64_t r = r0; r < r1; ++r) {
+    for (int64_t j = 0; j < ow; ++j) {
+      const float* p = xy + (r * ow + j) * 2;
+      float x = std::fmin(std::fmax(p[0], 0.f), xmax);
+      float y = std::fmin(std::fmax(p[1], 0.f), ymax);
+      float x0 = std::fmin(std::floor(x), float(w - 2));
+      float y0 = std::fmin(std::floor(y), float(h - 2));
+      float fx = x - x0, fy = y - y0;
+      const float* a = img + (int64_t(y0) * w + int64_t(x0)) * c;
+      const float* b = a + w * c;
+      float* o = out + (r * ow + j) * c;
+      for (int64_t k = 0; k < c; ++k) {
+        float top = a[k] * (1 - fx) + a[k + c] * fx;
+        float bottom = b[k] * (1 - fx) + b[k + c] * fx;
+        o[k] = top * (1 - fy) + bottom * fy;
+      }
+    }
+  }
+}
+
+static ffi::Error SampleImpl(ffi::Buffer<ffi::F32> image, ffi::Buffer<ffi::F32> coords,
+                             ffi::ResultBuffer<ffi::F32> out, int64_t threads) {
+  auto d = image.dimensions();
+  auto m = coords.dimensions();
+  int64_t oh = m[0], ow = m[1];
+  std::vector<std::thread> pool;
+  for (int64_t t = 1; t < threads; ++t)
+    pool.emplace_back(rows, image.typed_data(), coords.typed_data(), out->typed_data(), d[0], d[1],
+                      d[2], ow, oh * t / threads, oh * (t + 1) / threads);
+  rows(image.typed_data(), coords.typed_data(), out->typed_data(), d[0], d[1], d[2], ow, 0,
+       oh / threads);
+  for (auto& t : pool) t.join();
+  return ffi::Error::Success();
+}
+
+XLA_FFI_DEFINE_HANDLER_SYMBOL(Sample, SampleImpl,
+                              ffi::Ffi::Bind()
+                                  .Arg<ffi::Buffer<ffi::F32>>()
+                                  .Arg<ffi::Buffer<ffi::F32>>()
+                                  .Ret<ffi::Buffer<ffi::F32>>()
+                                  .Attr<int64_t>("threads"));
+"""
+
+
+def timed(fn, repeats: int) -> float:
+    """Median wall time in ms of `fn()` (which blocks until its result is ready), after a warm-up."""
+    fn()
+    samples = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        samples.append((time.perf_counter() - t0) * 1e3)
+    return statistics.median(samples)
+
+
+def build(folder: Path):
+    """Compile the loop and register it with XLA; None (and why) where that cannot be done."""
+    compiler = shutil.which("g++") or shutil.which("c++")
+    if compiler is None:
+        return None, "no C++ compiler on PATH"
+    src, lib = folder / "sample.cc", folder / "libsample.so"
+    src.write_text(SOURCE)
+    command = [compiler, "-O3", "-march=native", "-ffast-math", "-std=c++17", "-shared", "-fPIC", "-w",
+               f"-I{jax.ffi.include_dir()}", str(src), "-o", str(lib), "-lpthread"]  # fmt: skip
+    done = subprocess.run(command, capture_output=True, text=True)
+    if done.returncode != 0:
+        return None, f"compilation failed: {done.stderr.strip().splitlines()[-1:]}"
+    handle = ctypes.cdll.LoadLibrary(str(lib))
+    jax.ffi.register_ffi_target("jaxtalk_bench_sample", jax.ffi.pycapsule(handle.Sample), platform="cpu")
+
+    def sample(image, coords, threads: int):
+        shape = jax.ShapeDtypeStruct((*coords.shape[:2], image.shape[2]), jnp.float32)
+        return jax.ffi.ffi_call("jaxtalk_bench_sample", shape)(image, coords, threads=np.int64(threads))
+
+    return jax.jit(sample, static_argnums=2), ""
+
+
+def row(size: int, native, cv2, repeats: int) -> str:
+    """One table row: the four samplings of one image at one map."""
+    p0 = synthetic.face_points(size, opening=0.0).astype(np.float32)
+    p1 = synthetic.face_points(size, opening=1.0, spread=-0.3).astype(np.float32)
+    anchors = synthetic.face_anchors(size).astype(np.float32)
+    image = jnp.asarray(synthetic.draw_face(p0, size))
+    coords = jax.block_until_ready(warp.sampling_map((size, size), p0, p1, anchors=anchors))
+    xla = jax.jit(warp.sample_bilinear)
+    base = timed(lambda: xla(image, coords).block_until_ready(), repeats)
+    cells, diff = [f"{base:8.2f}"], "–"
+    if native is not None:
+        for threads in (1, 2):
+            ms = timed(lambda t=threads: native(image, coords, t).block_until_ready(), repeats)
+            cells.append(f"{ms:8.2f} ({ms / base:4.2f}×)")
+        diff = f"{float(jnp.abs(native(image, coords, 2) - xla(image, coords)).max()):.1e}"
+    else:
+        cells += ["–", "–"]
+    if cv2 is not None:
+        img, m = np.asarray(image), np.asarray(coords)
+        mx, my = np.ascontiguousarray(m[..., 0]), np.ascontiguousarray(m[..., 1])
+        ms = timed(lambda: cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE), repeats)
+        cells.append(f"{ms:8.2f} ({ms / base:4.2f}×)")
+    else:
+        cells.append("–")
+    return f"| {size} | " + " | ".join(cells) + f" | {diff} |"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[256, 512, 1024])
+    parser.add_argument("--repeats", type=int, default=100)
+    args = parser.parse_args()
+    try:
+        import cv2
+    except ImportError:
+        cv2 = None
+    with tempfile.TemporaryDirectory() as tmp:
+        native, why = build(Path(tmp))
+        print(f"jax {jax.__version__}; C++ loop: {'g++ -O3 -march=native -ffast-math' if native else why}")
+        print("\nms per sampling of a float32 RGB image at a precomputed map (ratio = time / XLA)")
+        print("| size | XLA gather | C++, 1 thread | C++, 2 threads | OpenCV remap | max abs(C++ − XLA) |")
+        print("|-----:|-----------:|--------------:|---------------:|-------------:|-------------------:|")
+        for size in args.sizes:
+            print(row(size, native, cv2, args.repeats))
+
+
+if __name__ == "__main__":
+    main()
