@@ -5,8 +5,8 @@ one run, per image size:
 
 - ``warp.sample_bilinear`` under `jax.jit` (XLA's gather: what every jaxtalk warp uses);
 - the same arithmetic as a plain C++ loop, compiled here with the system's ``g++``
-  (``-O3 -march=native -ffast-math``) and called inside `jax.jit` through `jax.ffi`, on one and on two
-  threads;
+  (``-O3 -march=native -ffast-math``) and called inside `jax.jit` through `jax.ffi`, on one and on
+  two threads; and a loop for 3 channels written so that g++ vectorises it (gathers), likewise;
 - OpenCV ``remap`` with the same map (float32, bilinear, border replicated), where installed.
 
 It needs a C++ compiler and jaxlib's FFI headers (``jax.ffi.include_dir()``) and skips the C++
@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import ctypes
+import functools
 import shutil
 import statistics
 import subprocess
@@ -64,6 +65,34 @@ static void rows(const float* img, const float* xy, float* out, int64_t h, int64
   }
 }
 
+// the same for C = 3 in lerp form (a + (b − a)·f, one rounding apart), which g++ vectorises with
+// gathers (AVX2 / AVX-512); the loop above it does not
+static void rows3(const float* __restrict img, const float* __restrict xy, float* __restrict out,
+                  int64_t h, int64_t w, int64_t ow, int64_t r0, int64_t r1) {
+  const float xmax = float(w - 1), ymax = float(h - 1), xm2 = float(w - 2), ym2 = float(h - 2);
+  const int iw = int(w);
+  for (int64_t r = r0; r < r1; ++r) {
+    const float* p = xy + r * ow * 2;
+    float* o = out + r * ow * 3;
+    for (int j = 0; j < int(ow); ++j) {
+      float x = std::fmin(std::fmax(p[2 * j], 0.f), xmax);
+      float y = std::fmin(std::fmax(p[2 * j + 1], 0.f), ymax);
+      float x0 = std::fmin(std::floor(x), xm2), y0 = std::fmin(std::floor(y), ym2);
+      float fx = x - x0, fy = y - y0;
+      int i = (int(y0) * iw + int(x0)) * 3, k = i + iw * 3;
+      float t0 = img[i] + (img[i + 3] - img[i]) * fx;
+      float t1 = img[i + 1] + (img[i + 4] - img[i + 1]) * fx;
+      float t2 = img[i + 2] + (img[i + 5] - img[i + 2]) * fx;
+      float b0 = img[k] + (img[k + 3] - img[k]) * fx;
+      float b1 = img[k + 1] + (img[k + 4] - img[k + 1]) * fx;
+      float b2 = img[k + 2] + (img[k + 5] - img[k + 2]) * fx;
+      o[3 * j] = t0 + (b0 - t0) * fy;
+      o[3 * j + 1] = t1 + (b1 - t1) * fy;
+      o[3 * j + 2] = t2 + (b2 - t2) * fy;
+    }
+  }
+}
+
 static ffi::Error SampleImpl(ffi::Buffer<ffi::F32> image, ffi::Buffer<ffi::F32> coords,
                              ffi::ResultBuffer<ffi::F32> out, int64_t threads) {
   auto d = image.dimensions();
@@ -79,6 +108,27 @@ static ffi::Error SampleImpl(ffi::Buffer<ffi::F32> image, ffi::Buffer<ffi::F32> 
   return ffi::Error::Success();
 }
 
+static ffi::Error Sample3Impl(ffi::Buffer<ffi::F32> image, ffi::Buffer<ffi::F32> coords,
+                              ffi::ResultBuffer<ffi::F32> out, int64_t threads) {
+  auto d = image.dimensions();
+  auto m = coords.dimensions();
+  if (d[2] != 3) return ffi::Error::InvalidArgument("Sample3 takes 3 channels");
+  int64_t oh = m[0], ow = m[1];
+  std::vector<std::thread> pool;
+  for (int64_t t = 1; t < threads; ++t)
+    pool.emplace_back(rows3, image.typed_data(), coords.typed_data(), out->typed_data(), d[0], d[1],
+                      ow, oh * t / threads, oh * (t + 1) / threads);
+  rows3(image.typed_data(), coords.typed_data(), out->typed_data(), d[0], d[1], ow, 0, oh / threads);
+  for (auto& t : pool) t.join();
+  return ffi::Error::Success();
+}
+
+#define BIND ffi::Ffi::Bind()                    \
+                 .Arg<ffi::Buffer<ffi::F32>>()   \
+                 .Arg<ffi::Buffer<ffi::F32>>()   \
+                 .Ret<ffi::Buffer<ffi::F32>>()   \
+                 .Attr<int64_t>("threads")
+XLA_FFI_DEFINE_HANDLER_SYMBOL(Sample3, Sample3Impl, BIND);
 XLA_FFI_DEFINE_HANDLER_SYMBOL(Sample, SampleImpl,
                               ffi::Ffi::Bind()
                                   .Arg<ffi::Buffer<ffi::F32>>()
@@ -113,12 +163,13 @@ def build(folder: Path):
         return None, f"compilation failed: {done.stderr.strip().splitlines()[-1:]}"
     handle = ctypes.cdll.LoadLibrary(str(lib))
     jax.ffi.register_ffi_target("jaxtalk_bench_sample", jax.ffi.pycapsule(handle.Sample), platform="cpu")
+    jax.ffi.register_ffi_target("jaxtalk_bench_sample3", jax.ffi.pycapsule(handle.Sample3), platform="cpu")
 
-    def sample(image, coords, threads: int):
+    def sample(image, coords, threads: int, target: str):
         shape = jax.ShapeDtypeStruct((*coords.shape[:2], image.shape[2]), jnp.float32)
-        return jax.ffi.ffi_call("jaxtalk_bench_sample", shape)(image, coords, threads=np.int64(threads))
+        return jax.ffi.ffi_call(target, shape)(image, coords, threads=np.int64(threads))
 
-    return jax.jit(sample, static_argnums=2), ""
+    return jax.jit(sample, static_argnums=(2, 3)), ""
 
 
 def row(size: int, native, cv2, repeats: int) -> str:
@@ -132,12 +183,16 @@ def row(size: int, native, cv2, repeats: int) -> str:
     base = timed(lambda: xla(image, coords).block_until_ready(), repeats)
     cells, diff = [f"{base:8.2f}"], "–"
     if native is not None:
-        for threads in (1, 2):
-            ms = timed(lambda t=threads: native(image, coords, t).block_until_ready(), repeats)
-            cells.append(f"{ms:8.2f} ({ms / base:4.2f}×)")
-        diff = f"{float(jnp.abs(native(image, coords, 2) - xla(image, coords)).max()):.1e}"
+        diffs = []
+        for target in ("jaxtalk_bench_sample", "jaxtalk_bench_sample3"):
+            for threads in (1, 2):
+                run = functools.partial(native, image, coords, threads, target)
+                ms = timed(lambda run=run: run().block_until_ready(), repeats)
+                cells.append(f"{ms:8.2f} ({ms / base:4.2f}×)")
+            diffs.append(float(jnp.abs(native(image, coords, 2, target) - xla(image, coords)).max()))
+        diff = " / ".join(f"{d:.1e}" for d in diffs)
     else:
-        cells += ["–", "–"]
+        cells += ["–"] * 4
     if cv2 is not None:
         img, m = np.asarray(image), np.asarray(coords)
         mx, my = np.ascontiguousarray(m[..., 0]), np.ascontiguousarray(m[..., 1])
@@ -161,8 +216,11 @@ def main() -> None:
         native, why = build(Path(tmp))
         print(f"jax {jax.__version__}; C++ loop: {'g++ -O3 -march=native -ffast-math' if native else why}")
         print("\nms per sampling of a float32 RGB image at a precomputed map (ratio = time / XLA)")
-        print("| size | XLA gather | C++, 1 thread | C++, 2 threads | OpenCV remap | max abs(C++ − XLA) |")
-        print("|-----:|-----------:|--------------:|---------------:|-------------:|-------------------:|")
+        print(
+            "| size | XLA gather | C++, 1 thread | C++, 2 threads | C++ vectorised, 1 | C++ vectorised, 2 "
+            "| OpenCV remap | max abs(C++ − XLA), plain / vectorised |"
+        )
+        print("|-----:|" + "------:|" * 6 + "------:|")
         for size in args.sizes:
             print(row(size, native, cv2, args.repeats))
 
