@@ -465,6 +465,21 @@ def test_warp_batch_equals_loop_of_warp_image(rng):
     np.testing.assert_allclose(got, looped, atol=1e-12)
 
 
+def test_warp_batch_under_jit_and_grad(rng):
+    """Traced points take the device path of `warp_batch` (no host broadcast, no host checks)."""
+    image, src, dst, anchors = small_case(rng)
+    batch = np.stack([dst + rng.normal(0, 1, dst.shape) for _ in range(3)])
+    for patch in (None, (16, 16)):
+        eager = np.asarray(warp.warp_batch(image, src, batch, anchors=anchors, grid=4, patch=patch))
+        traced = jax.jit(lambda s, d, p=patch: warp.warp_batch(image, s, d, anchors=anchors, grid=4, patch=p))
+        np.testing.assert_allclose(
+            np.asarray(traced(jnp.asarray(src), jnp.asarray(batch))), eager, atol=1e-12
+        )
+    grad = jax.grad(lambda s: jnp.sum(warp.warp_batch(image, s, batch, anchors=anchors, grid=4, patch=None)))
+    g = np.asarray(grad(jnp.asarray(src)))
+    assert g.shape == src.shape and np.all(np.isfinite(g)) and np.abs(g).max() > 0
+
+
 def test_warp_batch_bad_input(rng):
     image, src, dst, _ = small_case(rng)
     with pytest.raises(ValueError, match="one batch size"):
