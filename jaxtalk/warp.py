@@ -553,15 +553,18 @@ def _displacements(
     return _upsample(_node_displacements(rbf, height, width, stride), height, width, stride)
 
 
-def _node_displacements(rbf: RBF, height: int, width: int, stride: int) -> jax.Array:
+def _node_displacements(rbf: RBF, height: int, width: int, stride: int, *, streamed: bool = False):
     """f(x) − x at the coarse-grid nodes, (gh, gw, k).
 
-    Through the kernel matrix: a streamed sum here would be fused into the upsampling that
-    follows and evaluated again at every pixel (8.7 ms instead of 1.1 at 256²).
+    Through the kernel matrix by default: where the upsampling follows in the same program, a
+    streamed sum would be fused into it and evaluated again at every pixel (8.7 ms instead of 1.1
+    at 256²). `streamed` for programs that end at the nodes (`patch_fields`, `_plain_nodes`),
+    where the streamed sum is the faster (2.2 against 3.2 ms for a batch of 32 at 256²).
     """
     k = rbf.weights.shape[1]
     nodes = _grid_nodes(height, width, stride, rbf.weights.dtype)
-    return (_evaluate(rbf, nodes) - _tile(nodes, k)).reshape(*grid_shape(height, width, stride), k)
+    disp = _displacement(rbf, nodes) if streamed else _evaluate(rbf, nodes) - _tile(nodes, k)
+    return disp.reshape(*grid_shape(height, width, stride), k)
 
 
 class Patch(NamedTuple):
@@ -641,8 +644,8 @@ def patch_fields(
     listed = range(rbf.centres.shape[0] - n) if listed is None else listed
     sharp = _subset(rbf, [*range(n), *(n + i for i in listed)])
     # streamed sums at the nodes: in this program no upsampling follows for XLA to fuse them into
+    nodes = _node_displacements(rbf, height, width, stride, streamed=True)
     grid = _grid_nodes(height, width, stride, rbf.weights.dtype)
-    nodes = _displacement(rbf, grid).reshape(*grid_shape(height, width, stride), -1)
     at_nodes = _kernel_sum_streamed(sharp, grid).reshape(nodes.shape)
     origin = _patch_origin(focus, height, width, patch, stride)
     # the centres move by −origin rather than the pixels by +origin (distances do not change): the
@@ -700,15 +703,9 @@ def _patch_map_compose(fields, shape, stride, patch):
 
 
 def _plain_nodes(src, dst, anchors, shape, kernel, stride, radii):
-    """First program of a plain coarse-grid map: the solve and the displacement at the nodes.
-
-    Streamed sums, as in `patch_fields`: with no upsampling in this program for XLA to fuse them
-    into, they beat the kernel matrix of `_node_displacements` (2.2 against 3.2 ms for a batch of
-    32 at 256²).
-    """
-    rbf = _warp_rbf(src, dst, anchors, kernel, radii)
-    nodes = _grid_nodes(*shape, stride, rbf.weights.dtype)
-    return _displacement(rbf, nodes).reshape(*grid_shape(*shape, stride), -1)
+    """First program of a plain coarse-grid map: the solve and the displacement at the nodes
+    (streamed sums: no upsampling follows in this program)."""
+    return _node_displacements(_warp_rbf(src, dst, anchors, kernel, radii), *shape, stride, streamed=True)
 
 
 def _plain_compose(nodes, shape, stride):
