@@ -21,17 +21,16 @@ import argparse
 import ctypes
 import functools
 import shutil
-import statistics
 import subprocess
 import tempfile
-import time
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import warp as warp_benchmark  # benchmarks/warp.py, beside this script: its face case and timing
 
-from jaxtalk import synthetic, warp
+from jaxtalk import warp
 
 SOURCE = r"""
 #include <cmath>
@@ -68,7 +67,7 @@ static void rows(const float* img, const float* xy, float* out, int64_t h, int64
 // the same for C = 3 in lerp form (a + (b − a)·f, one rounding apart), which g++ vectorises with
 // gathers (AVX2 / AVX-512); the loop above it does not
 static void rows3(const float* __restrict img, const float* __restrict xy, float* __restrict out,
-                  int64_t h, int64_t w, int64_t ow, int64_t r0, int64_t r1) {
+                  int64_t h, int64_t w, int64_t /* c = 3 */, int64_t ow, int64_t r0, int64_t r1) {
   const float xmax = float(w - 1), ymax = float(h - 1), xm2 = float(w - 2), ym2 = float(h - 2);
   const int iw = int(w);
   for (int64_t r = r0; r < r1; ++r) {
@@ -93,33 +92,36 @@ static void rows3(const float* __restrict img, const float* __restrict xy, float
   }
 }
 
+// (image, coords, out, h, w, c, out width, first row, end row)
+using Rows = void (*)(const float*, const float*, float*, int64_t, int64_t, int64_t, int64_t,
+                     int64_t, int64_t);
+
+// the output rows split evenly over `threads` threads (this one included)
+static void split(Rows rows, ffi::Buffer<ffi::F32>& image, ffi::Buffer<ffi::F32>& coords,
+                  ffi::ResultBuffer<ffi::F32>& out, int64_t threads) {
+  auto d = image.dimensions();
+  int64_t oh = coords.dimensions()[0], ow = coords.dimensions()[1];
+  std::vector<std::thread> pool;
+  for (int64_t t = 0; t < threads; ++t) {
+    auto part = [=, &image, &coords, &out] {
+      rows(image.typed_data(), coords.typed_data(), out->typed_data(), d[0], d[1], d[2], ow,
+           oh * t / threads, oh * (t + 1) / threads);
+    };
+    if (t + 1 < threads) pool.emplace_back(part); else part();
+  }
+  for (auto& t : pool) t.join();
+}
+
 static ffi::Error SampleImpl(ffi::Buffer<ffi::F32> image, ffi::Buffer<ffi::F32> coords,
                              ffi::ResultBuffer<ffi::F32> out, int64_t threads) {
-  auto d = image.dimensions();
-  auto m = coords.dimensions();
-  int64_t oh = m[0], ow = m[1];
-  std::vector<std::thread> pool;
-  for (int64_t t = 1; t < threads; ++t)
-    pool.emplace_back(rows, image.typed_data(), coords.typed_data(), out->typed_data(), d[0], d[1],
-                      d[2], ow, oh * t / threads, oh * (t + 1) / threads);
-  rows(image.typed_data(), coords.typed_data(), out->typed_data(), d[0], d[1], d[2], ow, 0,
-       oh / threads);
-  for (auto& t : pool) t.join();
+  split(rows, image, coords, out, threads);
   return ffi::Error::Success();
 }
 
 static ffi::Error Sample3Impl(ffi::Buffer<ffi::F32> image, ffi::Buffer<ffi::F32> coords,
                               ffi::ResultBuffer<ffi::F32> out, int64_t threads) {
-  auto d = image.dimensions();
-  auto m = coords.dimensions();
-  if (d[2] != 3) return ffi::Error::InvalidArgument("Sample3 takes 3 channels");
-  int64_t oh = m[0], ow = m[1];
-  std::vector<std::thread> pool;
-  for (int64_t t = 1; t < threads; ++t)
-    pool.emplace_back(rows3, image.typed_data(), coords.typed_data(), out->typed_data(), d[0], d[1],
-                      ow, oh * t / threads, oh * (t + 1) / threads);
-  rows3(image.typed_data(), coords.typed_data(), out->typed_data(), d[0], d[1], ow, 0, oh / threads);
-  for (auto& t : pool) t.join();
+  if (image.dimensions()[2] != 3) return ffi::Error::InvalidArgument("Sample3 takes 3 channels");
+  split(rows3, image, coords, out, threads);
   return ffi::Error::Success();
 }
 
@@ -128,25 +130,9 @@ static ffi::Error Sample3Impl(ffi::Buffer<ffi::F32> image, ffi::Buffer<ffi::F32>
                  .Arg<ffi::Buffer<ffi::F32>>()   \
                  .Ret<ffi::Buffer<ffi::F32>>()   \
                  .Attr<int64_t>("threads")
+XLA_FFI_DEFINE_HANDLER_SYMBOL(Sample, SampleImpl, BIND);
 XLA_FFI_DEFINE_HANDLER_SYMBOL(Sample3, Sample3Impl, BIND);
-XLA_FFI_DEFINE_HANDLER_SYMBOL(Sample, SampleImpl,
-                              ffi::Ffi::Bind()
-                                  .Arg<ffi::Buffer<ffi::F32>>()
-                                  .Arg<ffi::Buffer<ffi::F32>>()
-                                  .Ret<ffi::Buffer<ffi::F32>>()
-                                  .Attr<int64_t>("threads"));
 """
-
-
-def timed(fn, repeats: int) -> float:
-    """Median wall time in ms of `fn()` (which blocks until its result is ready), after a warm-up."""
-    fn()
-    samples = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        samples.append((time.perf_counter() - t0) * 1e3)
-    return statistics.median(samples)
 
 
 def build(folder: Path):
@@ -160,7 +146,9 @@ def build(folder: Path):
                f"-I{jax.ffi.include_dir()}", str(src), "-o", str(lib), "-lpthread"]  # fmt: skip
     done = subprocess.run(command, capture_output=True, text=True)
     if done.returncode != 0:
-        return None, f"compilation failed: {done.stderr.strip().splitlines()[-1:]}"
+        lines = done.stderr.splitlines()
+        errors = [line for line in lines if "error" in line] or lines[-1:] or [f"exit {done.returncode}"]
+        return None, f"compilation failed: {errors[0].strip()}"
     handle = ctypes.cdll.LoadLibrary(str(lib))
     jax.ffi.register_ffi_target("jaxtalk_bench_sample", jax.ffi.pycapsule(handle.Sample), platform="cpu")
     jax.ffi.register_ffi_target("jaxtalk_bench_sample3", jax.ffi.pycapsule(handle.Sample3), platform="cpu")
@@ -174,20 +162,18 @@ def build(folder: Path):
 
 def row(size: int, native, cv2, repeats: int) -> str:
     """One table row: the four samplings of one image at one map."""
-    p0 = synthetic.face_points(size, opening=0.0).astype(np.float32)
-    p1 = synthetic.face_points(size, opening=1.0, spread=-0.3).astype(np.float32)
-    anchors = synthetic.face_anchors(size).astype(np.float32)
-    image = jnp.asarray(synthetic.draw_face(p0, size))
+    image, p0, p1, anchors = warp_benchmark.case(size)
+    image = jnp.asarray(image)
     coords = jax.block_until_ready(warp.sampling_map((size, size), p0, p1, anchors=anchors))
     xla = jax.jit(warp.sample_bilinear)
-    base = timed(lambda: xla(image, coords).block_until_ready(), repeats)
+    base = warp_benchmark.timed(lambda: xla(image, coords).block_until_ready(), repeats=repeats)
     cells, diff = [f"{base:8.2f}"], "–"
     if native is not None:
         diffs = []
         for target in ("jaxtalk_bench_sample", "jaxtalk_bench_sample3"):
             for threads in (1, 2):
                 run = functools.partial(native, image, coords, threads, target)
-                ms = timed(lambda run=run: run().block_until_ready(), repeats)
+                ms = warp_benchmark.timed(lambda run=run: run().block_until_ready(), repeats=repeats)
                 cells.append(f"{ms:8.2f} ({ms / base:4.2f}×)")
             diffs.append(float(jnp.abs(native(image, coords, 2, target) - xla(image, coords)).max()))
         diff = " / ".join(f"{d:.1e}" for d in diffs)
@@ -196,7 +182,8 @@ def row(size: int, native, cv2, repeats: int) -> str:
     if cv2 is not None:
         img, m = np.asarray(image), np.asarray(coords)
         mx, my = np.ascontiguousarray(m[..., 0]), np.ascontiguousarray(m[..., 1])
-        ms = timed(lambda: cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE), repeats)
+        remap = functools.partial(cv2.remap, img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        ms = warp_benchmark.timed(remap, repeats=repeats)
         cells.append(f"{ms:8.2f} ({ms / base:4.2f}×)")
     else:
         cells.append("–")
