@@ -5,7 +5,7 @@ For each image size, one warp of a face-like configuration (22 lip and chin poin
 
 - jaxtalk dense (grid=1), jaxtalk default (grid 8 + exact patch around the lips), the paper's
   plain coarse grid (grid 8, patch=None), and the renderer's static window (exact only for the
-  sharp kernels, in a window fixed in advance: `warp.window_for`);
+  sharp kernels, in a region fixed in advance: `warp.region_for`);
 - NumPy, vectorised (dense IMQ evaluation + fancy-index bilinear sampling);
 - scipy ``RBFInterpolator`` (IMQ, identity term, paper radii not available: ε = 1/mean radius) +
   ``scipy.ndimage.map_coordinates``;
@@ -115,21 +115,21 @@ def speed_row(size, repeats):
     def jax_fn(**kw):
         return lambda: warp.warp_image(img_j, src, dst, anchors=anchors, **kw).block_until_ready()
 
-    # the renderer's way: a static window around the sharp kernels, solve + fields and maps +
-    # sampling as two programs (`warp.window_for`, `warp.window_fields`, `warp.compose_window`)
+    # the renderer's way: a region fixed in advance around the sharp kernels, solve + fields and
+    # maps + sampling as two programs (`warp.region_for`, `warp.map_fields`, `warp.maps_from_fields`)
     stride = warp.auto_grid(size, size)
-    win = warp.window_for((size, size), stride, dst[None], anchors)
+    region = warp.region_for((size, size), stride, dst[None], anchors=anchors)
+    options = warp.WarpOptions("imq", stride, region)
     src_j, dst_j, anc_j = (jnp.asarray(x, jnp.float32) for x in (src, dst, anchors))
 
     @jax.jit
     def fields(s, d, a):
-        rbf = warp._fit(jnp.concatenate([d, a]), jnp.concatenate([s, a]), None, "imq", "identity")
-        return warp.window_fields(rbf, (size, size), stride, win)
+        return warp.map_fields(s, d, a, None, shape=(size, size), options=options)
 
     @jax.jit
     def draw(img, f):
-        disp = warp.compose_window(f, (size, size), stride, win)
-        return warp.sample_bilinear(img, warp._pixel_coords(size, size, disp.dtype) + disp)
+        (coords,) = warp.maps_from_fields(f, shape=(size, size), options=options)
+        return warp.sample_bilinear(img, coords)
 
     slow = max(1, repeats // 5)
     row = {

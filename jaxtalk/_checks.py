@@ -57,6 +57,15 @@ def join(*xs: Any) -> Any:
     return jnp.concatenate(xs)
 
 
+def join_columns(*xs: Any) -> Any:
+    """Concatenate arrays side by side (axis 1), on the host when all are concrete."""
+    if is_concrete(*xs):
+        return np.concatenate([np.asarray(x) for x in xs], axis=1)
+    import jax.numpy as jnp
+
+    return jnp.concatenate(xs, axis=1)
+
+
 def _index(idx: Any) -> tuple[int, ...]:
     """An index from `np.argwhere` as plain ints (so that messages read ``(3, 1)``)."""
     return tuple(int(i) for i in idx)

@@ -12,7 +12,8 @@ of (x, y) pixel coordinates (x = column, y = row).
 - `cross_dissolve` is the plain colour interpolation the paper compares with (fig. 2f).
 
 The two warps of a morph are solved on the same centres (the target shape and the anchors), so
-one factorisation and one kernel evaluation over the grid serve both images.
+one factorisation and one kernel evaluation over the grid serve both images; the maps are made by
+`jaxtalk.warp`'s two programs, and the sampling and blend are a third.
 """
 
 from __future__ import annotations
@@ -23,74 +24,27 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxtalk import _checks
-from jaxtalk import warp as _warp
+from jaxtalk import _checks, warp
 
 
-def _two_rbf(points0, points1, target, anchors, kernel: str, radii):
-    """One RBF from `target` (+ anchors) to both point sets side by side: k = 4 columns."""
-    centres, values = target, jnp.concatenate([points0, points1], axis=1)
-    if anchors is not None:
-        centres = jnp.concatenate([target, anchors], axis=0)
-        values = jnp.concatenate([values, jnp.tile(anchors, (1, 2))], axis=0)
-    return _warp._fit(centres, values, radii, kernel, _warp._default_polynomial(kernel))
+def _maps_onto(points0, points1, target, anchors, radii, shape, options: warp.WarpOptions):
+    """Backward maps (H, W, 2) of image 0 and image 1 onto `target`, from one shared solve (the
+    two point sets side by side, `warp.warp_rbf`), as `warp`'s two programs."""
+    both = _checks.join_columns(points0, points1)
+    parts = warp.map_fields(both, target, anchors, radii, shape=shape, options=options)
+    return warp.maps_from_fields(parts, shape=shape, options=options)
 
 
-def _split_maps(disp, height: int, width: int):
-    both = _warp._pixel_coords(height, width, disp.dtype)[..., None, :] + disp.reshape(height, width, 2, 2)
-    return both[..., 0, :], both[..., 1, :]
-
-
-def _two_maps(points0, points1, target, anchors, shape, kernel: str, stride: int, radii, patch):
-    """Backward maps (H, W, 2) of image 0 and image 1 onto `target`, from one shared solve."""
-    rbf = _two_rbf(points0, points1, target, anchors, kernel, radii)
-    height, width = shape
-    return _split_maps(_warp._displacements(rbf, height, width, stride, patch, target), height, width)
-
-
-def _two_fields(points0, points1, target, anchors, shape, kernel: str, stride: int, radii, window):
-    """`_two_maps` with a static `warp.Window`, first half: the small fields (`warp.window_fields`)."""
-    rbf = _two_rbf(points0, points1, target, anchors, kernel, radii)
-    return _warp.window_fields(rbf, shape, stride, window)
-
-
-def _maps_from_fields(fields, shape, stride: int, window):
-    """`_two_maps` with a static `warp.Window`, second half: the two maps from the fields."""
-    return _split_maps(_warp.compose_window(fields, shape, stride, window), *shape)
-
-
-def _two_patch_fields(points0, points1, target, anchors, shape, kernel: str, stride: int, radii, patch):
-    """`_two_maps` with a patch, first program: the solve and `warp.patch_fields`."""
-    rbf = _two_rbf(points0, points1, target, anchors, kernel, radii)
-    return _warp.patch_fields(rbf, shape, stride, patch, target)
-
-
-def _two_patch_maps(fields, shape, stride: int, patch):
-    """`_two_maps` with a patch, second program: the two maps from the fields."""
-    return _split_maps(_warp.compose_patch(fields, shape, stride, patch), *shape)
-
-
-_two_maps_jit = jax.jit(_two_maps, static_argnums=(4, 5, 6, 8))
-_two_patch_fields_jit = jax.jit(_two_patch_fields, static_argnums=(4, 5, 6, 8))
-_two_patch_maps_jit = jax.jit(_two_patch_maps, static_argnums=(1, 2, 3))
-
-
-def _maps_of(points0, points1, target, anchors, shape, kernel: str, stride: int, radii, patch):
-    """Both backward maps from checked arguments: one program, or two with a patch (as
-    `warp.patch_fields` says, XLA's CPU backend runs the pair faster apart)."""
-    if patch is None or stride == 1:
-        return _two_maps_jit(points0, points1, target, anchors, shape, kernel, stride, radii, patch)
-    fields = _two_patch_fields_jit(points0, points1, target, anchors, shape, kernel, stride, radii, patch)
-    return _two_patch_maps_jit(fields, shape, stride, patch)
-
-
-def _blend_warped(image0, image1, map0, map1, weight1):
-    a = _warp.sample_bilinear(image0, _warp._coords_for(image0, map0))
-    b = _warp.sample_bilinear(image1, _warp._coords_for(image1, map1))
+def blend_warped(
+    image0: jax.Array, image1: jax.Array, map0: jax.Array, map1: jax.Array, weight1: jax.Array | float
+) -> jax.Array:
+    """Both images sampled at their maps and blended, `weight1` being image 1's share."""
+    a = warp.sample_bilinear(image0, warp.coords_for(image0, map0))
+    b = warp.sample_bilinear(image1, warp.coords_for(image1, map1))
     return (1 - weight1) * a + weight1 * b
 
 
-_blend_warped_jit = jax.jit(_blend_warped)
+_blend_warped_jit = jax.jit(blend_warped)
 
 
 def _pair_args(image0, image1, points0, points1, kernel, grid, anchors, radii, target=None):
@@ -102,7 +56,7 @@ def _pair_args(image0, image1, points0, points1, kernel, grid, anchors, radii, t
         )
     p0 = _checks.points(points0, "points0")
     p1 = _checks.points(points1, "points1", n=p0.shape[0])
-    kernel = _checks.choice(kernel, "kernel", _warp.KERNELS)
+    kernel = _checks.choice(kernel, "kernel", warp.KERNELS)
     dtype = np.result_type(p0.dtype, p1.dtype)
     if target is not None:
         target = _checks.points(target, "target_points", n=p0.shape[0])
@@ -127,8 +81,10 @@ def _layout(target, anchors, grid, patch, shape, kernel, radii):
     _checks.distinct(centres, "target shape" if anchors is None else "target shape + anchors")
     if radii is not None:
         radii = jnp.broadcast_to(radii, centres.shape[:1])
-    stride = _warp._resolve_grid(grid, shape[0], shape[1])
-    return stride, _warp._resolve_patch(patch, shape[0], shape[1], stride, target, anchors), radii
+    options = warp.WarpOptions.resolve(
+        shape[:2], kernel=kernel, grid=grid, patch=patch, focus=target, anchors=anchors
+    )
+    return options, radii
 
 
 def morph_to_shape(
@@ -139,7 +95,7 @@ def morph_to_shape(
     target_points: jax.Array,
     weight: jax.Array | float,
     *,
-    kernel: _warp.Kernel = "imq",
+    kernel: warp.Kernel = "imq",
     grid: int | Literal["auto"] = "auto",
     anchors: jax.Array | None = None,
     radii: jax.Array | None = None,
@@ -161,9 +117,8 @@ def morph_to_shape(
         image0, image1, points0, points1, kernel, grid, anchors, radii, target_points
     )
     weight = _checks.unit_interval(weight, "weight")
-    stride, patch, radii = _layout(target, anchors, grid, patch, image0.shape, kernel, radii)
-    shape = tuple(image0.shape[:2])
-    map0, map1 = _maps_of(p0, p1, target, anchors, shape, kernel, stride, radii, patch)
+    options, radii = _layout(target, anchors, grid, patch, image0.shape, kernel, radii)
+    map0, map1 = _maps_onto(p0, p1, target, anchors, radii, tuple(image0.shape[:2]), options)
     return _blend_warped_jit(image0, image1, map0, map1, _checks.cast(weight, image0.dtype))
 
 
@@ -174,7 +129,7 @@ def morph(
     points1: jax.Array,
     t: jax.Array | float,
     *,
-    kernel: _warp.Kernel = "imq",
+    kernel: warp.Kernel = "imq",
     grid: int | Literal["auto"] = "auto",
     anchors: jax.Array | None = None,
     radii: jax.Array | None = None,
@@ -199,9 +154,8 @@ def morph(
     )
     t = _checks.cast(_checks.unit_interval(t, "t"), p0.dtype)
     target = (1 - t) * p0 + t * p1
-    stride, patch, radii = _layout(target, anchors, grid, patch, image0.shape, kernel, radii)
-    shape = tuple(image0.shape[:2])
-    map0, map1 = _maps_of(p0, p1, target, anchors, shape, kernel, stride, radii, patch)
+    options, radii = _layout(target, anchors, grid, patch, image0.shape, kernel, radii)
+    map0, map1 = _maps_onto(p0, p1, target, anchors, radii, tuple(image0.shape[:2]), options)
     return _blend_warped_jit(image0, image1, map0, map1, _checks.cast(t, image0.dtype))
 
 
@@ -227,7 +181,7 @@ def correction_warp(
     linear_points: jax.Array,
     target_points: jax.Array,
     *,
-    kernel: _warp.Kernel = "imq",
+    kernel: warp.Kernel = "imq",
     grid: int | Literal["auto"] = "auto",
     anchors: jax.Array | None = None,
     radii: jax.Array | None = None,
@@ -243,7 +197,7 @@ def correction_warp(
 
     **Returns:** the (H, W, C) corrected image.
     """
-    return _warp.warp_image(
+    return warp.warp_image(
         image,
         linear_points,
         target_points,

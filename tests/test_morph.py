@@ -84,11 +84,7 @@ def test_morph_gradient_in_t_matches_finite_difference(pair):
     i0, i1, p0, p1, a = pair
 
     def f(t):
-        target = (1 - t) * jnp.asarray(p0) + t * jnp.asarray(p1)
-        m0, m1 = morph._two_maps(
-            jnp.asarray(p0), jnp.asarray(p1), target, jnp.asarray(a), (28, 36), "imq", 4, None, None
-        )
-        return jnp.sum(morph._blend_warped(jnp.asarray(i0), jnp.asarray(i1), m0, m1, t))
+        return jnp.sum(morph.morph(i0, i1, p0, p1, t, anchors=a, grid=4, patch=None))
 
     t, eps = 0.37, 1e-6
     fd = (f(t + eps) - f(t - eps)) / (2 * eps)

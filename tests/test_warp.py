@@ -13,6 +13,7 @@ from reference import sampling_map as ref_map
 from reference import warp as ref_warp
 
 from jaxtalk import synthetic, warp
+from jaxtalk.warp import _programs
 
 
 def spread_points(rng, n, lo=4.0, hi=40.0, min_gap=3.0):
@@ -236,16 +237,22 @@ def test_default_coarse_grid_within_half_pixel_other_sizes(size):
         assert face_error(size, *case, grid="auto") < 0.5
 
 
+def map_of(src, dst, anchors, shape, options):
+    """The backward map through the two programs, with options given directly."""
+    parts = warp.map_fields(src, dst, anchors, None, shape=shape, options=options)
+    return warp.maps_from_fields(parts, shape=shape, options=options)[0]
+
+
 def window_face_error(size, opening0, opening1, spread):
     """Max map error of the static-window split (exact sharp kernels, coarse rest) against dense."""
     a = synthetic.face_anchors(size)
     p0 = synthetic.face_points(size, opening=opening0)
     p1 = synthetic.face_points(size, opening=opening1, spread=spread)
     stride = warp.auto_grid(size, size)
-    win = warp.window_for((size, size), stride, p1[None], a)
+    win = warp.region_for((size, size), stride, p1[None], anchors=a)
     dense = np.asarray(warp.sampling_map((size, size), p0, p1, anchors=a, grid=1))
     args = (jnp.asarray(p0, jnp.float32), jnp.asarray(p1, jnp.float32), jnp.asarray(a, jnp.float32))
-    windowed = np.asarray(warp._map_jit(*args, (size, size), "imq", stride, None, win))
+    windowed = np.asarray(map_of(*args, (size, size), warp.WarpOptions("imq", stride, win)))
     return float(np.abs(windowed - dense).max()), win
 
 
@@ -255,7 +262,7 @@ def test_static_window_within_half_pixel_on_faces(case):
     assert error < 0.5
     # only the lips' sharp kernels (and anchors right beside them) are evaluated exactly
     assert 18 <= len(win.exact) < 22 + len(synthetic.face_anchors(256))
-    assert win.row % 8 == 0 and win.col % 8 == 0
+    assert win.origin[0] % 8 == 0 and win.origin[1] % 8 == 0
 
 
 def test_static_window_split_is_exact_for_all_centres_exact():
@@ -264,19 +271,20 @@ def test_static_window_split_is_exact_for_all_centres_exact():
     a = synthetic.face_anchors(size)
     p0, p1 = synthetic.face_points(size, opening=0.2), synthetic.face_points(size, opening=0.9)
     n = len(p0) + len(a)
-    win = warp.Window(size, size, 0, 0, tuple(range(n)))
+    win = warp.Region(size, size, tuple(range(n)), (0, 0))
     args = (jnp.asarray(p0, jnp.float32), jnp.asarray(p1, jnp.float32), jnp.asarray(a, jnp.float32))
-    windowed = np.asarray(warp._map_jit(*args, (size, size), "imq", 4, None, win))
+    windowed = np.asarray(map_of(*args, (size, size), warp.WarpOptions("imq", 4, win)))
     dense = np.asarray(warp.sampling_map((size, size), p0, p1, anchors=a, grid=1))
     np.testing.assert_allclose(windowed, dense, atol=2e-3)
 
 
-def test_window_for_marks_close_points_sharp_and_wide_ones_smooth():
+def test_region_for_marks_close_points_sharp_and_wide_ones_smooth():
     pts = np.array([[[10.0, 50.0], [12.0, 50.0], [60.0, 90.0], [100.0, 10.0]]])
-    win = warp.window_for((128, 128), 8, pts)
+    win = warp.region_for((128, 128), 8, pts)
+    row, col = win.origin
     assert win.exact == (0, 1)  # the two points 2 px apart; the others are ≥ 3 cells from all
-    assert win.row <= 50 - 24 and win.row + win.rows >= 50 + 24 and win.col == 0
-    assert warp.window_for((128, 128), 1, pts) is None
+    assert row <= 50 - 24 and row + win.rows >= 50 + 24 and col == 0
+    assert warp.region_for((128, 128), 1, pts) is None
 
 
 def test_uint8_images_sample_like_float_ones(rng):
@@ -296,7 +304,7 @@ def test_gradients_match_finite_differences(rng):
     weights = rng.normal(size=image.shape)
 
     def loss(img, s, d):
-        out = warp._sample_jit(img, warp._map_jit(s, d, jnp.asarray(anchors), (20, 24), "imq", 4, None, None))
+        out = warp.sample(img, map_of(s, d, jnp.asarray(anchors), (20, 24), warp.WarpOptions("imq", 4)))
         return jnp.sum(out * weights)
 
     g_img, g_src, g_dst = jax.grad(loss, argnums=(0, 1, 2))(
@@ -352,8 +360,8 @@ def test_vmap_over_point_sets_equals_loop(rng):
     a = jnp.asarray(anchors)
 
     def one(d):
-        return warp._sample_jit(
-            jnp.asarray(image), warp._map_jit(jnp.asarray(src), d, a, (30, 44), "imq", 4, None, None)
+        return warp.sample(
+            jnp.asarray(image), map_of(jnp.asarray(src), d, a, (30, 44), warp.WarpOptions("imq", 4))
         )
 
     batched = np.asarray(jax.vmap(one)(jnp.asarray(batch)))
@@ -370,7 +378,7 @@ def test_vmap_over_point_sets_equals_loop(rng):
 
 def test_no_recompilation_for_a_fixed_shape(rng):
     image, src, dst, anchors = small_case(rng)
-    programs = (warp._patch_fields_jit, warp._patch_compose_jit, warp._sample_jit)
+    programs = (warp.map_fields, warp.maps_from_fields, _programs._sample_one)
     warp.warp_image(image, src, dst, anchors=anchors, grid=4, patch=(16, 16))
     before = [p._cache_size() for p in programs]
     assert min(before) >= 1  # the patched warp runs these programs

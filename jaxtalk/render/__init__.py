@@ -1,0 +1,101 @@
+"""``python -m jaxtalk.render``: text, recorded audio or an alignment → a talking-head video.
+
+Conventions as in the engine: images are (H, W, 3) floats in [0, 1] until the video writer, which
+takes uint8; times in seconds.
+
+**Frame synthesis** at each frame time t, between the two segments whose centres enclose t
+(sᵢ, sᵢ₊₁ with linear weight w = (t − cᵢ) / (cᵢ₊₁ − cᵢ)):
+
+- ``coarticulated`` (default): both viseme images are warped directly onto the coarticulated shape
+  (the dominance blend of the PCs, paper eq. 12, reconstructed to points) and blended with w: one
+  resampling per image.
+- ``paper``: the paper's §6.1: a linear morph at w, then the further warp from its linear shape
+  onto the coarticulated shape: two resamplings, so slightly softer.
+- ``linear``: the morph at w alone (the paper's trivial baseline).
+- ``crossfade``: the two images cross-dissolved with w (no warp).
+- ``nearest``: the image of the segment t falls in (a step function).
+
+Frames are made in fixed-size chunks by jitted, vmapped programs (the last chunk padded) and
+streamed to ffmpeg as they are made, so memory does not grow with the utterance; the output is
+written to a temporary file beside the target and renamed at the end.
+
+The modules: `_plan` (the plan of an utterance), `_synth` (the `Synthesiser`'s programs), `_video`
+(mp4, gif, PNG and WAV files), `_jobs` (the rules of a job, manifests, the render of a job) and
+`_cli` (the command line).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import os
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from jaxtalk import _checks
+from jaxtalk.head import Head
+from jaxtalk.render._cli import main as main
+from jaxtalk.render._jobs import DEFAULTS as DEFAULTS
+from jaxtalk.render._jobs import JOB_FIELDS as JOB_FIELDS
+from jaxtalk.render._jobs import check_job as check_job
+from jaxtalk.render._jobs import load_head
+from jaxtalk.render._jobs import read_manifest as read_manifest
+from jaxtalk.render._plan import DEFAULT_FPS as DEFAULT_FPS
+from jaxtalk.render._plan import Plan as Plan
+from jaxtalk.render._plan import check_fps
+from jaxtalk.render._plan import coarticulation_for as coarticulation_for
+from jaxtalk.render._plan import frame_times as frame_times
+from jaxtalk.render._plan import plan as plan
+from jaxtalk.render._synth import CHUNK as CHUNK
+from jaxtalk.render._synth import MODES as MODES
+from jaxtalk.render._synth import Synthesiser as Synthesiser
+from jaxtalk.render._video import write_video as write_video
+from jaxtalk.render._video import write_wav as write_wav
+
+
+@functools.cache
+def _cache_dir() -> str:
+    path = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "jaxtalk" / "jax"
+    path.mkdir(parents=True, exist_ok=True)
+    return str(path)
+
+
+def enable_compilation_cache() -> None:
+    """JAX's persistent compilation cache, so a second run does not recompile."""
+    try:
+        jax.config.update("jax_compilation_cache_dir", _cache_dir())
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    except (OSError, AttributeError):  # an unwritable home only costs the recompile
+        pass
+
+
+@dataclasses.dataclass
+class Rendering:
+    """What `say` returns: the frames (uint8), the utterance (audio, phones, words) and the plan."""
+
+    frames: np.ndarray
+    utterance: object
+    plan: Plan
+    fps: float
+
+
+def say(text: str, head: Head | str | None = None, *, mode: str = "coarticulated", fps: float = DEFAULT_FPS,
+        voice: str | None = None, rate: int | None = None, params=None) -> Rendering:  # fmt: skip
+    """Say `text` with a head (default: the shipped GRID head) and return frames, audio and timeline."""
+    from jaxtalk import speech
+
+    check_fps(fps)
+    _checks.choice(mode, "mode", MODES)
+    utt = speech.say_text(text, voice=voice, rate=rate)
+    return render_utterance(utt, head, mode=mode, fps=fps, params=params)
+
+
+def render_utterance(utterance, head: Head | str | None = None, *, mode: str = "coarticulated",
+                     fps: float = DEFAULT_FPS, params=None) -> Rendering:  # fmt: skip
+    """Render an `Utterance` (speech with phone timings) with a head: frames, utterance and plan."""
+    head = load_head(head)
+    p = plan(utterance, head, fps=fps, params=params)
+    frames = np.stack(list(Synthesiser(head, mode=mode).frames(p)))
+    return Rendering(frames, utterance, p, fps)

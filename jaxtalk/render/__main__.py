@@ -1,0 +1,5 @@
+import sys
+
+from jaxtalk.render._cli import main
+
+sys.exit(main())

@@ -1,0 +1,142 @@
+"""The command line: options, a TOML file of defaults, one job or a manifest of them."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from jaxtalk import _io
+from jaxtalk.render._jobs import (
+    DEFAULTS,
+    IO_FIELDS,
+    JOB_FIELDS,
+    Renderer,
+    check_job,
+    check_settings,
+    read_manifest,
+)
+from jaxtalk.render._synth import MODES
+
+DESCRIPTION = "text, recorded audio or an alignment → a talking-head video"
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m jaxtalk.render", description=DESCRIPTION)
+    src = p.add_argument_group("what to say (one of)")
+    src.add_argument("--text", help="text to speak with the TTS engine")
+    src.add_argument("--audio", help="your own recording; with --alignment or --transcript")
+    src.add_argument("--alignment", help="phone alignment of --audio (.TextGrid, .lab, GRID .align)")
+    src.add_argument("--transcript", help="what --audio says (force-aligned with pocketsphinx)")
+    src.add_argument(
+        "--manifest", help="a .csv or .jsonl of jobs, one output per row (fields as the options)"
+    )
+    p.add_argument("-o", "--out", help="output: .mp4 (with audio), .gif, or a folder for PNG frames")
+    p.add_argument("--config", help="TOML file of defaults (see configs/render.toml)")
+    p.add_argument("--head", help="head folder (default: the shipped GRID s1 head)")
+    p.add_argument("--voice", help="espeak-ng voice (default en-us)")
+    p.add_argument("--rate", type=int, help="speaking rate, words per minute (default 175)")
+    p.add_argument("--fps", type=float, help="frames per second (default 25)")
+    p.add_argument("--size", type=int, help="video height in pixels (default: the head's own, 256)")
+    p.add_argument("--mode", help=f"frame synthesis: {', '.join(MODES)} (default coarticulated)")
+    p.add_argument("--kernel", help="RBF kernel: imq (default), gaussian, tps")
+    p.add_argument("--grid", help="coarse-grid stride in pixels, or auto (default)")
+    p.add_argument("--params", help="coarticulation parameter file (python -m fitting), or 'uniform' "
+                   "(default: the head's fitted parameters)")  # fmt: skip
+    p.add_argument("--timeline", help="also write the phones and visemes with times (.json or .tsv)")
+    p.add_argument("--wav", help="also write the audio as a WAV file")
+    p.add_argument("--force", action="store_true", help="overwrite existing outputs")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress or summary")
+    return p
+
+
+def _settings(args, parser) -> dict:
+    """The settings of every job: the options given, else --config's, else the built-in defaults."""
+    values = dict(DEFAULTS)
+    if args.config:
+        import tomllib
+
+        try:
+            loaded = tomllib.loads(Path(args.config).read_text(encoding="utf-8"))
+        except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+            parser.error(f"--config: cannot read {args.config} ({err})")
+        unknown = set(loaded) - set(DEFAULTS)
+        if unknown:
+            parser.error(
+                f"--config: {args.config} has unknown keys {sorted(unknown)}; known: {sorted(DEFAULTS)}"
+            )
+        values.update(loaded)
+    settings = {f: getattr(args, f) for f in JOB_FIELDS if f not in IO_FIELDS}
+    for key, value in values.items():
+        if settings[key] is None and value not in ("", 0):
+            settings[key] = value
+    return settings
+
+
+def main(argv: list[str] | None = None) -> int:
+    import warnings
+
+    from jaxtalk.render import enable_compilation_cache
+
+    # imageio-ffmpeg starts ffmpeg with subprocess (fork + exec at once): JAX's warning does not apply
+    warnings.filterwarnings("ignore", message="os.fork", category=RuntimeWarning)
+    _io.plain_warnings()
+    parser = _parser()
+    args = parser.parse_args(argv)
+    settings = _settings(args, parser)
+    if args.manifest:
+        if args.text is not None or args.audio is not None or args.out:
+            parser.error(
+                "--manifest gives the inputs and outputs itself: no --text, --audio or --out with it"
+            )
+        try:
+            check_settings(settings, flag="--")
+        except ValueError as err:
+            parser.error(str(err))
+        enable_compilation_cache()
+        return _run_manifest(args.manifest, settings, args.quiet)
+    try:
+        job = check_job({**settings, **{f: getattr(args, f) for f in IO_FIELDS}}, flag="--")
+    except ValueError as err:
+        parser.error(str(err))
+    enable_compilation_cache()
+    try:
+        line = Renderer().render(job, quiet=args.quiet)
+    except KeyboardInterrupt:
+        print("error: interrupted; no output written", file=sys.stderr)
+        return 130
+    except (ValueError, RuntimeError, OSError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    if not args.quiet:
+        print(line)
+    return 0
+
+
+def _run_manifest(path: str, settings: dict, quiet: bool) -> int:
+    try:
+        jobs = read_manifest(path)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    renderer = Renderer()
+    failed = []
+    for row in jobs:
+        where = f"{path}:{row.pop('_row')}"
+        given = {k: v for k, v in row.items() if v not in (None, "")}
+        try:
+            line = renderer.render(check_job({**settings, **given}), quiet=quiet)
+            if not quiet:
+                print(f"{where}: {line}")
+        except KeyboardInterrupt:
+            print("error: interrupted; the current output was not written", file=sys.stderr)
+            return 130
+        except (ValueError, RuntimeError, OSError) as err:
+            failed.append((where, str(err)))
+            print(f"error: {where}: {err}", file=sys.stderr)
+    print(
+        f"{len(jobs) - len(failed)} of {len(jobs)} jobs rendered", file=sys.stderr if failed else sys.stdout
+    )
+    for where, why in failed:
+        print(f"  failed {where}: {why}", file=sys.stderr)
+    return 1 if failed else 0

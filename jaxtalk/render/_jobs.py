@@ -1,0 +1,207 @@
+"""Render jobs: the rules of one job (the command line's and every manifest row's alike), manifest
+files, and the render of a job from its fields."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from jaxtalk import _io, coarticulation, warp
+from jaxtalk.head import Head, load_default
+from jaxtalk.render._plan import DEFAULT_FPS, plan
+from jaxtalk.render._synth import MODES, Synthesiser
+from jaxtalk.render._video import write_video, write_wav
+
+#: The fields of a job: the command line's options, and a manifest's columns.
+JOB_FIELDS = (
+    "text", "audio", "alignment", "transcript", "out", "head", "voice", "rate", "fps", "size", "mode",
+    "kernel", "grid", "params", "timeline", "wav", "force",
+)  # fmt: skip
+#: What a job's inputs and outputs are; the other fields are settings, defaulted by the command.
+IO_FIELDS = ("text", "audio", "alignment", "transcript", "out")
+#: The settings' defaults (`configs/render.toml` lists them); "" and 0 stand for "not set".
+DEFAULTS = {"head": "", "voice": "", "rate": 0, "fps": DEFAULT_FPS, "size": 0, "mode": "coarticulated",
+            "kernel": "imq", "grid": "auto", "params": ""}  # fmt: skip
+
+
+def check_settings(job: dict, *, flag: str = "") -> dict:
+    """The frame rate, mode, kernel and grid of `job` (its own, else `DEFAULTS`), checked and
+    normalised; a `ValueError` names the field otherwise (see `check_job`)."""
+    name = {f: f"{flag}{f}" for f in JOB_FIELDS}
+    settings = {
+        key: DEFAULTS[key] if job.get(key) is None else job[key] for key in ("fps", "mode", "kernel", "grid")
+    }
+    try:
+        fps = float(settings["fps"])
+    except (TypeError, ValueError):
+        fps = float("nan")
+    if not 0 < fps <= 240:
+        raise ValueError(f"{name['fps']}: expected a rate in (0, 240], got {settings['fps']!r}")
+    if settings["mode"] not in MODES:
+        raise ValueError(f"{name['mode']}: expected one of {', '.join(MODES)}, got {settings['mode']!r}")
+    if settings["kernel"] not in warp.KERNELS:
+        raise ValueError(
+            f"{name['kernel']}: expected one of {', '.join(warp.KERNELS)}, got {settings['kernel']!r}"
+        )
+    grid = str(settings["grid"])
+    if grid != "auto":
+        try:
+            grid = int(grid)
+        except ValueError:
+            grid = 0
+        if grid < 1:
+            raise ValueError(f"{name['grid']}: expected a positive integer or auto, got {settings['grid']!r}")
+    return {**settings, "fps": fps, "grid": grid}
+
+
+def check_job(job: dict, *, flag: str = "") -> dict:
+    """The job `job` (a dict of `JOB_FIELDS`) with its settings normalised, or a `ValueError`
+    that names the field (as ``--field`` with ``flag="--"``, the command line's spelling).
+
+    The rules: an ``out`` of .mp4, .gif or a folder; ``text``, or ``audio`` with exactly one of
+    ``alignment`` or ``transcript``; a frame rate in (0, 240]; a known mode and kernel; a grid
+    stride that is a positive integer or ``auto``; integer ``rate`` and ``size``; and no existing
+    output overwritten without ``force``.
+    """
+    job = {key: value for key, value in job.items() if value is not None}
+    name = {f: f"{flag}{f}" for f in JOB_FIELDS}
+    if not job.get("out"):
+        raise ValueError("-o/--out is required (or give --manifest)" if flag else "no 'out' field")
+    suffix = Path(job["out"]).suffix.lower()
+    if suffix not in (".mp4", ".gif", ""):
+        raise ValueError(
+            f"{name['out']}: cannot write {suffix!r} files; expected .mp4, .gif or a folder name"
+        )
+    has_text, has_audio = "text" in job, "audio" in job
+    if has_text == has_audio:
+        raise ValueError(
+            f"give {name['text']}, or {name['audio']} with {name['alignment']} or {name['transcript']}"
+        )
+    if has_text and ("alignment" in job or "transcript" in job):
+        raise ValueError(
+            f"{name['alignment']} and {name['transcript']} go with {name['audio']}, not {name['text']}"
+        )
+    if has_audio and ("alignment" in job) == ("transcript" in job):
+        raise ValueError(f"{name['audio']} needs exactly one of {name['alignment']} or {name['transcript']}")
+    job.update(check_settings(job, flag=flag))
+    for key in ("rate", "size"):
+        if key in job:
+            try:
+                job[key] = int(job[key])
+            except (TypeError, ValueError):
+                raise ValueError(f"{name[key]}: expected an integer, got {job[key]!r}") from None
+    if not job.get("force"):
+        for key in ("out", "timeline", "wav"):
+            out = Path(job[key]) if job.get(key) else None
+            if out is not None and out.exists() and (out.is_file() or any(out.iterdir())):
+                raise ValueError(f"{out}: exists already (use --force to overwrite)")
+    return job
+
+
+def read_manifest(path: str | Path) -> list[dict]:
+    """Rows of a .csv (header line of field names) or .jsonl manifest, as job dicts (with the row's
+    line number under ``"_row"``).
+
+    Raises `ValueError` naming the file and row for an unreadable row or an unknown field.
+    """
+    import csv
+    import json
+
+    p = Path(path)
+    if not p.is_file():
+        raise ValueError(f"{p}: manifest not found")
+    rows: list[tuple[int, dict]] = []
+    if p.suffix.lower() == ".csv":
+        with p.open(newline="", encoding="utf-8") as f:
+            for k, row in enumerate(csv.DictReader(f), start=2):
+                fields = {key.strip(): v.strip() for key, v in row.items() if key is not None and v}
+                rows.append((k, fields))
+    elif p.suffix.lower() in (".jsonl", ".ndjson"):
+        for k, line in enumerate(p.read_text(encoding="utf-8").splitlines(), start=1):
+            if line.strip():
+                try:
+                    row = json.loads(line)
+                except json.JSONDecodeError as err:
+                    raise ValueError(f"{p}:{k}: not a JSON object ({err.msg})") from None
+                if not isinstance(row, dict):
+                    raise ValueError(f"{p}:{k}: expected a JSON object of fields")
+                rows.append((k, row))
+    else:
+        raise ValueError(f"{p}: expected a .csv or .jsonl manifest")
+    jobs = []
+    for k, row in rows:
+        unknown = set(row) - set(JOB_FIELDS)
+        if unknown:
+            raise ValueError(f"{p}:{k}: unknown fields {sorted(unknown)}; known: {', '.join(JOB_FIELDS)}")
+        row["_row"] = k
+        jobs.append(row)
+    if not jobs:
+        raise ValueError(f"{p}: no jobs in the manifest")
+    return jobs
+
+
+def load_head(head) -> Head:
+    """`head` as a `Head`: None for the shipped default, a folder, or a `Head` as it is."""
+    if head is None:
+        return load_default()
+    return head if isinstance(head, Head) else Head.load(head)
+
+
+class Renderer:
+    """Renders checked jobs (`check_job`) in one process, loading each head and parameter file
+    once and compiling once per head and setting."""
+
+    def __init__(self) -> None:
+        self._heads: dict = {}
+        self._params: dict = {}
+        self._synths: dict = {}
+
+    def _head(self, folder: str, size: int) -> Head:
+        key = (folder, size)
+        if key not in self._heads:
+            loaded = load_head(folder or None)
+            self._heads[key] = loaded.resized(size) if size else loaded
+        return self._heads[key]
+
+    def render(self, job: dict, *, quiet: bool = False) -> str:
+        """Render one job; returns its summary line."""
+        from jaxtalk import speech
+
+        head = self._head(job.get("head", ""), job.get("size", 0))
+        if "text" in job:
+            utt = speech.say_text(job["text"], voice=job.get("voice"), rate=job.get("rate"))
+        elif "alignment" in job:
+            utt = speech.from_alignment(job["audio"], job["alignment"])
+        else:
+            utt = speech.from_transcript(job["audio"], job["transcript"])
+        key = (job.get("head", ""), job.get("size", 0), job["mode"], job["kernel"], job["grid"])
+        if key not in self._synths:
+            self._synths[key] = Synthesiser(head, mode=job["mode"], kernel=job["kernel"], grid=job["grid"])
+        params = job.get("params")
+        if params is not None and params != "uniform":
+            if params not in self._params:
+                self._params[params] = coarticulation.FittedParams.load(params)
+            params = self._params[params]
+        fps = job["fps"]
+        p = plan(utt, head, fps=fps, params=params)
+        frames = self._synths[key].frames(p)
+        if not quiet and sys.stderr.isatty() and len(p.times) > 2 * fps:
+            frames = _progress(frames, len(p.times))
+        force = bool(job.get("force"))
+        write_video(job["out"], frames, utt.audio, utt.sample_rate, fps=fps, overwrite=force)
+        if job.get("timeline"):
+            with _io.atomic_path(job["timeline"], overwrite=force) as tmp:
+                speech.write_timeline(tmp, utt, sound_file=job.get("wav"))
+        if job.get("wav"):
+            write_wav(job["wav"], utt.audio, utt.sample_rate, overwrite=force)
+        return (f"wrote {job['out']}: {len(p.times)} frames at {fps:g} fps, {utt.duration:.2f} s, "
+                f"{len(utt.phones)} phones, head {head.name!r}, mode {job['mode']}")  # fmt: skip
+
+
+def _progress(frames, total):
+    try:
+        from tqdm import tqdm
+    except ImportError:  # no progress bar without tqdm; the render itself is unaffected
+        yield from frames
+        return
+    yield from tqdm(frames, total=total, unit="frame", leave=False)

@@ -1,0 +1,112 @@
+"""The plan of an utterance: which visemes, weights and target shapes every frame uses."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxtalk import coarticulation
+from jaxtalk import phones as _phones
+from jaxtalk.head import Head
+
+DEFAULT_FPS = 25.0
+
+
+@dataclasses.dataclass(frozen=True)
+class Plan:
+    """Per-frame inputs of the synthesis: (T,) arrays.
+
+    **Fields:** `times` (s); `v0`, `v1`: the viseme indices of the segments whose centres enclose
+    each frame (at or before it, after it); `weight`: the linear weight of `v1`; `nearest`: the
+    viseme of the segment the frame falls in; `targets` (T, 22, 2): the coarticulated shape.
+    """
+
+    times: np.ndarray
+    v0: np.ndarray
+    v1: np.ndarray
+    weight: np.ndarray
+    nearest: np.ndarray
+    targets: np.ndarray
+
+
+def check_fps(fps) -> float:
+    """`fps` as a positive float; a `ValueError` names the argument otherwise."""
+    try:
+        value = float(fps)
+    except (TypeError, ValueError):
+        value = float("nan")
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"fps: expected a positive number of frames per second, got {fps!r}")
+    return value
+
+
+def frame_times(duration: float, fps: float) -> np.ndarray:
+    """Times of the frames of a video of `duration` seconds: n = round(duration · fps) frames."""
+    fps = check_fps(fps)
+    n = max(1, round(duration * fps))
+    return np.arange(n) / fps
+
+
+def coarticulation_for(head: Head, params=None):
+    """The dominance parameters and PC targets the renderer uses for `head`.
+
+    `params`: None for the head's fitted parameters (``coarticulation.npz`` in its folder) or, if it
+    has none, the uniform defaults; ``"uniform"`` for the uniform defaults (α = 1, θ = 30, c = 1);
+    a `FittedParams`, a path to a parameter file, or a `DominanceParams` (with the head's static
+    targets). Returns `(DominanceParams, targets (n_visemes, k) or None)`.
+    """
+    model = head.shape_model
+    if params is None:
+        params = head.fitted if head.fitted is not None else "uniform"
+    if isinstance(params, str | Path):
+        if str(params) == "uniform":
+            return coarticulation.default_params(len(_phones.VISEMES), model.n_components), None
+        params = coarticulation.FittedParams.load(params)
+    if isinstance(params, coarticulation.FittedParams):
+        return params.for_shape_model(model, head.size, where="params")
+    if isinstance(params, coarticulation.DominanceParams):
+        return params, None
+    raise ValueError(f"params: expected None, 'uniform', a parameter file or DominanceParams, got {params!r}")
+
+
+def _bucket(n: int, smallest: int = 64) -> int:
+    """The power of two (at least `smallest`) that `n` items are padded to."""
+    return max(smallest, 1 << (max(n, 1) - 1).bit_length())
+
+
+def plan(utterance, head: Head, *, fps: float = DEFAULT_FPS, params=None) -> Plan:
+    """Which visemes, weights and target shapes every frame of `utterance` uses.
+
+    `params`: the coarticulation parameters (see `coarticulation_for`; default the head's fitted ones).
+    """
+    model = head.shape_model
+    stack_points = head.stack_points()  # the images are not needed to plan, only to synthesise
+    vis = np.array([_phones.VISEME_INDEX[p.label] for p in utterance.phones], np.int32)
+    starts = np.array([p.start for p in utterance.phones])
+    ends = np.array([p.end for p in utterance.phones])
+    centres = 0.5 * (starts + ends)
+    times = frame_times(utterance.duration, fps)
+    i = np.clip(np.searchsorted(centres, times, side="right") - 1, 0, len(vis) - 1)
+    i1 = np.minimum(i + 1, len(vis) - 1)
+    span = np.where(i1 > i, centres[i1] - centres[i], 1.0)
+    w = np.clip((times - centres[i]) / span, 0.0, 1.0)
+    w = np.where(times < centres[0], 0.0, w)
+    inside = np.clip(np.searchsorted(starts, times, side="right") - 1, 0, len(vis) - 1)
+    params, fitted_targets = coarticulation_for(head, params)
+    params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float32), params)
+    if fitted_targets is None:
+        targets_pc = np.asarray(model.project(stack_points.reshape(len(_phones.VISEMES), -1)), np.float32)
+    else:
+        targets_pc = np.asarray(fitted_targets, np.float32)
+    # padded to power-of-two lengths, so that one compiled blend serves every sentence up to twice
+    # its length, and JAX's persistent cache serves a new sentence without a compile
+    segments = coarticulation.Segments.create(vis, starts, ends, dtype=jnp.float32, pad_to=_bucket(len(vis)))
+    padded = np.concatenate([times, np.full(_bucket(len(times)) - len(times), times[-1])])
+    pcs = coarticulation.blend(segments, targets_pc, params, padded.astype(np.float32))
+    shapes = np.asarray(model.reconstruct(pcs))[: len(times)]
+    return Plan(times, vis[i], vis[i1], w.astype(np.float32), vis[inside], shapes.astype(np.float32))
