@@ -28,6 +28,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -63,9 +64,7 @@ class Priors:
         return jnp.log(jnp.array([self.alpha, self.theta, self.theta, self.c]))
 
 
-@functools.partial(jax.tree_util.register_dataclass, data_fields=["u", "d"], meta_fields=[])
-@dataclasses.dataclass(frozen=True)
-class Free:
+class Free(eqx.Module):
     """Unconstrained parameters of one PC (or, stacked, of all: a trailing PC axis).
 
     **Fields:** `u` (4, n_visemes) log-offsets of α, θ←, θ→, c; `d` (n_visemes,) target offsets
@@ -99,9 +98,7 @@ def tables(free: Free, priors: Priors, static_targets: jax.Array, spread: jax.Ar
     return jnp.exp(log_p), targets
 
 
-@functools.partial(jax.tree_util.register_dataclass, data_fields=["blend", "mask"], meta_fields=[])
-@dataclasses.dataclass(frozen=True)
-class Windows:
+class Windows(eqx.Module):
     """What the blend of every frame of a `Batch` needs besides the parameters: the
     `jaxtalk.coarticulation.BlendWindow` of every sentence, (N, T, K), and the (N, T) mask of
     tracked frames. The parameters never move it, so a fit computes it once for every PC and step."""
@@ -118,15 +115,32 @@ def windows(batch, half_window: int | None = coarticulation.DEFAULT_HALF_WINDOW)
     return Windows(jax.vmap(one)(batch.segments, batch.times), batch.mask)
 
 
-def _window_terms(free: Free, priors: Priors, static_targets, spread, batch):
+class Problem(eqx.Module):
+    """One PC's least-squares problem: everything its residuals need besides the parameters.
+
+    **Fields:** `priors` (static); `static_targets` (n_visemes,) the head's targets of this PC;
+    `spread` () its standard deviation in the tracks (the residuals' unit); `observed` (N, T) its
+    tracked trajectory; `batch` the `Batch` of the tracks or (cheaper: computed once for every PC
+    and step) its `Windows`; `weights` the `class_weights`.
+    """
+
+    priors: Priors = eqx.field(static=True)
+    static_targets: jax.Array
+    spread: jax.Array
+    observed: jax.Array
+    batch: Batch | Windows
+    weights: jax.Array
+
+
+def _window_terms(free: Free, problem: Problem):
     """Per frame and windowed segment: weights, targets and the logits' derivatives.
 
-    `batch` is a `Batch` or its `Windows`. Returns the prediction (N, T), the weights w (N, T, K),
+    Returns the prediction (N, T), the weights w (N, T, K),
     the segments' viseme rows (N, T, K), the targets t_v of those rows (N, T, K), and
     ∂logit/∂log P for P = α, θ←, θ→, c (4, N, T, K).
     """
-    win = windows(batch, priors.half_window).blend
-    p, targets = tables(free, priors, static_targets, spread)
+    win = windows(problem.batch, problem.priors.half_window).blend
+    p, targets = tables(free, problem.priors, problem.static_targets, problem.spread)
     params = coarticulation.DominanceParams(*(p[i][:, None] for i in range(4)))
     rows, tau, log_a = win.viseme, win.tau, win.log_abs_tau
     # eq. 11's logit log α − θ|τ|^c (θ = θ← for τ ≥ 0, θ→ for τ < 0) from its parts, which the
@@ -147,23 +161,29 @@ def _window_terms(free: Free, priors: Priors, static_targets, spread, batch):
     return pred, w, rows, t_rows, dlogit
 
 
-def predict_one(free: Free, priors: Priors, static_targets, spread, batch) -> jax.Array:
-    """(N, T) blended trajectory of one PC for every sentence of a `Batch` (or its `Windows`), eq. 12."""
-    return _window_terms(free, priors, static_targets, spread, batch)[0]
+def predict_one(free: Free, problem: Problem) -> jax.Array:
+    """(N, T) blended trajectory of the problem's PC for every sentence, eq. 12."""
+    return _window_terms(free, problem)[0]
 
 
-def _jacobian_values(free: Free, priors: Priors, static_targets, spread, observed, win: Windows):
+def _with_windows(problem: Problem) -> Problem:
+    return dataclasses.replace(problem, batch=windows(problem.batch, problem.priors.half_window))
+
+
+def _jacobian_values(free: Free, problem: Problem):
     """The data residuals (N, T) and their derivatives per windowed segment: (5, N, T, K) ∂r/∂log P
     for P = α, θ←, θ→, c and ∂r/∂d, each belonging to the viseme of its slot (`rows`, (N, T, K))."""
-    pred, w, rows, t_rows, dlogit = _window_terms(free, priors, static_targets, spread, win)
-    r = jnp.where(win.mask, (pred - observed) / spread, 0.0)
+    problem = _with_windows(problem)
+    win, spread, priors = problem.batch, problem.spread, problem.priors
+    pred, w, rows, t_rows, dlogit = _window_terms(free, problem)
+    r = jnp.where(win.mask, (pred - problem.observed) / spread, 0.0)
     w = jnp.where(win.mask[..., None], w, 0.0)  # masked frames have no residual to move
     g = w * (t_rows - pred[..., None]) / spread  # ∂r/∂logit
     d_target = w if priors.fit_targets else jnp.zeros_like(w)
     return r, jnp.concatenate([g[None] * dlogit, d_target[None]]), rows
 
 
-def data_jacobian(free: Free, priors: Priors, static_targets, spread, observed, batch):
+def data_jacobian(free: Free, problem: Problem):
     """The data residuals (N·T,) of one PC and their Jacobian, computed from the blend's structure.
 
     Forward-mode differentiation through the blend costs one pass per parameter (≈250 per PC),
@@ -177,8 +197,7 @@ def data_jacobian(free: Free, priors: Priors, static_targets, spread, observed, 
     (n_visemes each), then ∂r/∂d. Transposed, because the solver's products (`Jᵀ·Jᵀᵀ`, `Jᵀ·r`, one
     Jacobian row per basis vector) then run over contiguous rows, twice as fast on a CPU.
     """
-    win = windows(batch, priors.half_window)
-    r, values, rows = _jacobian_values(free, priors, static_targets, spread, observed, win)
+    r, values, rows = _jacobian_values(free, problem)
     r, values = r.reshape(-1), values.reshape(5, -1).T  # (N·T,), (N·T·K, 5)
     n_rows, k = r.shape[0], rows.shape[-1]
     n_v = len(_phones.VISEMES)
@@ -187,11 +206,7 @@ def data_jacobian(free: Free, priors: Priors, static_targets, spread, observed, 
     return r, jac.reshape(n_rows, n_v, 5).transpose(2, 1, 0).reshape(5 * n_v, n_rows)
 
 
-@functools.partial(
-    jax.tree_util.register_dataclass, data_fields=["slot", "members", "rows", "pairs"], meta_fields=[]
-)
-@dataclasses.dataclass(frozen=True)
-class Layout:
+class Layout(eqx.Module):
     """Which visemes each sentence says, for the normal equations (`normal_equations`).
 
     **Fields:** `members` (N, V): the distinct visemes of every sentence's window slots, padded
@@ -229,15 +244,14 @@ def layout(win: Windows) -> Layout:
 
 
 def penalty_gram(priors: Priors, weights) -> jax.Array:
-    """PᵀP of the penalties (`_penalties`), which are linear in the parameters, p = P·x with no
+    """PᵀP of the penalties (`penalties`), which are linear in the parameters, p = P·x with no
     constant term: their whole share of the normal equations is PᵀP and PᵀP·x."""
     zero, unravel = ravel_pytree(Free.zeros(weights.dtype))
-    p = jax.jacfwd(lambda x: _penalties(unravel(x), priors, weights))(zero)
+    p = jax.jacfwd(lambda x: penalties(unravel(x), priors, weights))(zero)
     return p.T @ p
 
 
-def normal_equations(free: Free, priors: Priors, static_targets, spread, observed, win: Windows,
-                     lay: Layout, weights, pen_gram: jax.Array | None = None,
+def normal_equations(free: Free, problem: Problem, lay: Layout, pen_gram: jax.Array | None = None,
                      ) -> tuple[jax.Array, jax.Array]:  # fmt: skip
     """JᵀJ and Jᵀr of one PC's `residuals` (data and penalties), without forming J.
 
@@ -251,7 +265,7 @@ def normal_equations(free: Free, priors: Priors, static_targets, spread, observe
     **Returns:** `(JᵀJ, Jᵀr)`, (5·n_v, 5·n_v) and (5·n_v,), in the order of
     `jax.flatten_util.ravel_pytree` of a `Free`. Tested against `jax.jacfwd` of `residuals`.
     """
-    r, values, _ = _jacobian_values(free, priors, static_targets, spread, observed, win)
+    r, values, _ = _jacobian_values(free, problem)
     n, t = r.shape
     width = lay.members.shape[1]
     n_v = len(_phones.VISEMES)
@@ -272,17 +286,18 @@ def normal_equations(free: Free, priors: Priors, static_targets, spread, observe
     jtr = (
         jnp.zeros(m + 1, r.dtype).at[lay.rows.reshape(-1)].add(grad.reshape(-1), mode="promise_in_bounds")[:m]
     )
-    pen = penalty_gram(priors, weights) if pen_gram is None else pen_gram
+    pen = penalty_gram(problem.priors, problem.weights) if pen_gram is None else pen_gram
     return jtj + pen, jtr + pen @ ravel_pytree(free)[0]
 
 
-def _data_residuals(free: Free, args) -> jax.Array:
-    priors, static_targets, spread, observed, batch = args[:5]
-    pred = predict_one(free, priors, static_targets, spread, batch)
-    return jnp.where(batch.mask, (pred - observed) / spread, 0.0).reshape(-1)
+def data_residuals(free: Free, problem: Problem) -> jax.Array:
+    """The data residuals (N·T,) of one PC: the blend minus the tracks, in spreads, zero on masked
+    frames."""
+    pred = predict_one(free, problem)
+    return jnp.where(problem.batch.mask, (pred - problem.observed) / problem.spread, 0.0).reshape(-1)
 
 
-def _penalties(free: Free, priors: Priors, weights: jax.Array) -> jax.Array:
+def penalties(free: Free, priors: Priors, weights: jax.Array) -> jax.Array:
     """The hierarchical shrinkage of the module docstring, as residuals."""
     has = jnp.sum(weights, axis=1) > 0  # classes with a said member
     n_has = jnp.maximum(jnp.sum(has), 1).astype(free.u.dtype)
@@ -299,73 +314,42 @@ def _penalties(free: Free, priors: Priors, weights: jax.Array) -> jax.Array:
     return jnp.concatenate(pen)
 
 
-def plain_residuals(free: Free, args) -> jax.Array:
-    """`residuals` differentiated by JAX alone (no structured Jacobian): the reference of the tests."""
-    return jnp.concatenate([_data_residuals(free, args), _penalties(free, args[0], args[-1])])
-
-
-def residuals(free: Free, args) -> jax.Array:
+def residuals(free: Free, problem: Problem) -> jax.Array:
     """Residual vector of one PC: data (N·T,) then penalties.
 
-    `args` = (priors, static, spread, obs, batch, weights): the `Priors`, this PC's static targets
-    (n_visemes,), spread, (N, T) tracked trajectory, the `Batch` or (cheaper: computed once for
-    every PC and step) its `Windows`, and `class_weights`.
     Differentiating it in `free` (as optimistix does) uses the Jacobian of `data_jacobian`: a
     matrix product per direction instead of a pass through the blend.
     """
-    return _with_penalties(_structured_data, free, args)
-
-
-def _with_penalties(data_fn, free: Free, args) -> jax.Array:
-    priors, static_targets, spread, observed, batch, weights = args
-    data = data_fn(priors, free, static_targets, spread, observed, batch)
-    return jnp.concatenate([data, _penalties(free, priors, weights)])
-
-
-def _data(priors, free, static_targets, spread, observed, batch):
-    return _data_residuals(free, (priors, static_targets, spread, observed, batch))
-
-
-# the data residuals with the dense structured Jacobian as derivative (below)
-_structured_data = jax.custom_jvp(_data, nondiff_argnums=(0,))
-
-
-def _structured_data_jvp(priors, primals, tangents):
-    free, *rest = primals
-    d_free, *d_rest = tangents
-    r, jac_t = data_jacobian(free, priors, *rest)
-    d_free = jax.tree_util.tree_map(_instantiate, d_free, free)
-    dr = jnp.concatenate([d_free.u.reshape(-1), d_free.d]) @ jac_t
-    if any(not isinstance(t, SymbolicZero) for t in jax.tree_util.tree_leaves(d_rest, is_leaf=_is_zero)):
-        # tangents in the data themselves (never the solver's case): plain forward mode
-        inexact = [jnp.issubdtype(jnp.result_type(x), jnp.inexact) for x in jax.tree_util.tree_leaves(rest)]
-        leaves, tree = jax.tree_util.tree_flatten(rest)
-        d_leaves = jax.tree_util.tree_leaves(d_rest, is_leaf=_is_zero)
-        idx = [i for i, ok in enumerate(inexact) if ok]
-
-        def f(*xs):
-            full = list(leaves)
-            for i, x in zip(idx, xs, strict=True):
-                full[i] = x
-            return _data_residuals(free, (priors, *jax.tree_util.tree_unflatten(tree, full)))
-
-        _, extra = jax.jvp(f, [leaves[i] for i in idx], [_instantiate(d_leaves[i], leaves[i]) for i in idx])
-        dr = dr + extra
-    return r, dr
-
-
-def _is_zero(x) -> bool:
-    return isinstance(x, SymbolicZero)
+    pen = penalties(free, problem.priors, problem.weights)
+    return jnp.concatenate([_structured_data(free, problem), pen])
 
 
 def _instantiate(t, like):
     return jnp.zeros(jnp.shape(like), jnp.result_type(like)) if isinstance(t, SymbolicZero) else t
 
 
+def _no_data_tangents(tangent: Problem, who: str) -> None:
+    leaves = jax.tree_util.tree_leaves(tangent, is_leaf=lambda x: isinstance(x, SymbolicZero))
+    if any(not isinstance(t, SymbolicZero) for t in leaves):
+        raise NotImplementedError(f"{who}: derivatives in the data are not supported")
+
+
+# the data residuals with the dense structured Jacobian as derivative (below)
+_structured_data = jax.custom_jvp(data_residuals)
+
+
+def _structured_data_jvp(primals, tangents):
+    free, problem = primals
+    _no_data_tangents(tangents[1], "residuals")
+    r, jac_t = data_jacobian(free, problem)
+    d_free = jax.tree_util.tree_map(_instantiate, tangents[0], free)
+    return r, jnp.concatenate([d_free.u.reshape(-1), d_free.d]) @ jac_t
+
+
 _structured_data.defjvp(_structured_data_jvp, symbolic_zeros=True)
 
 
-def residuals_gathered(free: Free, args) -> jax.Array:
+def residuals_gathered(free: Free, problem: Problem) -> jax.Array:
     """`residuals` again, with a derivative that is cheap to linearise and to apply once.
 
     Its Jacobian–vector product gathers each windowed segment's derivatives at its viseme
@@ -374,22 +358,19 @@ def residuals_gathered(free: Free, args) -> jax.Array:
     parameter, so it is for solvers that only apply J: `fitting.solve.StructuredNormalDescent`
     (which forms JᵀJ with `normal_equations`) inside optimistix's trust region.
     """
-    return _with_penalties(_gathered_data, free, args)
+    pen = penalties(free, problem.priors, problem.weights)
+    return jnp.concatenate([_gathered_data(free, problem), pen])
 
 
 # the same data residuals, the derivative applied by gathering (below)
-_gathered_data = jax.custom_jvp(_data, nondiff_argnums=(0,))
+_gathered_data = jax.custom_jvp(data_residuals)
 
 
-def _gathered_data_jvp(priors, primals, tangents):
-    free, static_targets, spread, observed, batch = primals
+def _gathered_data_jvp(primals, tangents):
+    free, problem = primals
+    _no_data_tangents(tangents[1], "residuals_gathered")
     d_free = jax.tree_util.tree_map(_instantiate, tangents[0], free)
-    if any(
-        not isinstance(t, SymbolicZero) for t in jax.tree_util.tree_leaves(tangents[1:], is_leaf=_is_zero)
-    ):
-        raise NotImplementedError("residuals_gathered: derivatives in the data are not supported")
-    win = windows(batch, priors.half_window)
-    r, values, rows = _jacobian_values(free, priors, static_targets, spread, observed, win)
+    r, values, rows = _jacobian_values(free, problem)
     d = jnp.concatenate([d_free.u, d_free.d[None]])[:, rows]  # (5, N, T, K)
     return r.reshape(-1), jnp.sum(values * d, axis=(0, 3)).reshape(-1)
 

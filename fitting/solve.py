@@ -86,11 +86,12 @@ class StructuredNormalDescent(optx.AbstractDescent):
     a point (`fitting.model.normal_equations`, from the per-sentence blocks of J, never J itself)
     and solves (JᵀJ + λI) δ = Jᵀr by Cholesky for each λ the trust region tries: the same steps
     (the same λ = 1/step size), to rounding. It holds the problem's data, so it is made for one
-    PC's solve (`SolverOptions.make` with `data`).
+    PC's solve (`SolverOptions.make` with `structure`).
     """
 
-    data: tuple
-    priors: _model.Priors = eqx.field(static=True)
+    problem: _model.Problem
+    layout: _model.Layout
+    pen_gram: jax.Array
 
     def init(self, y, f_info_struct):
         del f_info_struct
@@ -99,7 +100,7 @@ class StructuredNormalDescent(optx.AbstractDescent):
 
     def query(self, y, f_info, state):
         del f_info, state
-        return _NormalState(*_model.normal_equations(y, self.priors, *self.data))
+        return _NormalState(*_model.normal_equations(y, self.problem, self.layout, self.pen_gram))
 
     def step(self, step_size, state):
         # λ = 1/step size, as optimistix's `damped_newton_step` (with its guard for tiny steps)
@@ -156,10 +157,9 @@ class SolverOptions:
         """Whether the solve forms its normal equations from the fit's structure."""
         return self.solver == "levenberg-marquardt" and self.linear_solver == "structured"
 
-    def make(self, data: tuple | None = None, priors: _model.Priors | None = None):
-        """The optimistix solver; with `data` (one PC's static targets, spread, tracks, `Windows`,
-        `Layout`, class weights and `penalty_gram`) and `priors`, the structured descent can be
-        used."""
+    def make(self, structure: StructuredNormalDescent | None = None):
+        """The optimistix solver; with `structure` (one PC's `StructuredNormalDescent`), the
+        structured descent can be used."""
         if self.solver not in SOLVERS:
             raise ValueError(f"solver: expected one of {', '.join(SOLVERS)}, got {self.solver!r}")
         if not (self.rtol > 0 and self.atol > 0 and self.max_steps >= 1):
@@ -175,10 +175,10 @@ class SolverOptions:
         lin = lx.QR() if self.linear_solver == "qr" else NormalCholesky()
         norm = optx.rms_norm if self.norm == "rms" else optx.max_norm
         tol = dict(rtol=self.rtol, atol=self.atol, norm=norm)
-        structured = self.uses_structure and data is not None
+        structured = self.uses_structure and structure is not None
         inner = {
             "levenberg-marquardt": lambda: (
-                _structured_lm(tol, data, priors)
+                _structured_lm(tol, structure)
                 if structured
                 else optx.LevenbergMarquardt(**tol, linear_solver=lin)
             ),
@@ -192,11 +192,11 @@ class SolverOptions:
         return optx.BestSoFarLeastSquares(inner)
 
 
-def _structured_lm(tol: dict, data: tuple, priors: _model.Priors):
+def _structured_lm(tol: dict, structure: StructuredNormalDescent):
     """optimistix's Levenberg–Marquardt (its classical trust region, its termination) with the
     structured descent in place of `DampedNewtonDescent`."""
     lm = optx.LevenbergMarquardt(**tol)
-    return eqx.tree_at(lambda s: s.descent, lm, StructuredNormalDescent(data, priors))
+    return eqx.tree_at(lambda s: s.descent, lm, structure)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -251,27 +251,29 @@ def spreads(batch: Batch) -> np.ndarray:
     return np.maximum(obs.std(axis=0), 1e-6)
 
 
-def _cost(free, args):
-    r = _model.residuals(free, args)
+def _cost(free, problem):
+    r = _model.residuals(free, problem)
     return 0.5 * jnp.sum(r * r)
 
 
-@functools.partial(jax.jit, static_argnums=(0, 1))
-def _solve_one(options: SolverOptions, priors: _model.Priors, y0, static, spread, observed, win, weights,
-               lay: _model.Layout | None = None):  # fmt: skip
-    """One PC's solve: each PC is its own problem (see `fitting.model`), solved in turn so that
-    every solve stops when it converges rather than when the slowest PC does. With a `Layout`
+@functools.partial(jax.jit, static_argnums=(0,))
+def solve_one(options: SolverOptions, y0: _model.Free, problem: _model.Problem,
+              lay: _model.Layout | None = None):  # fmt: skip
+    """One PC's solve, jitted: each PC is its own problem (see `fitting.model`), solved in turn so
+    that every solve stops when it converges rather than when the slowest PC does. With a `Layout`
     and the structured option, the descent forms the normal equations itself and J is only ever
-    applied (`fitting.model.residuals_gathered`)."""
-    args = (priors, static, spread, observed, win, weights)
+    applied (`fitting.model.residuals_gathered`).
+
+    **Returns:** `(value, code, steps, initial_cost, final_cost)` as arrays.
+    """
     if options.uses_structure and lay is not None:
-        pen_gram = _model.penalty_gram(priors, weights)  # constant: once per solve, not per step
-        solver = options.make((static, spread, observed, win, lay, weights, pen_gram), priors)
+        pen_gram = _model.penalty_gram(problem.priors, problem.weights)  # once per solve, not per step
+        solver = options.make(StructuredNormalDescent(problem, lay, pen_gram))
         fn = _model.residuals_gathered
     else:
         solver, fn = options.make(), _model.residuals
-    sol = optx.least_squares(fn, solver, y0, args, max_steps=options.max_steps, throw=False)
-    return sol.value, sol.result._value, sol.stats["num_steps"], _cost(y0, args), _cost(sol.value, args)
+    sol = optx.least_squares(fn, solver, y0, problem, max_steps=options.max_steps, throw=False)
+    return sol.value, sol.result._value, sol.stats["num_steps"], _cost(y0, problem), _cost(sol.value, problem)
 
 
 def _to_host(free: _model.Free) -> _model.Free:
@@ -279,7 +281,7 @@ def _to_host(free: _model.Free) -> _model.Free:
     return jax.tree_util.tree_map(lambda a: np.asarray(a, np.float64), free)
 
 
-def _cast(tree, dtype):
+def in_precision(tree, dtype):
     """The floating-point leaves of a pytree in `dtype` (the others as they are)."""
 
     def one(a):
@@ -288,17 +290,16 @@ def _cast(tree, dtype):
     return jax.tree_util.tree_map(one, tree)
 
 
-def solve_pc(options: SolverOptions, priors: _model.Priors, y0: _model.Free, static, spread, observed,
-             win: _model.Windows, weights, lay: _model.Layout | None = None):  # fmt: skip
+def solve_pc(options: SolverOptions, y0: _model.Free, problem: _model.Problem,
+             lay: _model.Layout | None = None):  # fmt: skip
     """One PC's solve in `options.precision`, whatever `jax_enable_x64` says outside it.
 
     **Returns:** `(value, code, steps, initial_cost, final_cost)`, the value a `Free` of float64
     NumPy arrays, the rest Python numbers (code 0: converged).
     """
     with jax.enable_x64(options.precision == "float64"):
-        dtype = options.dtype
-        inputs = _cast((y0, static, spread, observed, win, weights), dtype)
-        value, code, steps, c0, c1 = jax.block_until_ready(_solve_one(options, priors, *inputs, lay))
+        y0, problem = in_precision((y0, problem), options.dtype)
+        value, code, steps, c0, c1 = jax.block_until_ready(solve_one(options, y0, problem, lay))
         return _to_host(value), int(code), int(steps), float(c0), float(c1)
 
 
@@ -356,8 +357,8 @@ def fit_coarticulation(
     values, results = [], []
     for p in range(k):
         y0 = jax.tree_util.tree_map(lambda a, p=p: a[..., p], init)
-        value, code, steps, c0, c1 = solve_pc(options, priors, y0, static[:, p], spread[p],
-                                              batch.observed[..., p], win, weights, lay)  # fmt: skip
+        problem = _model.Problem(priors, static[:, p], spread[p], batch.observed[..., p], win, weights)
+        value, code, steps, c0, c1 = solve_pc(options, y0, problem, lay)
         finite = all(bool(np.all(np.isfinite(x))) for x in jax.tree_util.tree_leaves(value))
         good = finite and bool(np.isfinite(c1))
         if not good:  # cannot happen with BestSoFar unless the start itself is bad: keep the start

@@ -64,6 +64,14 @@ def head():
     return synthetic_head(96)
 
 
+def plain_residuals(free, problem):
+    """`fitting.model.residuals` differentiated by JAX alone, through the blend (no structured
+    Jacobian): the reference the structured derivatives are checked against."""
+    return jnp.concatenate(
+        [M.data_residuals(free, problem), M.penalties(free, problem.priors, problem.weights)]
+    )
+
+
 def test_structured_jacobian_equals_forward_mode(head, rng):
     sentences = make_sentences(head, true_params(head.shape_model.n_components), rng, n=4, noise=0.2, fps=25)
     batch = fitting.make_batch(sentences, head.shape_model)
@@ -73,7 +81,7 @@ def test_structured_jacobian_equals_forward_mode(head, rng):
         priors = M.Priors(fit_targets=fit_targets)
         y = jax.tree_util.tree_map(lambda a: 0.2 * jnp.asarray(rng.standard_normal(a.shape)), M.Free.zeros())
         weights = jnp.asarray(M.class_weights(S.seen_visemes(batch)))
-        args = (
+        args = M.Problem(
             priors,
             jnp.asarray(static[:, 0]),
             jnp.asarray(spread[0]),
@@ -81,14 +89,14 @@ def test_structured_jacobian_equals_forward_mode(head, rng):
             batch,
             weights,
         )
-        np.testing.assert_allclose(M.residuals(y, args), M.plain_residuals(y, args), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(M.residuals(y, args), plain_residuals(y, args), rtol=1e-12, atol=1e-12)
         fast = jax.jacfwd(M.residuals)(y, args)
-        slow = jax.jacfwd(M.plain_residuals)(y, args)
+        slow = jax.jacfwd(plain_residuals)(y, args)
         for a, b in zip(jax.tree_util.tree_leaves(fast), jax.tree_util.tree_leaves(slow), strict=True):
             np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-10)
         # reverse mode goes through the same rule (transposed)
         g_fast = jax.grad(lambda f, a=args: jnp.sum(M.residuals(f, a) ** 2))(y)
-        g_slow = jax.grad(lambda f, a=args: jnp.sum(M.plain_residuals(f, a) ** 2))(y)
+        g_slow = jax.grad(lambda f, a=args: jnp.sum(plain_residuals(f, a) ** 2))(y)
         for a, b in zip(jax.tree_util.tree_leaves(g_fast), jax.tree_util.tree_leaves(g_slow), strict=True):
             np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
 
@@ -101,14 +109,16 @@ def _pc_problem(head, rng, n=4, fit_targets=True):
     priors = M.Priors(fit_targets=fit_targets)
     win = M.windows(batch, priors.half_window)
     weights = jnp.asarray(M.class_weights(S.seen_visemes(batch)))
-    args = (priors, jnp.asarray(static[:, 0]), jnp.asarray(spread[0]), batch.observed[..., 0], win, weights)
+    args = M.Problem(
+        priors, jnp.asarray(static[:, 0]), jnp.asarray(spread[0]), batch.observed[..., 0], win, weights
+    )
     y = jax.tree_util.tree_map(lambda a: 0.2 * jnp.asarray(rng.standard_normal(a.shape)), M.Free.zeros())
     return args, y, M.layout(win), sentences
 
 
 def test_layout_lists_each_sentences_visemes(head, rng):
     args, _, lay, sentences = _pc_problem(head, rng)
-    win = args[4]
+    win = args.batch
     n_v = len(phones.VISEMES)
     for i, s in enumerate(sentences):
         said = sorted({phones.VISEME_INDEX[p] for p in s.phones})
@@ -127,16 +137,16 @@ def test_normal_equations_equal_those_of_the_forward_mode_jacobian(head, rng, fi
     from jax.flatten_util import ravel_pytree
 
     args, y, lay, _ = _pc_problem(head, rng, fit_targets=fit_targets)
-    priors, static, spread, observed, win, weights = args
+    priors, weights = args.priors, args.weights
     flat, unravel = ravel_pytree(y)
-    jac = np.asarray(jax.jacfwd(lambda x: M.plain_residuals(unravel(x), args))(flat))
-    r = np.asarray(M.plain_residuals(y, args))
-    jtj, jtr = M.normal_equations(y, priors, static, spread, observed, win, lay, weights)
+    jac = np.asarray(jax.jacfwd(lambda x: plain_residuals(unravel(x), args))(flat))
+    r = np.asarray(plain_residuals(y, args))
+    jtj, jtr = M.normal_equations(y, args, lay)
     np.testing.assert_allclose(jtj, jac.T @ jac, rtol=1e-9, atol=1e-9 * np.abs(jac.T @ jac).max())
     np.testing.assert_allclose(jtr, jac.T @ r, rtol=1e-9, atol=1e-9 * np.abs(jac.T @ r).max())
     # the penalties' share computed once, as the solver passes it
     pen = M.penalty_gram(priors, weights)
-    again = M.normal_equations(y, priors, static, spread, observed, win, lay, weights, pen)
+    again = M.normal_equations(y, args, lay, pen)
     np.testing.assert_allclose(again[0], jtj, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(again[1], jtr, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(M.residuals_gathered(y, args), r, rtol=1e-12, atol=1e-12)
@@ -148,11 +158,10 @@ def test_structured_descent_takes_the_steps_of_optimistix_levenberg_marquardt(he
     """The normal equations formed once per accepted point give optimistix's own
     Levenberg–Marquardt iterates (`DampedNewtonDescent`, which rebuilds them at every step)."""
     args, _, lay, _ = _pc_problem(head, rng, n=6)
-    priors, static, spread, observed, win, weights = args
     outs = {}
     for solver in ("structured", "cholesky", "qr"):
         opts = S.SolverOptions(linear_solver=solver, max_steps=50)
-        outs[solver] = S._solve_one(opts, priors, M.Free.zeros(), static, spread, observed, win, weights, lay)
+        outs[solver] = S.solve_one(opts, M.Free.zeros(), args, lay)
     value, code, steps, c0, c1 = outs["structured"]
     assert int(code) == 0 and float(c1) < 0.5 * float(c0)
     for other in ("cholesky", "qr"):
@@ -293,22 +302,22 @@ def test_solve_runs_in_its_precision_whatever_x64_says(head, rng, monkeypatch):
     static, spread, priors = S.head_targets(head), S.spreads(batch), M.Priors()
     win = M.windows(batch, priors.half_window)
     weights, lay = M.class_weights(S.seen_visemes(batch)), M.layout(win)
-    data = (static[:, 0], spread[0], batch.observed[..., 0], win, weights)
+    problem = M.Problem(priors, static[:, 0], spread[0], batch.observed[..., 0], win, weights)
     seen = []
-    solve = S._solve_one
+    solve = S.solve_one
 
-    def spy(options, priors, *arrays):
+    def spy(options, *arrays):
         floats = [a.dtype for a in jax.tree_util.tree_leaves(arrays) if jnp.issubdtype(a.dtype, jnp.floating)]
         seen.append((options.precision, set(floats)))
-        return solve(options, priors, *arrays)
+        return solve(options, *arrays)
 
-    monkeypatch.setattr(S, "_solve_one", spy)
+    monkeypatch.setattr(S, "solve_one", spy)
     costs = {}
     for x64 in (True, False):
         for precision in ("float32", "float64"):
             opts = S.SolverOptions(precision=precision)
             with jax.enable_x64(x64):
-                value, code, _, c0, c1 = S.solve_pc(opts, priors, M.Free.zeros(np.float32), *data, lay)
+                value, code, _, c0, c1 = S.solve_pc(opts, M.Free.zeros(np.float32), problem, lay)
             assert code == 0 and value.u.dtype == np.float64 and c1 < c0
             assert seen[-1] == (precision, {jnp.dtype(precision)})
             costs.setdefault(precision, c1)
