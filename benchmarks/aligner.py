@@ -101,14 +101,14 @@ def summary(label: str, starts, stop_ends) -> None:
     )
 
 
-def judged(audio, rate, transcript) -> tuple[str, object]:
+def judged(audio, rate, transcript, **options) -> tuple[str, object]:
     """("error" | "warning" | "silent", the utterance or None) for one alignment."""
     import warnings
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            utt = aligner.align(audio, rate, transcript)
+            utt = aligner.align(audio, rate, transcript, **options)
         except ValueError:
             return "error", None
     misfit = any("may not fit" in str(w.message) for w in caught)
@@ -129,45 +129,26 @@ def espeak_benchmark() -> None:
     shipped, alone = ([], []), ([], [])
     retried, failed, n = [], [], 0
     right, wrong = [], []
-    plain_cut, plain_trim = aligner._cut_at_bursts, aligner._trim_closures
-    get = aligner._get_decoder
-    beams: list = []
-
-    def recording(beam=None):
-        beams.append(beam)
-        return get(beam)
-
-    aligner._get_decoder = recording
     t0 = time.perf_counter()
-    try:
-        for voice, rate in VOICES:
-            for text in HARVARD:
-                n += 1
-                utt = speech.say_text(text, voice=voice, rate=rate)
-                beams.clear()
-                kind, found = judged(utt.audio, utt.sample_rate, text)
-                beams_right = list(beams)
-                right.append(kind)
-                wrong.append(
-                    judged(utt.audio, utt.sample_rate, HARVARD[(HARVARD.index(text) + 5) % len(HARVARD)])[0]
-                )
-                if found is None:
-                    failed.append((voice, rate, text))
-                    continue
-                if beams_right[-1] is not None:
-                    retried.append((voice, rate, text, beams_right[-1]))
-                for acc, res in zip(shipped, paired_errors(utt.phones, found.phones), strict=True):
-                    acc.extend(res)
-                aligner._cut_at_bursts = lambda p, w, *_: (p, w)
-                aligner._trim_closures = lambda p, w: (p, w)
-                try:
-                    raw = aligner.align(utt.audio, utt.sample_rate, text)
-                finally:
-                    aligner._cut_at_bursts, aligner._trim_closures = plain_cut, plain_trim
-                for acc, res in zip(alone, paired_errors(utt.phones, raw.phones), strict=True):
-                    acc.extend(res)
-    finally:
-        aligner._get_decoder = get
+    for voice, rate in VOICES:
+        for text in HARVARD:
+            n += 1
+            utt = speech.say_text(text, voice=voice, rate=rate)
+            kind, found = judged(utt.audio, utt.sample_rate, text)
+            right.append(kind)
+            wrong.append(
+                judged(utt.audio, utt.sample_rate, HARVARD[(HARVARD.index(text) + 5) % len(HARVARD)])[0]
+            )
+            if found is None:
+                failed.append((voice, rate, text))
+                continue
+            if judged(utt.audio, utt.sample_rate, text, beams=(None,))[1] is None:
+                retried.append((voice, rate, text))
+            for acc, res in zip(shipped, paired_errors(utt.phones, found.phones), strict=True):
+                acc.extend(res)
+            raw = aligner.align(utt.audio, utt.sample_rate, text, refine=False)
+            for acc, res in zip(alone, paired_errors(utt.phones, raw.phones), strict=True):
+                acc.extend(res)
     wall = time.perf_counter() - t0
     voices = ", ".join(f"{v} at {r} wpm" for v, r in VOICES)
     print(f"espeak-ng speech, {n} sentences ({len(HARVARD)} Harvard sentences × {voices}), {wall:.0f} s")
@@ -176,8 +157,8 @@ def espeak_benchmark() -> None:
     verdicts("another sentence's transcript", wrong)
     summary("jaxtalk aligner", *shipped)
     summary("pocketsphinx alone", *alone)
-    for voice, rate, text, beam in retried:
-        print(f"  retried with beam {beam:g}: {voice} {rate} wpm {text!r}")
+    for voice, rate, text in retried:
+        print(f"  needed a wider beam than pocketsphinx's default: {voice} {rate} wpm {text!r}")
     for voice, rate, text in failed:
         print(f"  failed: {voice} {rate} wpm {text!r}")
 

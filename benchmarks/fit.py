@@ -62,8 +62,8 @@ def main() -> None:
     weights = jnp.asarray(M.class_weights(S.seen_visemes(batch)))
     win = M.windows(batch, priors.half_window)  # computed once, as fit_coarticulation does
     if args.profile:
-        profile(options, priors, jnp.asarray(static[:, 0]), jnp.asarray(spread[0]), batch.observed[..., 0],
-                win, weights)  # fmt: skip
+        profile(options, M.Problem(priors, jnp.asarray(static[:, 0]), jnp.asarray(spread[0]),
+                                   batch.observed[..., 0], win, weights))  # fmt: skip
         return
 
     lay = M.layout(win)
@@ -78,8 +78,8 @@ def main() -> None:
         t0 = time.perf_counter()
         results = []
         for p in range(k):
-            results.append(S.solve_pc(opts, priors, M.Free.zeros(), static[:, p], spread[p],
-                                      batch.observed[..., p], win, weights, lay))  # fmt: skip
+            problem = M.Problem(priors, static[:, p], spread[p], batch.observed[..., p], win, weights)
+            results.append(S.solve_pc(opts, M.Free.zeros(), problem, lay))
         t = time.perf_counter() - t0
         optx_rows.append((label, t, sum(r[4] for r in results), sum(r[2] for r in results)))
     t_optx = optx_rows[0][1]
@@ -90,15 +90,17 @@ def main() -> None:
         """scipy's residual and Jacobian functions of PC p, evaluated by JAX in `dtype` (scipy's
         own arithmetic is float64 either way)."""
         unravel = ravel_pytree(M.Free.zeros(dtype))[1]
-        a = (priors, *S._cast((static[:, p], spread[p], batch.observed[..., p], win, weights), dtype))
+        a = S.in_precision(
+            M.Problem(priors, static[:, p], spread[p], batch.observed[..., p], win, weights), dtype
+        )
         fun = jax.jit(lambda x: M.residuals(unravel(x), a))
 
         @jax.jit
         def jac(x):
             # the dense structured Jacobian as it is built (`data_jacobian`), not through
             # `jax.jacfwd`, which would multiply it by the identity first: in scipy's favour
-            _, jac_t = M.data_jacobian(unravel(x), priors, *a[1:5])
-            penalty = jax.jacfwd(lambda z: M._penalties(unravel(z), priors, a[5]))(x)
+            _, jac_t = M.data_jacobian(unravel(x), a)
+            penalty = jax.jacfwd(lambda z: M.penalties(unravel(z), priors, a.weights))(x)
             return jnp.concatenate([jac_t.T, penalty])
 
         def call(f, x):
@@ -135,9 +137,9 @@ def main() -> None:
         print(f"| {name} | {t:.1f} | {c:.1f} | {n} | {t / t_optx:.1f}× |")
 
 
-def profile(options, priors, static, spread, observed, win, weights, top: int = 12) -> None:
+def profile(options, problem, top: int = 12) -> None:
     """Per-step time of the operations of one PC's solve, from a trace of JAX's profiler."""
-    lay = M.layout(win)
+    lay = M.layout(problem.batch)
     import collections
     import gzip
     import json
@@ -145,7 +147,7 @@ def profile(options, priors, static, spread, observed, win, weights, top: int = 
     from pathlib import Path
 
     def solve():
-        return S.solve_pc(options, priors, M.Free.zeros(), static, spread, observed, win, weights, lay)
+        return S.solve_pc(options, M.Free.zeros(), problem, lay)
 
     solve()  # compile outside the trace
     with tempfile.TemporaryDirectory() as tmp:
@@ -162,8 +164,8 @@ def profile(options, priors, static, spread, observed, win, weights, top: int = 
         if e.get("ph") == "X" and not name.startswith(("$", "Thunk", "Slinky", "Pjit", "while", "cond")):
             total[name] += e.get("dur", 0)
     with jax.enable_x64(options.precision == "float64"):  # the program `solve_pc` runs
-        inputs = S._cast((M.Free.zeros(), static, spread, observed, win, weights), options.dtype)
-        hlo = S._solve_one.lower(options, priors, *inputs, lay).compile().as_text()
+        y0, cast = S.in_precision((M.Free.zeros(), problem), options.dtype)
+        hlo = S.solve_one.lower(options, y0, cast, lay).compile().as_text()
     print(f"PC 0: {steps} steps in {wall:.2f} s under the profiler ({1e3 * wall / steps:.1f} ms per step)")
     print("| operation | result | from | ms per step |")
     print("|---|---|---|---|")

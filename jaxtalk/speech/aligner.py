@@ -157,8 +157,24 @@ def misfit(phones: list[tuple[str, int]]) -> str:
     return ""
 
 
-def align(audio: np.ndarray, sample_rate: int, transcript: str, *, source: str = "") -> Utterance:
+def align(
+    audio: np.ndarray,
+    sample_rate: int,
+    transcript: str,
+    *,
+    source: str = "",
+    beams: tuple[float | None, ...] | None = None,
+    refine: bool = True,
+) -> Utterance:
     """Align `transcript` to `audio` (mono float32 at `sample_rate`).
+
+    **Arguments:**
+
+    - `source`: what the audio is, for warnings.
+    - `beams`: the decoder beams to try in turn (None: pocketsphinx's defaults); default
+      pocketsphinx's, then `RETRY_BEAMS`.
+    - `refine`: move pocketsphinx's boundaries of stops after silence to their closures and
+      release bursts (`release_bursts`); False keeps the decoder's own.
 
     **Returns:** an `Utterance` with pocketsphinx's phones and words (silence as ``SIL``).
 
@@ -175,7 +191,8 @@ def align(audio: np.ndarray, sample_rate: int, transcript: str, *, source: str =
     samples = np.clip(_resample(np.asarray(audio, np.float32), sample_rate), -1, 1)
     pcm = (samples * 32767).astype("<i2").tobytes()
     with _lock:
-        for beam in (None, *RETRY_BEAMS):
+        tried = (None, *RETRY_BEAMS) if beams is None else tuple(beams)
+        for beam in tried:
             d, added = _get_decoder(beam)
             _ensure_words(d, added, words)
             try:
@@ -186,9 +203,9 @@ def align(audio: np.ndarray, sample_rate: int, transcript: str, *, source: str =
             if found is not None:
                 break
         else:
+            widest = "pocketsphinx's default beams" if tried[-1] is None else f"beams down to {tried[-1]:g}"
             raise ValueError(
-                f"transcript: {transcript!r} does not fit the audio (no alignment found, "
-                f"beams down to {RETRY_BEAMS[-1]:g} tried)"
+                f"transcript: {transcript!r} does not fit the audio (no alignment found, {widest} tried)"
             )
         ph, wd = found
     why = misfit([(n, k) for n, _, k in ph])
@@ -204,8 +221,9 @@ def align(audio: np.ndarray, sample_rate: int, transcript: str, *, source: str =
         for n, s, k in wd
         if not n.startswith("<") and not n.startswith("[")
     ]
-    phone_iv, word_iv = _trim_closures(phone_iv, word_iv)
-    phone_iv, word_iv = _cut_at_bursts(phone_iv, word_iv, samples, MODEL_RATE)
+    if refine:
+        phone_iv, word_iv = _trim_closures(phone_iv, word_iv)
+        phone_iv, word_iv = _cut_at_bursts(phone_iv, word_iv, samples, MODEL_RATE)
     return Utterance(
         np.asarray(audio, np.float32),
         sample_rate,
