@@ -14,6 +14,12 @@
 - ``coarticulation.npz`` (optional) — coarticulation parameters fitted to this head's lip tracks
   (`jaxtalk.coarticulation.FittedParams`, written by ``python -m fitting``); the renderer uses them
   unless told otherwise.
+- ``samples.json`` and ``samples/`` (optional) — more real frames of each phone, for the
+  renderer's ``samples`` mode (unit selection): ``{"format": 1, "samples": {"AA": [{"image":
+  "samples/AA-1.jpg", "points": [[x, y], …22]}, …], …}}``. A phone's viseme image (``AA.png``) is
+  always its sample 0; ``samples.json`` lists the others, of phones that have their own image, each
+  an RGB image of the head's size (JPEG or PNG) with its 22 points. A head without the file has one
+  sample per viseme.
 
 `Head.load` validates everything and fails with a `HeadError` naming the file. The PCA shape
 model (paper §5) is fitted on load from the visemes' points.
@@ -36,6 +42,8 @@ from jaxtalk.shape import ShapeModel
 MANIFEST = "head.toml"
 POINTS = "points.json"
 PARAMS = "coarticulation.npz"
+SAMPLES = "samples.json"
+SAMPLES_FORMAT = 1
 #: Feature points closer than this (px) count as coincident.
 MIN_SEPARATION = 0.5
 
@@ -56,6 +64,8 @@ class Head:
     - `anchors`: (m, 2) float32 fixed points.
     - `point_names`: the FDP ids of the points.
     - `fitted`: fitted coarticulation parameters (`FittedParams`) shipped with the head, or None.
+    - `samples`: phone → further real frames of it, a list of `(image, points)` pairs: (H, W, 3)
+      uint8 and (22, 2) float32 (the viseme image is sample 0 and is not listed).
     """
 
     name: str
@@ -68,6 +78,7 @@ class Head:
     attribution: str = ""
     path: Path | None = None
     fitted: FittedParams | None = None
+    samples: dict[str, list[tuple[np.ndarray, np.ndarray]]] = dataclasses.field(default_factory=dict)
 
     @property
     def size(self) -> tuple[int, int]:
@@ -120,7 +131,12 @@ class Head:
         }
         points = {p: (pt * s).astype(np.float32) for p, pt in self.points.items()}
         anchors = np.clip(self.anchors * s, 0, [new_w - 1, size - 1]).astype(np.float32)
-        return dataclasses.replace(self, images=images, points=points, anchors=anchors)
+        samples = {
+            p: [(_to_uint8(resize(img / 255.0, (size, new_w), anti_aliasing=True)), pt * np.float32(s))
+                for img, pt in items]
+            for p, items in self.samples.items()
+        }  # fmt: skip
+        return dataclasses.replace(self, images=images, points=points, anchors=anchors, samples=samples)
 
     def stack_points(self) -> np.ndarray:
         """Points (40, 22, 2) of every viseme in `VISEMES` order, borrowed ones filled in."""
@@ -130,6 +146,36 @@ class Head:
         """Images (40, H, W, 3) and points (40, 22, 2) of every viseme in `VISEMES` order,
         borrowed images filled in: the arrays the renderer indexes by viseme."""
         return np.stack([self.image(p) for p in _phones.VISEMES]), self.stack_points()
+
+    def stack_samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every sample of every viseme with its own image: uint8 images (S, H, W, 3), points
+        (S, 22, 2) and the viseme row (index into `VISEMES`) of each (S,). The first S₀ = the number
+        of own visemes are the viseme images themselves, in `VISEMES` order; the rest follow by
+        phone. Borrowed visemes have no samples of their own (see `sample_rows`)."""
+        images, points, rows = [], [], []
+        for phone in self.phones:
+            images.append(_to_uint8(self.images[phone]))
+            points.append(self.points[phone])
+            rows.append(_phones.VISEME_INDEX[phone])
+        for phone in self.phones:
+            for img, pt in self.samples.get(phone, []):
+                images.append(img)
+                points.append(pt)
+                rows.append(_phones.VISEME_INDEX[phone])
+        return np.stack(images), np.stack(points).astype(np.float32), np.asarray(rows, np.int32)
+
+    def sample_rows(self) -> list[np.ndarray]:
+        """For every viseme in `VISEMES` order, the indices (into `stack_samples`) of the samples
+        that show it: its own, or those of the viseme it borrows."""
+        _, _, rows = self.stack_samples_index()
+        return [np.flatnonzero(rows == _phones.VISEME_INDEX[self.viseme_for(p)]) for p in _phones.VISEMES]
+
+    def stack_samples_index(self) -> tuple[int, int, np.ndarray]:
+        """(number of samples, number of own visemes, viseme row of each sample) without stacking
+        the images."""
+        rows = [_phones.VISEME_INDEX[p] for p in self.phones]
+        rows += [_phones.VISEME_INDEX[p] for p in self.phones for _ in self.samples.get(p, [])]
+        return len(rows), len(self.phones), np.asarray(rows, np.int32)
 
     # ------------------------------------------------------------------------------ IO
 
@@ -202,6 +248,9 @@ class Head:
                 (img.astype(np.float32) / 255.0) if img.dtype == np.uint8 else img.astype(np.float32)
             )
             pts[phone] = arr
+        samples = (
+            _load_samples(folder, names, (height, width), images) if (folder / SAMPLES).is_file() else {}
+        )
         params = None
         if fitted and (folder / PARAMS).is_file():
             try:
@@ -219,6 +268,7 @@ class Head:
             attribution=str(manifest.get("attribution", "")),
             path=folder,
             fitted=params,
+            samples=samples,
         )
         head.validate(points_path)
         if params is not None:
@@ -233,7 +283,10 @@ class Head:
         if not self.images:
             raise HeadError(f"{where}: no visemes")
         h, w = self.size
-        for phone, p in self.points.items():
+        shapes = [(phone, p) for phone, p in self.points.items()]
+        shapes += [(f"{phone} sample {k + 1}", pt) for phone, items in self.samples.items()
+                   for k, (_, pt) in enumerate(items)]  # fmt: skip
+        for phone, p in shapes:
             if not np.all(np.isfinite(p)):
                 raise HeadError(f"{where}: {phone} has non-finite points")
             if p.min() < 0 or p[:, 0].max() > w - 1 or p[:, 1].max() > h - 1:
@@ -290,8 +343,76 @@ class Head:
         for p in self.phones:
             img = np.clip(np.asarray(self.images[p]) * 255 + 0.5, 0, 255).astype(np.uint8)
             iio.imwrite(folder / f"{p}.png", img)
+        if self.samples:
+            (folder / "samples").mkdir(exist_ok=True)
+            listing = {}
+            for p in self.phones:
+                entries = []
+                for k, (img, pt) in enumerate(self.samples.get(p, []), start=1):
+                    name = f"samples/{p}-{k}.jpg"
+                    iio.imwrite(folder / name, np.asarray(img, np.uint8), quality=95, subsampling=0)
+                    entries.append(
+                        {"image": name, "points": np.round(np.asarray(pt, np.float64), 2).tolist()}
+                    )
+                if entries:
+                    listing[p] = entries
+            (folder / SAMPLES).write_text(
+                json.dumps({"format": SAMPLES_FORMAT, "samples": listing}, indent=1) + "\n", encoding="utf-8"
+            )
         if self.fitted is not None:
             self.fitted.save(folder / PARAMS)
+
+
+def _to_uint8(image: np.ndarray) -> np.ndarray:
+    """A [0, 1] float image as uint8, rounded (uint8 images as they are)."""
+    if image.dtype == np.uint8:
+        return image
+    return np.clip(np.round(np.asarray(image) * 255.0), 0, 255).astype(np.uint8)
+
+
+def _load_samples(folder: Path, names, size: tuple[int, int], images: dict) -> dict:
+    """The samples of ``samples.json`` (see the module docstring); a `HeadError` names the file."""
+    import imageio.v3 as iio
+
+    path = folder / SAMPLES
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        listing = data["samples"]
+        version = int(data.get("format", 0))
+    except (ValueError, KeyError, TypeError) as err:
+        raise HeadError(f"{path}: not a samples file ({type(err).__name__}: {err})") from None
+    if version != SAMPLES_FORMAT:
+        raise HeadError(f"{path}: format {version}, expected {SAMPLES_FORMAT}")
+    if not isinstance(listing, dict):
+        raise HeadError(f"{path}: 'samples' must map phones to lists of samples")
+    out: dict[str, list] = {}
+    for phone, entries in listing.items():
+        if phone not in images:
+            raise HeadError(f"{path}: samples for {phone!r}, which has no viseme image of its own")
+        if not isinstance(entries, list):
+            raise HeadError(f"{path}: {phone}: expected a list of samples")
+        for k, entry in enumerate(entries, start=1):
+            where = f"{path}: {phone} sample {k}"
+            try:
+                pts = np.asarray(entry["points"], np.float32)
+                file = folder / str(entry["image"])
+            except (KeyError, TypeError, ValueError):
+                raise HeadError(f"{where}: expected {{'image': …, 'points': [[x, y], …]}}") from None
+            if pts.shape != (len(names), 2):
+                raise HeadError(f"{where}: points of shape {pts.shape}, expected ({len(names)}, 2)")
+            if not file.is_file():
+                raise HeadError(f"{file}: missing image of {phone} sample {k}")
+            try:
+                img = iio.imread(file)
+            except Exception as err:
+                raise HeadError(f"{file}: unreadable image ({err})") from None
+            if img.ndim == 2:
+                img = np.repeat(img[..., None], 3, axis=2)
+            img = _to_uint8(img[..., :3]) if img.dtype != np.uint8 else img[..., :3]
+            if img.shape[:2] != size:
+                raise HeadError(f"{file}: size {img.shape[1]}×{img.shape[0]}, expected {size[1]}×{size[0]}")
+            out.setdefault(phone, []).append((np.ascontiguousarray(img), pts))
+    return out
 
 
 def default_head_path() -> Path:

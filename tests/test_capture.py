@@ -136,21 +136,39 @@ def test_build_a_head_and_tracks_from_one_clip(tmp_path):
     # the viseme images are pose-normalised by default; their points are the same either way
     assert report["pose_normalised"] is True
     plain, plain_report = build.build_head([(CLIP, TRANSCRIPT)], size=128, normalise_pose=False)
-    assert plain_report["pose_normalised"] is False and plain_report["visemes"] == report["visemes"]
+
+    def frames(rep):
+        return {ph: [(v["clip"], v["frame"]) for v in items] for ph, items in rep["visemes"].items()}
+
+    assert plain_report["pose_normalised"] is False and frames(plain_report) == frames(report)
     for ph in head.phones:
         np.testing.assert_array_equal(plain.points[ph], head.points[ph])
     change = [np.abs(plain.images[ph] - head.images[ph]).mean() for ph in head.phones]
     assert 0 < max(change) < 0.05  # warped a little, not replaced
     # the hair and background are the silence frame's (where dlib found the face in the crop)
     assert report["shared_background"] is True
-    shared = [ph for ph, v in report["visemes"].items() if v["background"] == "silence"]
+    shared = [ph for ph, v in report["visemes"].items() if v[0]["background"] == "silence"]
     assert shared and "SIL" not in shared
     whole, whole_report = build.build_head([(CLIP, TRANSCRIPT)], size=128, share_background=False)
-    assert {v["background"] for v in whole_report["visemes"].values()} == {"own"}
+    assert {v[0]["background"] for v in whole_report["visemes"].values()} == {"own"}
     for ph in shared:
         img, own, sil = head.images[ph], whole.images[ph], head.images["SIL"]
         np.testing.assert_array_equal(img[:4], sil[:4])  # the top of the hair
         np.testing.assert_array_equal(img[64, 60:68], own[64, 60:68])  # the middle of the face
+    # several samples per phone, each with its colour matched to the silence frame's face
+    assert report["samples_per_phone"] == 1 and not head.samples
+    many, many_report = build.build_head([(CLIP, TRANSCRIPT)], size=128, samples=3)
+    assert many.samples and all(1 <= len(v) <= 2 for v in many.samples.values())
+    for ph, items in many.samples.items():
+        assert len(many_report["visemes"][ph]) == len(items) + 1
+        for img, pts in items:
+            assert img.shape == (128, 128, 3) and img.dtype == np.uint8 and pts.shape == (22, 2)
+    shifts = [
+        v["colour_shift"] for items in many_report["visemes"].values() for v in items if v["colour_shift"]
+    ]
+    assert shifts and max(abs(x) for s in shifts for x in s) > 0
+    many.save(tmp_path / "many")
+    assert Head.load(tmp_path / "many").samples.keys() == many.samples.keys()
 
 
 def _clip(name, opening, eye_ratio, blink=False, turn=0.0):

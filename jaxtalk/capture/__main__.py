@@ -67,9 +67,19 @@ def main(argv: list[str] | None = None) -> int:
         help="keep each viseme's frame whole (default: its hair, background and shoulders are the "
         "silence frame's, so that they do not flicker between visemes)",
     )  # fmt: skip
+    b.add_argument(
+        "--samples", type=int, default=8,
+        help="real frames kept per phone for the renderer's samples mode (default 8; 1: the viseme only)",
+    )  # fmt: skip
+    b.add_argument(
+        "--keep-colour", action="store_true",
+        help="keep each frame's own colour (default: every face is matched to the silence frame's)",
+    )  # fmt: skip
     b.add_argument("--force", action="store_true", help="write into an existing head folder")
     b.add_argument("-q", "--quiet", action="store_true")
     args = parser.parse_args(argv)
+    if args.samples < 1:
+        parser.error(f"--samples: expected at least 1, got {args.samples}")
     if args.size < 64:
         parser.error(f"--size: expected at least 64 pixels, got {args.size}")
     for opt in ("cavity_redness", "cavity_darkness"):
@@ -106,6 +116,7 @@ def main(argv: list[str] | None = None) -> int:
             progress=not args.quiet and sys.stderr.isatty(), **meta,
             lips=None if args.dlib_inner_lips else (args.cavity_redness, args.cavity_darkness),
             normalise_pose=not args.keep_pose, share_background=not args.keep_background,
+            samples=args.samples, match_colour=not args.keep_colour,
         )  # fmt: skip
         head.save(args.out)
     except (ValueError, RuntimeError) as err:
@@ -128,7 +139,9 @@ def main(argv: list[str] | None = None) -> int:
             )
         )
     if not args.quiet:
-        print(f"wrote {args.out}: {len(head.phones)} visemes; missing (borrowed): {report['missing_phones']}")
+        n_samples = len(head.phones) + sum(len(v) for v in head.samples.values())
+        print(f"wrote {args.out}: {len(head.phones)} visemes, {n_samples} samples; "
+              f"missing (borrowed): {report['missing_phones']}")  # fmt: skip
         print(f"tracked {report['tracked_fraction'] * 100:.2f} % of {report['frames']} frames")
         for key, what in (("centre", "at the frame nearest the centre"), ("apex", "at the apex frame")):
             closed = (report[f"bpm_closed_fraction_{key}"] or 0) * 100

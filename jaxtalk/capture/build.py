@@ -173,12 +173,6 @@ _APEX = {
 }
 
 
-def _medoid(shapes: np.ndarray) -> int:
-    flat = shapes.reshape(len(shapes), -1)
-    d = np.sqrt(((flat[:, None, :] - flat[None, :, :]) ** 2).sum(-1))
-    return int(np.argmin(d.sum(1)))
-
-
 def centre_frames(clip: Clip, *, apex: bool = False) -> list[tuple[str, int]]:
     """(phone, frame) for every phone: the tracked frame nearest its centre, or with `apex` the
     apex frame within the phone for the phones of `_APEX` (see the module docstring)."""
@@ -314,10 +308,87 @@ def shared_background(
     return np.clip(out + 0.5, 0, 255).astype(np.uint8)
 
 
-def choose_visemes(
-    clips: list[Clip], *, usable: np.ndarray | None = None, pose: list[np.ndarray] | None = None
-) -> dict[str, tuple[int, int]]:
-    """phone → (clip index, frame index) of its medoid frame (see the module docstring).
+def _skin(landmarks: np.ndarray, points: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """(H, W) bool: the face (`face_mask` at full weight) without the mouth (the box of the 22 lip
+    and chin points, grown by 6 px), whose teeth and cavity are not the face's colour."""
+    inside = face_mask(landmarks, shape, margin=0.0, feather=1.0) >= 1.0
+    lo = np.floor(points.min(axis=0) - 6).astype(int)
+    hi = np.ceil(points.max(axis=0) + 6).astype(int)
+    inside[max(lo[1], 0) : hi[1], max(lo[0], 0) : hi[0]] = False
+    return inside
+
+
+def matched_colour(
+    image: np.ndarray, landmarks: np.ndarray, points: np.ndarray, reference: np.ndarray,
+    reference_landmarks: np.ndarray, reference_points: np.ndarray,
+) -> tuple[np.ndarray, list[float]]:  # fmt: skip
+    """`image` (H, W, 3) uint8 with its face brought to the colour of `reference`'s face.
+
+    The sentences a head's samples come from are lit and white-balanced a little differently, so
+    its face changes colour from one sample to the next. Each channel of CIE Lab is moved to the
+    reference's mean and standard deviation, both measured on the skin (`_skin`: the face without
+    the mouth), and the change is applied to the face (`face_mask`), fading out with it.
+
+    **Returns:** the image and the shift of the skin's mean Lab (L, a, b) that was removed.
+    """
+    from skimage.color import lab2rgb, rgb2lab
+
+    lab = rgb2lab(image)
+    ref = rgb2lab(reference)
+    own = _skin(landmarks, points, image.shape[:2])
+    theirs = _skin(reference_landmarks, reference_points, reference.shape[:2])
+    if own.sum() < 100 or theirs.sum() < 100:
+        return image, [0.0, 0.0, 0.0]
+    mu, sd = lab[own].mean(axis=0), lab[own].std(axis=0) + 1e-6
+    mu_r, sd_r = ref[theirs].mean(axis=0), ref[theirs].std(axis=0)
+    moved = (lab - mu) * (sd_r / sd) + mu_r
+    weight = face_mask(landmarks, image.shape[:2])[..., None]
+    out = lab2rgb(weight * moved + (1.0 - weight) * lab) * 255.0
+    return np.clip(out + 0.5, 0, 255).astype(np.uint8), [round(float(v), 2) for v in mu - mu_r]
+
+
+def _spread(shapes: np.ndarray, k: int) -> list[int]:
+    """Up to `k` typical shapes of one phone that span its variation, the medoid first.
+
+    k-medoids: seeded with the medoid and then, one at a time, the shape farthest from those
+    chosen; then each shape is assigned to its nearest seed and every seed but the first moves to
+    its cluster's medoid, a few rounds. The 10 % of shapes farthest from the medoid (mistracked
+    frames among them) never seed a cluster where there are ten or more.
+    """
+    flat = shapes.reshape(len(shapes), -1)
+    d = np.sqrt(((flat[:, None, :] - flat[None, :, :]) ** 2).sum(-1))
+    first = int(np.argmin(d.sum(1)))
+    if k <= 1 or len(shapes) == 1:
+        return [first]
+    allowed = np.ones(len(shapes), bool)
+    if len(shapes) >= 10:
+        allowed = d[first] <= np.quantile(d[first], 0.9)
+    chosen = [first]
+    while len(chosen) < min(k, int(allowed.sum())):
+        far = np.where(allowed, d[:, chosen].min(axis=1), -1.0)
+        chosen.append(int(np.argmax(far)))
+    for _ in range(5):
+        nearest = np.argmin(d[:, chosen], axis=1)
+        moved = [first]
+        for c in range(1, len(chosen)):
+            members = np.flatnonzero((nearest == c) & allowed)
+            if len(members) == 0:
+                moved.append(chosen[c])
+                continue
+            best = members[np.argmin(d[np.ix_(members, members)].sum(1))]
+            moved.append(int(best) if int(best) not in moved else chosen[c])
+        if moved == chosen:
+            break
+        chosen = moved
+    return chosen
+
+
+def choose_samples(
+    clips: list[Clip], *, usable: np.ndarray | None = None, pose: list[np.ndarray] | None = None,
+    samples: int = 1,
+) -> dict[str, list[tuple[int, int]]]:  # fmt: skip
+    """phone → up to `samples` (clip index, frame index) pairs, its medoid frame first (see the
+    module docstring) and then frames that span the phone's other shapes (`_spread`).
 
     `usable` (`consistent_colour`) and `pose` (`pose_deviation`) are computed when not given.
     """
@@ -343,8 +414,17 @@ def choose_visemes(
         else:
             items = [items[k] for k in np.argsort(off, kind="stable")[:POSE_CANDIDATES]]
         shapes = np.stack([clips[ci].points[fi] for ci, fi in items])
-        chosen[label] = items[_medoid(shapes)]
+        # silence shows one face: its samples would only differ in how the mouth rests
+        k = 1 if label == _phones.SILENCE else samples
+        chosen[label] = [items[i] for i in _spread(shapes, k)]
     return chosen
+
+
+def choose_visemes(
+    clips: list[Clip], *, usable: np.ndarray | None = None, pose: list[np.ndarray] | None = None
+) -> dict[str, tuple[int, int]]:
+    """phone → (clip index, frame index) of its medoid frame (`choose_samples`' first)."""
+    return {label: items[0] for label, items in choose_samples(clips, usable=usable, pose=pose).items()}
 
 
 def quality(clips: list[Clip]) -> dict:
@@ -406,13 +486,17 @@ def build_head(
     lips: tuple[float, float] | None = CAVITY,
     normalise_pose: bool = True,
     share_background: bool = True,
+    samples: int = 1,
+    match_colour: bool = True,
 ) -> tuple[Head, dict]:
     """Build a `Head` from (video, transcript) pairs; optionally write the lip tracks.
 
     `lips` as in `process_clip`. `normalise_pose`: warp each viseme's outline by the ears onto the
     usual one (`pose_normalised_crop`); False keeps the plain stabilised crops. `share_background`:
     take the hair, background and shoulders of every viseme from the silence frame
-    (`shared_background`); False keeps each frame whole.
+    (`shared_background`); False keeps each frame whole. `samples`: how many real frames to keep
+    per phone (`choose_samples`; the first is the viseme image). `match_colour`: bring every
+    sample's face to the colour of the silence frame's (`matched_colour`).
 
     **Returns:** the head and the quality report (`quality`).
     """
@@ -441,53 +525,73 @@ def build_head(
     usable = consistent_colour(clips)  # computed once: the selection, the warp and the report use them
     usual = usual_outline(clips, usable)
     pose = pose_deviation(clips, usable, usual)
-    chosen = choose_visemes(clips, usable=usable, pose=pose)
+    chosen = choose_samples(clips, usable=usable, pose=pose, samples=samples)
     if _phones.SILENCE not in chosen:
         raise ValueError("no closed-mouth pause frame found for the silence viseme")
-    images, points = {}, {}
-    by_clip: dict[int, list[tuple[str, int]]] = {}
-    for label, (ci, fi) in chosen.items():
-        by_clip.setdefault(ci, []).append((label, fi))
+    crops: dict[tuple[str, int], np.ndarray] = {}
+    shapes: dict[tuple[str, int], np.ndarray] = {}
+    by_clip: dict[int, list[tuple[tuple[str, int], int]]] = {}
+    for label, items in chosen.items():
+        for k, (ci, fi) in enumerate(items):
+            by_clip.setdefault(ci, []).append(((label, k), fi))
     anchors = _anchors(reference, size)
     for ci, items in by_clip.items():
         frames, _ = read_frames(clips[ci].path)
-        for label, fi in items:
+        for key, fi in items:
             c = clips[ci]
-            points[label] = tracking.separate_inner_lips(c.points[fi]).astype(np.float32)
+            shapes[key] = tracking.separate_inner_lips(c.points[fi]).astype(np.float32)
             if normalise_pose and usual is not None:
                 crop = pose_normalised_crop(
-                    frames[fi], c.matrices[fi], size, points[label], c.outline[fi], usual, anchors
+                    frames[fi], c.matrices[fi], size, shapes[key], c.outline[fi], usual, anchors
                 )
             else:
                 crop = tracking.crop(frames[fi], c.matrices[fi], size)
-            images[label] = crop
-    background = {}
-    if share_background:
-        silence = images[_phones.SILENCE]
-        for label, crop in images.items():
-            if label == _phones.SILENCE:
-                continue
-            landmarks = tracker.landmarks(np.ascontiguousarray(crop))
-            if landmarks is None:  # keep the frame whole rather than guess where its face is
-                print(f"warning: viseme {label}: no face found in its crop; its background is its own",
-                      file=sys.stderr)  # fmt: skip
-                continue
-            images[label] = shared_background(crop, landmarks, silence)
-            background[label] = "silence"
+            crops[key] = crop
+    background, colour = {}, {}
+    silence = crops[(_phones.SILENCE, 0)]
+    silence_landmarks = tracker.landmarks(np.ascontiguousarray(silence)) if match_colour else None
+    for key, crop in crops.items():
+        if key == (_phones.SILENCE, 0) or not (share_background or match_colour):
+            continue
+        landmarks = tracker.landmarks(np.ascontiguousarray(crop))
+        if landmarks is None:  # keep the frame as it is rather than guess where its face is
+            print(f"warning: {key[0]} sample {key[1]}: no face found in its crop; kept as it is",
+                  file=sys.stderr)  # fmt: skip
+            continue
+        if match_colour and silence_landmarks is not None:
+            crop, colour[key] = matched_colour(
+                crop, landmarks, shapes[key], silence, silence_landmarks, shapes[(_phones.SILENCE, 0)]
+            )
+        if share_background:
+            crop = shared_background(crop, landmarks, silence)
+            background[key] = "silence"
+        crops[key] = crop
+    images = {label: crops[(label, 0)] for label in chosen}
+    points = {label: shapes[(label, 0)] for label in chosen}
+    extra = {
+        label: [(crops[(label, k)], shapes[(label, k)]) for k in range(1, len(items))]
+        for label, items in chosen.items()
+        if len(items) > 1
+    }
     images = {label: crop.astype(np.float32) / 255.0 for label, crop in images.items()}
     head = Head(name=name, images=images, points=points, anchors=anchors, source=source, licence=licence,
-                attribution=attribution)  # fmt: skip
+                attribution=attribution, samples=extra)  # fmt: skip
     head.validate(name)
     report = quality(clips)
     report["visemes"] = {
-        label: {
-            "clip": clips[ci].name,
-            "frame": fi,
-            "pose_px": round(float(pose[ci][fi]), 2),
-            "background": background.get(label, "own"),
-        }
-        for label, (ci, fi) in sorted(chosen.items())
+        label: [
+            {
+                "clip": clips[ci].name,
+                "frame": fi,
+                "pose_px": round(float(pose[ci][fi]), 2),
+                "background": background.get((label, k), "own"),
+                "colour_shift": colour.get((label, k)),
+            }
+            for k, (ci, fi) in enumerate(items)
+        ]
+        for label, items in sorted(chosen.items())
     }
+    report["samples_per_phone"] = samples
     report["missing_phones"] = [p for p in _phones.VISEMES if p not in chosen]
     report["inner_lips"] = "dlib" if lips is None else {"redness": lips[0], "darkness": lips[1]}
     report["pose_normalised"] = normalise_pose
