@@ -11,7 +11,6 @@ reads (with the table in its ``info``).
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import sys
 import tomllib
@@ -20,7 +19,7 @@ from pathlib import Path
 
 from fitting import model as _model
 from fitting.data import load_tracks, make_batch, split
-from fitting.evaluate import evaluate
+from fitting.evaluate import articulation, evaluate
 from fitting.solve import LINEAR_SOLVERS, PRECISIONS, SOLVERS, SolverOptions, fit_coarticulation
 from jaxtalk import phones as _phones
 from jaxtalk.coarticulation import FittedParams
@@ -136,7 +135,8 @@ def main(argv: list[str] | None = None) -> int:
         steps = [r.steps for r in fit.results]
         say(f"solved in {fit.seconds:.1f} s; steps per PC {min(steps)}–{max(steps)}; "
             f"{sum(r.converged for r in fit.results)}/{len(fit.results)} PCs converged")  # fmt: skip
-        ev = evaluate(fit, test, head, rest_offset=rest_offset)
+        restored = articulation(fit, train, head, rest_offset=rest_offset)
+        ev = evaluate(fit, test, head, rest_offset=rest_offset, articulation=restored)
         table = ev.table()
         if not args.quiet:
             print(table)
@@ -153,13 +153,18 @@ def main(argv: list[str] | None = None) -> int:
             "rest_offset": rest_offset,
             "priors": {k: getattr(priors, k) for k in priors.__dataclass_fields__},
             "held_out_figures": {
-                r.name: {"rmse_px": r.rmse_px, "gap_correlation": r.gap_correlation} for r in ev.rows
+                r.name: {
+                    "rmse_px": r.rmse_px,
+                    "gap_correlation": r.gap_correlation,
+                    "gain": r.gain,
+                    "mean_opening": r.mean_opening,
+                }
+                for r in ev.rows
             },
-            "date": datetime.date.today().isoformat(),
         }
         model = head.shape_model
         FittedParams(fit.params, model.mean, model.components, head.size,
-                     fit.targets if priors.fit_targets else None, info).save(out)  # fmt: skip
+                     fit.targets if priors.fit_targets else None, info, restored).save(out)  # fmt: skip
         say(f"wrote {out}")
         if args.report:
             Path(args.report).write_text(json.dumps(info, indent=1) + "\n", encoding="utf-8")

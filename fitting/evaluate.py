@@ -21,6 +21,7 @@ from jaxtalk import phones as _phones
 
 ROWS = (
     "fitted",
+    "fitted, articulation restored",
     "fitted dominance, static targets",
     "default",
     "linear",
@@ -38,6 +39,8 @@ class Row:
     rmse_px: float  # RMS over frames of the RMS distance over the 22 points, pixels
     gap_correlation: float  # Pearson correlation of the inner-lip gap with the recording's
     gap_rmse_px: float
+    gain: float  # articulation gain: std of the inner-lip gap / the recording's
+    mean_opening: float  # mean inner-lip gap / the recording's
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,12 +57,14 @@ class Evaluation:
         """A plain-text table (Markdown)."""
         k = len(self.rows[0].rmse_pc)
         shown = min(k, 4)
-        head = ["model", "px RMSE", "× linear", "gap r", "gap RMSE px", *[f"PC{p}" for p in range(shown)]]
+        head = ["model", "px RMSE", "× linear", "gap r", "gap RMSE px", "gain", "mean opening",
+                *[f"PC{p}" for p in range(shown)]]  # fmt: skip
         lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         lin = self.row("linear").rmse_px
         for r in self.rows:
             cells = [r.name, f"{r.rmse_px:.2f}", f"{r.rmse_px / lin:.2f}", f"{r.gap_correlation:.3f}",
-                     f"{r.gap_rmse_px:.2f}", *[f"{v:.2f}" for v in r.rmse_pc[:shown]]]  # fmt: skip
+                     f"{r.gap_rmse_px:.2f}", f"{r.gain:.2f}", f"{r.mean_opening:.2f}",
+                     *[f"{v:.2f}" for v in r.rmse_pc[:shown]]]  # fmt: skip
             lines.append("| " + " | ".join(cells) + " |")
         lines.append(
             f"\n{self.n_sentences} held-out sentences, {self.n_frames} speech frames; the shape model's own "
@@ -80,14 +85,20 @@ def speech_mask(sentences: Sequence[Sentence], batch: Batch) -> np.ndarray:
     return mask
 
 
-def predictions(fit, batch: Batch) -> dict[str, np.ndarray]:
-    """(N, T, k) trajectories of every model of `ROWS`."""
+def predictions(fit, batch: Batch, articulation=None) -> dict[str, np.ndarray]:
+    """(N, T, k) trajectories of every model of `ROWS` (the restored articulation where
+    `articulation`, a `jaxtalk.coarticulation.Articulation`, is given)."""
     static = jnp.asarray(fit.static_targets)
     fitted_t = jnp.asarray(fit.targets)
     k = static.shape[1]
     default = coarticulation.default_params(len(_phones.VISEMES), k, dtype=static.dtype)
+    fitted = np.asarray(_model.predict(fit.params, fitted_t, batch))
+    restored = {}
+    if articulation is not None:
+        restored["fitted, articulation restored"] = articulation.apply(fitted)
     return {
-        "fitted": np.asarray(_model.predict(fit.params, fitted_t, batch)),
+        "fitted": fitted,
+        **restored,
         "fitted dominance, static targets": np.asarray(_model.predict(fit.params, static, batch)),
         "default": np.asarray(_model.predict(default, static, batch)),
         "linear": np.asarray(_model.baseline("linear", static, batch)),
@@ -96,7 +107,25 @@ def predictions(fit, batch: Batch) -> dict[str, np.ndarray]:
     }
 
 
-def evaluate(fit, sentences: Sequence[Sentence], head, *, rest_offset: bool = True) -> Evaluation:
+def articulation(fit, sentences: Sequence[Sentence], head, *, rest_offset: bool = True):
+    """The `jaxtalk.coarticulation.Articulation` of a fit, measured on the speech frames of
+    `sentences` (its training tracks): one gain for the whole movement, the one that gives the
+    fitted inner-lip opening the spread of the tracks' (and the tracks' mean)."""
+    model = head.shape_model
+    batch = make_batch(sentences, model, rest=head.shape(_phones.SILENCE) if rest_offset else None)
+    mask = speech_mask(sentences, batch)
+    observed = np.asarray(batch.observed)
+    fitted = np.asarray(_model.predict(fit.params, jnp.asarray(fit.targets), batch))
+    comps, mean = np.asarray(model.components), np.asarray(model.mean)
+
+    def opening(pcs):
+        return features.inner_gap((pcs @ comps + mean).reshape(len(pcs), model.n_points, 2))
+
+    return coarticulation.Articulation.measure(fitted[mask], observed[mask], opening)
+
+
+def evaluate(fit, sentences: Sequence[Sentence], head, *, rest_offset: bool = True,
+             articulation=None) -> Evaluation:  # fmt: skip
     """Figures of every model of `ROWS` on `sentences` (held out from the fit).
 
     **Arguments:**
@@ -105,6 +134,7 @@ def evaluate(fit, sentences: Sequence[Sentence], head, *, rest_offset: bool = Tr
     - `sentences`: the held-out tracks.
     - `head`: the head the fit was made for.
     - `rest_offset`: remove each sentence's rest-pose offset as the fit did (`make_batch`).
+    - `articulation`: the fit's `Articulation` (`articulation`), for the row that restores it.
     """
     model = head.shape_model
     batch = make_batch(sentences, model, rest=head.shape(_phones.SILENCE) if rest_offset else None)
@@ -124,7 +154,7 @@ def evaluate(fit, sentences: Sequence[Sentence], head, *, rest_offset: bool = Tr
     floor = float(np.sqrt(np.mean(np.sum((proj - tracked_m) ** 2, axis=-1))))
     gap_real = features.inner_gap(tracked_m)
     rows = []
-    for name, pred in predictions(fit, batch).items():
+    for name, pred in predictions(fit, batch, articulation).items():
         pcs = pred[mask]
         err = pcs - observed[mask]
         pts = (pcs @ comps + mean).reshape(-1, n_points, 2)
@@ -137,6 +167,8 @@ def evaluate(fit, sentences: Sequence[Sentence], head, *, rest_offset: bool = Tr
                 px,
                 float(np.corrcoef(gap, gap_real)[0, 1]),
                 float(np.sqrt(np.mean((gap - gap_real) ** 2))),
+                float(np.std(gap) / np.std(gap_real)),
+                float(np.mean(gap) / np.mean(gap_real)),
             )
         )
     return Evaluation(tuple(rows), len(sentences), int(mask.sum()), floor)

@@ -437,6 +437,68 @@ def step(segments: Segments, targets: jax.Array, times: jax.Array) -> jax.Array:
 
 # ------------------------------------------------------------------------------ parameter files
 
+
+@dataclasses.dataclass(frozen=True)
+class Articulation:
+    """Articulation strength restored at synthesis: global-variance compensation.
+
+    A least-squares fit averages over the occurrences of every viseme, so its trajectories move
+    less than the speaker's lips: the over-smoothing that statistical speech synthesis meets too
+    (Toda & Tokuda, IEICE Trans. 2007). Its compensation here matches the first two moments over
+    the speech frames of the training tracks: p ↦ μ_real + g·(p − μ_model) per PC, with g the
+    ratio of the tracks' spread to the model's (of each PC, or of one feature such as the lip
+    opening, `measure`), applied during speech and faded out in the silences around it
+    (`speech_weight`), so that the rest pose stays the head's.
+
+    **Fields:** `model_mean`, `real_mean`, `gain`: (k,) per PC, PC units of the head the
+    parameters were fitted on (the means scale with the image, the gains do not).
+    """
+
+    model_mean: np.ndarray
+    real_mean: np.ndarray
+    gain: np.ndarray
+
+    @classmethod
+    def measure(cls, model: np.ndarray, real: np.ndarray, feature=None) -> Articulation:
+        """From (F, k) model predictions and the tracked PCs at the same speech frames.
+
+        `feature`: a function of (F, k) PCs giving (F,) values, the articulation to restore (the
+        renderer's: the lip opening). Then one gain serves every PC, the one that gives the
+        feature the tracks' spread: the whole movement is scaled, in the direction the model
+        predicts. Without it, each PC gets its own variance back, which inflates the PCs the model
+        predicts poorly along with the others.
+        """
+        model, real = np.asarray(model, np.float64), np.asarray(real, np.float64)
+        if feature is None:
+            gain = real.std(axis=0) / np.maximum(model.std(axis=0), 1e-9)
+        else:
+            ratio = np.std(feature(real)) / max(float(np.std(feature(model))), 1e-9)
+            gain = np.full(model.shape[1], ratio)
+        return cls(model.mean(axis=0), real.mean(axis=0), np.maximum(gain, 1e-3))
+
+    def apply(self, pcs, weight=1.0, *, scale: float = 1.0) -> np.ndarray:
+        """`pcs` (…, k) compensated, by `weight` (…,) in [0, 1] (1: fully); `scale`: the ratio
+        of the head's size to the one the parameters were fitted on."""
+        pcs = np.asarray(pcs)
+        moved = scale * self.real_mean + self.gain * (pcs - scale * self.model_mean)
+        w = np.asarray(weight, pcs.dtype)[..., None]
+        return (pcs + w * (moved - pcs)).astype(pcs.dtype)
+
+
+def speech_weight(times, phones, *, fade: float = 0.1) -> np.ndarray:
+    """(T,) 1 on the frames at `times` within a spoken (non-silence) phone, falling linearly to 0
+    over `fade` seconds away from the nearest one; `phones` are (label, start, end) intervals."""
+    from jaxtalk import phones as _phones
+
+    times = np.asarray(times, np.float64)
+    spoken = [(s, e) for label, s, e in phones if label != _phones.SILENCE]
+    if not spoken:
+        return np.zeros(len(times))
+    starts, ends = np.array([s for s, _ in spoken]), np.array([e for _, e in spoken])
+    gap = np.maximum(starts[None, :] - times[:, None], times[:, None] - ends[None, :]).clip(min=0.0)
+    return np.clip(1.0 - gap.min(axis=1) / fade, 0.0, 1.0)
+
+
 #: Version of the parameter file format written by `FittedParams.save`.
 PARAMS_FORMAT = 1
 
@@ -452,9 +514,12 @@ class FittedParams:
     the fitted viseme targets in PC coordinates (tracked speech rarely reaches the static targets of
     the viseme images); ``shape_mean`` (2n,) and ``shape_components`` (n_pcs, 2n), the shape model the
     PCs refer to; ``image_size`` (height, width) of the head they were fitted on; ``info``, a JSON
-    string (head, tracks, solver, held-out figures).
+    string (head, tracks, solver, held-out figures); optionally ``articulation_model_mean``,
+    ``articulation_real_mean`` and ``articulation_gain`` (k,), the `Articulation` the renderer
+    restores (files without them render without it).
 
-    **Fields:** as in the file; `targets` is None where only the dominance was fitted.
+    **Fields:** as in the file; `targets` is None where only the dominance was fitted, and
+    `articulation` where it was not measured.
     """
 
     params: DominanceParams
@@ -463,6 +528,7 @@ class FittedParams:
     image_size: tuple[int, int]
     targets: np.ndarray | None = None
     info: dict = dataclasses.field(default_factory=dict)
+    articulation: Articulation | None = None
 
     def save(self, path) -> None:
         """Write the file atomically (a temporary file renamed into place)."""
@@ -474,6 +540,9 @@ class FittedParams:
         arrays = {name: np.asarray(getattr(self.params, name), np.float64) for name in _PARAM_FIELDS}
         if self.targets is not None:
             arrays["targets"] = np.asarray(self.targets, np.float64)
+        if self.articulation is not None:
+            for name in _ARTICULATION_FIELDS:
+                arrays[f"articulation_{name}"] = np.asarray(getattr(self.articulation, name), np.float64)
         with _io.atomic_path(path, overwrite=True) as tmp:
             with open(tmp, "wb") as f:
                 np.savez(
@@ -514,6 +583,19 @@ class FittedParams:
             if targets.shape != shape or not np.all(np.isfinite(targets)):
                 raise ValueError(f"{path}: targets must be finite, of shape {shape}")
         info = json.loads(str(data["info"])) if "info" in data else {}
+        articulation = None
+        if any(f"articulation_{n}" in data for n in _ARTICULATION_FIELDS):
+            try:
+                parts = [np.asarray(data[f"articulation_{n}"], np.float64) for n in _ARTICULATION_FIELDS]
+            except KeyError as err:
+                raise ValueError(f"{path}: incomplete articulation ({err.args[0]} missing)") from None
+            if any(a.shape != (shape[1],) or not np.all(np.isfinite(a)) for a in parts) or np.any(
+                parts[2] <= 0
+            ):
+                raise ValueError(
+                    f"{path}: articulation must be finite arrays of shape ({shape[1]},), gains > 0"
+                )
+            articulation = Articulation(*parts)
         return cls(
             DominanceParams(*(jnp.asarray(tables[k]) for k in _PARAM_FIELDS)),
             np.asarray(data["shape_mean"], np.float64),
@@ -521,6 +603,7 @@ class FittedParams:
             tuple(int(v) for v in data["image_size"]),
             targets,
             info,
+            articulation,
         )
 
     def for_shape_model(
@@ -547,3 +630,4 @@ class FittedParams:
 
 
 _PARAM_FIELDS = ("alpha", "theta_anticipation", "theta_carryover", "c")
+_ARTICULATION_FIELDS = ("model_mean", "real_mean", "gain")

@@ -79,10 +79,24 @@ def _bucket(n: int, smallest: int = 64) -> int:
     return max(smallest, 1 << (max(n, 1) - 1).bit_length())
 
 
-def plan(utterance, head: Head, *, fps: float = DEFAULT_FPS, params=None) -> Plan:
+def articulation_for(head: Head, params=None) -> tuple[coarticulation.Articulation | None, float]:
+    """The `Articulation` that `params` (as in `coarticulation_for`) restore for `head`, and the
+    ratio of the head's size to the one they were fitted on; (None, 1) when they have none."""
+    if params is None:
+        params = head.fitted
+    if isinstance(params, str | Path) and str(params) != "uniform":
+        params = coarticulation.FittedParams.load(params)
+    if isinstance(params, coarticulation.FittedParams) and params.articulation is not None:
+        return params.articulation, float(head.size[0]) / float(params.image_size[0])
+    return None, 1.0
+
+
+def plan(utterance, head: Head, *, fps: float = DEFAULT_FPS, params=None, articulation: bool = True) -> Plan:
     """Which visemes, weights and target shapes every frame of `utterance` uses.
 
-    `params`: the coarticulation parameters (see `coarticulation_for`; default the head's fitted ones).
+    `params`: the coarticulation parameters (see `coarticulation_for`; default the head's fitted
+    ones). `articulation`: restore the articulation strength that they carry
+    (`jaxtalk.coarticulation.Articulation`), during speech; False renders the blend as it is.
     """
     model = head.shape_model
     stack_points = head.stack_points()  # the images are not needed to plan, only to synthesise
@@ -97,6 +111,7 @@ def plan(utterance, head: Head, *, fps: float = DEFAULT_FPS, params=None) -> Pla
     w = np.clip((times - centres[i]) / span, 0.0, 1.0)
     w = np.where(times < centres[0], 0.0, w)
     inside = np.clip(np.searchsorted(starts, times, side="right") - 1, 0, len(vis) - 1)
+    given = params
     params, fitted_targets = coarticulation_for(head, params)
     params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float32), params)
     if fitted_targets is None:
@@ -108,5 +123,10 @@ def plan(utterance, head: Head, *, fps: float = DEFAULT_FPS, params=None) -> Pla
     segments = coarticulation.Segments.create(vis, starts, ends, dtype=jnp.float32, pad_to=_bucket(len(vis)))
     padded = np.concatenate([times, np.full(_bucket(len(times)) - len(times), times[-1])])
     pcs = coarticulation.blend(segments, targets_pc, params, padded.astype(np.float32))
+    restore, scale = articulation_for(head, given) if articulation else (None, 1.0)
+    if restore is not None:
+        spans = [(p.label, p.start, p.end) for p in utterance.phones]
+        weight = coarticulation.speech_weight(padded, spans)
+        pcs = restore.apply(np.asarray(pcs), weight.astype(np.float32), scale=scale)
     shapes = np.asarray(model.reconstruct(pcs))[: len(times)]
     return Plan(times, vis[i], vis[i1], w.astype(np.float32), vis[inside], shapes.astype(np.float32))
