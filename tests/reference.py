@@ -156,6 +156,33 @@ def bilinear(image, coords):
     return out
 
 
+def keys(d, a=-0.5):
+    """Keys' cubic convolution kernel at distance d (IEEE Trans. ASSP 29, 1981, eq. 15)."""
+    d = abs(d)
+    if d <= 1:
+        return (a + 2) * d**3 - (a + 3) * d**2 + 1
+    if d < 2:
+        return a * d**3 - 5 * a * d**2 + 8 * a * d - 4 * a
+    return 0.0
+
+
+def bicubic(image, coords):
+    """Sample image at (x, y) coords with Keys' kernel over the 4 × 4 nearest pixels, indices
+    clamped at the border; one pixel at a time."""
+    image = np.asarray(image, np.float64)
+    h, w, ch = image.shape
+    out = np.zeros((*coords.shape[:-1], ch))
+    for idx in np.ndindex(coords.shape[:-1]):
+        x = min(max(float(coords[idx][0]), 0.0), w - 1.0)
+        y = min(max(float(coords[idx][1]), 0.0), h - 1.0)
+        x0, y0 = math.floor(x), math.floor(y)
+        for j in range(y0 - 1, y0 + 3):
+            for i in range(x0 - 1, x0 + 3):
+                weight = keys(x - i) * keys(y - j)
+                out[idx] += weight * image[min(max(j, 0), h - 1), min(max(i, 0), w - 1)]
+    return out
+
+
 def warp(image, src, dst, anchors=None, name="imq", stride=1, patch=None):
     h, w = image.shape[:2]
     return bilinear(image, sampling_map(src, dst, anchors, h, w, name, stride, patch))

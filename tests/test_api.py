@@ -25,6 +25,8 @@ PUBLIC = [
     warp.maps_from_fields,
     warp.sample,
     warp.sample_bilinear,
+    warp.sample_bicubic,
+    warp.sample_sharp_inside,
     morph.blend_warped,
     morph.morph,
     morph.morph_to_shape,

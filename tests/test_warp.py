@@ -7,6 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from reference import RBF as RefRBF
+from reference import bicubic as ref_bicubic
 from reference import bilinear as ref_bilinear
 from reference import radii as ref_radii
 from reference import sampling_map as ref_map
@@ -287,6 +288,34 @@ def test_region_for_marks_close_points_sharp_and_wide_ones_smooth():
     assert warp.region_for((128, 128), 1, pts) is None
 
 
+def test_bicubic_sampling_equals_the_reference_and_reproduces_quadratics(rng):
+    image = rng.random((9, 11, 2))
+    coords = rng.uniform(-2, 13, (6, 7, 2))
+    got = np.asarray(warp.sample_bicubic(jnp.asarray(image), jnp.asarray(coords)))
+    np.testing.assert_allclose(got, ref_bicubic(image, coords), atol=1e-12)
+    # away from the border the a = −½ kernel is exact on quadratics
+    yy, xx = np.mgrid[0:12, 0:12].astype(np.float64)
+    quad = (0.3 * xx**2 - 0.2 * xx * yy + yy + 2.0)[..., None]
+    inner = rng.uniform(2, 9, (5, 5, 2))
+    np.testing.assert_allclose(
+        np.asarray(warp.sample_bicubic(jnp.asarray(quad), jnp.asarray(inner)))[..., 0],
+        0.3 * inner[..., 0] ** 2 - 0.2 * inner[..., 0] * inner[..., 1] + inner[..., 1] + 2.0,
+        atol=1e-10,
+    )
+
+
+def test_sharp_inside_is_cubic_in_its_box_and_bilinear_outside(rng):
+    image = jnp.asarray(rng.random((16, 18, 3)))
+    coords = jnp.asarray(rng.uniform(0, 17, (12, 14, 2)))
+    out = np.asarray(warp.sample_sharp_inside(image, coords, (3, 4, 5, 6)))
+    cubic = np.asarray(warp.sample_bicubic(image, coords))
+    linear = np.asarray(warp.sample_bilinear(image, coords))
+    inside = np.zeros((12, 14), bool)
+    inside[3:8, 4:10] = True
+    np.testing.assert_array_equal(out[inside], cubic[inside])
+    np.testing.assert_array_equal(out[~inside], linear[~inside])
+
+
 def test_uint8_images_sample_like_float_ones(rng):
     img = rng.integers(0, 256, (20, 30, 3)).astype(np.uint8)
     coords = rng.uniform(-2, 32, (7, 9, 2)).astype(np.float32)
@@ -528,6 +557,6 @@ print("done")
 
 
 def test_batches_from_two_threads_at_once_finish(finishes):
-    # A vmapped LAPACK solve deadlocked here with jaxlib 0.10.2 (both threads waiting, every XLA
-    # worker idle); the warps' own elimination must not. A fresh process, so a hang is a timeout.
+    # A vmapped XLA CPU LAPACK solve never finishes here (both threads waiting, every XLA worker
+    # idle); the warps' own elimination must not. A fresh process, so a hang is a timeout.
     finishes(CONCURRENT_BATCHES, 120, "two threads running warp_batch at once")

@@ -1,0 +1,147 @@
+"""Unit selection: which real sample of its phones each frame shows (the ``samples`` mode).
+
+Sample-based synthesis (Cosatto & Graf, IEEE Trans. Multimedia 2000; Bregler, Covell & Slaney,
+"Video Rewrite", SIGGRAPH 1997) keeps many real mouth samples per phone and picks, frame by frame,
+the samples closest to the wanted shape, with a cost for jumping between dissimilar samples,
+solved by dynamic programming over the utterance. Each frame then needs only a small warp onto
+its coarticulated shape, and blends two similar images (or one) rather than two visemes each
+warped far from where it was taken.
+
+- **Candidates** of a frame: the samples of the phones around it (the two whose centres enclose
+  it and the one it falls in).
+- **Target cost**: the mean squared distance (px²) over the 22 points from a sample's shape to the
+  frame's coarticulated shape (the PCA space's distance: the components are orthonormal).
+- **Join cost** between consecutive frames: nothing for the same sample; otherwise `switch` plus
+  `shape` × the mean squared distance between the two samples' points plus `appearance` × the
+  mean squared difference of their mouth regions' pixels (0–255), both warped onto one shape
+  first, so that what is compared is what a warp cannot change: teeth, tongue, shading.
+- **Viterbi** over the whole utterance; at a change of sample the two are cross-faded over two
+  frames (weights ¼ and ¾), both warped onto each frame's shape.
+
+The selection is a discrete step on the host; given it, the warp and blend are the engine's pure
+JAX functions.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+#: Default costs (see the module docstring), in px² of mean squared point distance.
+SWITCH = 1.0
+SHAPE = 0.5
+APPEARANCE = 0.003
+
+
+@dataclasses.dataclass(frozen=True)
+class SampleTable:
+    """The samples a selection chooses from.
+
+    **Fields:** `points` (S, n, 2) each sample's shape; `viseme_samples`: for every viseme row
+    (`jaxtalk.phones.VISEMES` order) the indices of the samples that show it; `appearance` (S, S)
+    mean squared pixel difference of the samples' mouth regions.
+    """
+
+    points: np.ndarray
+    viseme_samples: tuple[np.ndarray, ...]
+    appearance: np.ndarray
+
+    @classmethod
+    def create(
+        cls, images: np.ndarray, points: np.ndarray, viseme_samples, anchors=None, *, margin: int = 8,
+        chunk: int = 32,
+    ) -> SampleTable:  # fmt: skip
+        """From uint8 images (S, H, W, 3) and points (S, n, 2) (and the head's fixed `anchors`):
+        every image is warped onto the mean shape, and the appearance distances are measured on
+        the box around it (plus `margin` pixels), at half resolution."""
+        from jaxtalk import warp
+
+        pts = np.asarray(points, np.float64)
+        h, w = images.shape[1:3]
+        mean = pts.mean(axis=0)
+        lo = np.clip(np.floor(mean.min(axis=0) - margin).astype(int), 0, None)
+        hi = np.minimum(np.ceil(mean.max(axis=0) + margin).astype(int), [w, h])
+        boxes = []
+        for a in range(0, len(images), chunk):
+            part = np.asarray(images[a : a + chunk], np.float32) / 255.0
+            src = pts[a : a + chunk].astype(np.float32)
+            dst = np.broadcast_to(mean.astype(np.float32), src.shape)
+            out = np.asarray(warp.warp_batch(part, src, dst, anchors=anchors))
+            boxes.append(255.0 * out[:, lo[1] : hi[1], lo[0] : hi[0]].astype(np.float64))
+        box = np.concatenate(boxes)
+        rows, cols = box.shape[1] // 2 * 2, box.shape[2] // 2 * 2
+        half = box[:, :rows, :cols].reshape(len(box), rows // 2, 2, cols // 2, 2, 3).mean(axis=(2, 4))
+        flat = half.reshape(len(box), -1)
+        sq = (flat**2).sum(axis=1)
+        app = np.maximum(sq[:, None] + sq[None, :] - 2.0 * flat @ flat.T, 0.0) / flat.shape[1]
+        return cls(pts.astype(np.float32), tuple(np.asarray(v, np.int64) for v in viseme_samples), app)
+
+
+def viterbi(cost: np.ndarray, candidates: np.ndarray, join: np.ndarray) -> np.ndarray:
+    """The least-cost path through per-frame candidates.
+
+    **Arguments:**
+
+    - `cost`: (T, C) target cost of each frame's candidates (`inf` for padding).
+    - `candidates`: (T, C) the sample each column is (any value where the cost is `inf`).
+    - `join`: (S, S) cost of going from sample i to sample j between consecutive frames.
+
+    **Returns:** (T,) the chosen sample of every frame.
+    """
+    t_len = cost.shape[0]
+    total = cost[0].copy()
+    back = np.zeros(cost.shape, np.int64)
+    for t in range(1, t_len):
+        step = total[:, None] + join[np.ix_(candidates[t - 1], candidates[t])]
+        back[t] = np.argmin(step, axis=0)
+        total = step[back[t], np.arange(cost.shape[1])] + cost[t]
+    path = np.empty(t_len, np.int64)
+    col = int(np.argmin(total))
+    for t in range(t_len - 1, -1, -1):
+        path[t] = candidates[t, col]
+        col = back[t, col]
+    return path
+
+
+def crossfade(path: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(a, b, w) per frame from a selected `path`: the frame blends samples a and b with b's
+    weight w; where the path changes sample the two are cross-faded over two frames (¼, ¾)."""
+    a, b = path.copy(), path.copy()
+    w = np.zeros(len(path), np.float32)
+    for t in np.flatnonzero(path[1:] != path[:-1]) + 1:
+        for frame, weight in ((t - 1, 0.25), (t, 0.75)):
+            a[frame], b[frame], w[frame] = path[t - 1], path[t], weight
+    return a, b, w
+
+
+def select(
+    table: SampleTable, targets: np.ndarray, near: tuple[np.ndarray, ...], *, switch: float = SWITCH,
+    shape: float = SHAPE, appearance: float = APPEARANCE,
+) -> np.ndarray:  # fmt: skip
+    """The selected sample of every frame (`viterbi`).
+
+    **Arguments:**
+
+    - `table`: the samples.
+    - `targets`: (T, n, 2) each frame's coarticulated shape.
+    - `near`: viseme-row arrays (T,) whose samples are each frame's candidates (the plan's `v0`,
+      `v1` and `nearest`).
+    - `switch`, `shape`, `appearance`: the join cost's weights (module docstring).
+    """
+    lists = [
+        np.unique(np.concatenate([table.viseme_samples[v[t]] for v in near])) for t in range(len(targets))
+    ]
+    width = max(len(c) for c in lists)
+    candidates = np.zeros((len(targets), width), np.int64)
+    cost = np.full((len(targets), width), np.inf)
+    pts = table.points.astype(np.float64)
+    for t, c in enumerate(lists):
+        candidates[t, : len(c)] = c
+        cost[t, : len(c)] = ((pts[c] - targets[t]) ** 2).sum(-1).mean(-1)
+    flat = pts.reshape(len(pts), -1)
+    sq = (flat**2).sum(axis=1)
+    shape_d = np.maximum(sq[:, None] + sq[None, :] - 2.0 * flat @ flat.T, 0.0) / pts.shape[1]
+    join = switch + shape * shape_d + appearance * table.appearance
+    np.fill_diagonal(join, 0.0)
+    return viterbi(cost, candidates, join)
