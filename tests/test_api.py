@@ -26,7 +26,6 @@ PUBLIC = [
     warp.sample,
     warp.sample_bilinear,
     warp.sample_bicubic,
-    warp.sample_sharp_inside,
     morph.blend_warped,
     morph.morph,
     morph.morph_to_shape,

@@ -304,18 +304,6 @@ def test_bicubic_sampling_equals_the_reference_and_reproduces_quadratics(rng):
     )
 
 
-def test_sharp_inside_is_cubic_in_its_box_and_bilinear_outside(rng):
-    image = jnp.asarray(rng.random((16, 18, 3)))
-    coords = jnp.asarray(rng.uniform(0, 17, (12, 14, 2)))
-    out = np.asarray(warp.sample_sharp_inside(image, coords, (3, 4, 5, 6)))
-    cubic = np.asarray(warp.sample_bicubic(image, coords))
-    linear = np.asarray(warp.sample_bilinear(image, coords))
-    inside = np.zeros((12, 14), bool)
-    inside[3:8, 4:10] = True
-    np.testing.assert_array_equal(out[inside], cubic[inside])
-    np.testing.assert_array_equal(out[~inside], linear[~inside])
-
-
 def test_uint8_images_sample_like_float_ones(rng):
     img = rng.integers(0, 256, (20, 30, 3)).astype(np.uint8)
     coords = rng.uniform(-2, 32, (7, 9, 2)).astype(np.float32)

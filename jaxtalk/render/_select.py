@@ -29,7 +29,7 @@ import dataclasses
 import numpy as np
 
 #: Default costs (see the module docstring), in px² of mean squared point distance.
-SWITCH = 1.0
+SWITCH = 5.0
 SHAPE = 0.5
 APPEARANCE = 0.003
 
@@ -64,10 +64,11 @@ class SampleTable:
         hi = np.minimum(np.ceil(mean.max(axis=0) + margin).astype(int), [w, h])
         boxes = []
         for a in range(0, len(images), chunk):
-            part = np.asarray(images[a : a + chunk], np.float32) / 255.0
-            src = pts[a : a + chunk].astype(np.float32)
+            take = np.arange(a, a + chunk).clip(max=len(images) - 1)  # one batch size: one compile
+            part = np.asarray(images[take], np.float32) / 255.0
+            src = pts[take].astype(np.float32)
             dst = np.broadcast_to(mean.astype(np.float32), src.shape)
-            out = np.asarray(warp.warp_batch(part, src, dst, anchors=anchors))
+            out = np.asarray(warp.warp_batch(part, src, dst, anchors=anchors))[: len(images) - a]
             boxes.append(255.0 * out[:, lo[1] : hi[1], lo[0] : hi[0]].astype(np.float64))
         box = np.concatenate(boxes)
         rows, cols = box.shape[1] // 2 * 2, box.shape[2] // 2 * 2

@@ -15,6 +15,8 @@ from jaxtalk.render import _select
 from jaxtalk.render._plan import Plan
 
 MODES = ("samples", "coarticulated", "paper", "linear", "crossfade", "nearest")
+#: The mode used unless another is asked for: the one nearest the recordings (docs/benchmarks.md).
+DEFAULT_MODE = "samples"
 CHUNK = 16
 
 
@@ -35,7 +37,7 @@ class Synthesiser:
     """
 
     head: Head
-    mode: str = "coarticulated"
+    mode: str = DEFAULT_MODE
     kernel: str = "imq"
     grid: int | str = "auto"
     chunk: int = CHUNK
@@ -75,6 +77,19 @@ class Synthesiser:
         self._draw = jax.jit(jax.vmap(self._one))
         self._fix_fields = jax.jit(jax.vmap(self._solve_fix))
         self._fix = jax.jit(jax.vmap(self._correct))
+        if self.mode == "samples":
+            margin = 8
+            lo = np.floor(np.asarray(points).reshape(-1, 2).min(axis=0) - margin).astype(int).clip(min=0)
+            hi = np.minimum(
+                np.ceil(np.asarray(points).reshape(-1, 2).max(axis=0) + margin).astype(int), [w, h]
+            )
+            self._mouth = (int(lo[1]), int(lo[0]), int(hi[1] - lo[1]), int(hi[0] - lo[0]))
+            self._one_fields_prog = jax.jit(jax.vmap(self._one_fields))
+            self._one_maps = jax.jit(jax.vmap(self._one_map))
+            self._one_draw_prog = jax.jit(jax.vmap(self._one_draw))
+            self._pair_fields_prog = jax.jit(jax.vmap(self._pair_fields))
+            self._pair_maps = jax.jit(jax.vmap(self._maps))
+            self._pair_draw_prog = jax.jit(jax.vmap(self._pair_draw))
 
     @property
     def _warps(self) -> bool:
@@ -107,19 +122,76 @@ class Synthesiser:
             out = (1 - weight) * img0.astype(jnp.float32) + weight * img1.astype(jnp.float32)
             return _to_uint8(out)
         m0, m1 = self._maps(fields)
-        if self.mode == "samples":
-            # the real samples are sharp and each is warped little: cubic sampling in the exact
-            # region (the mouth) keeps their detail, where bilinear sampling would halve it
-            out = (1 - weight) * self._sharp(img0, m0) + weight * self._sharp(img1, m1)
-            return _to_uint8(out)
         out = morph.blend_warped(img0, img1, m0, m1, weight)
         return out if self.mode == "paper" else _to_uint8(out)
 
+    # ---------------------------------------------------------------- the samples mode
+    # Most frames show one sample (the selection changes sample every few frames), so they are
+    # made by programs for one image: one solve, one map, one sampling; the cross-faded frames by
+    # programs for two. The maps are a program of their own: the cubic sampling reads each map
+    # sixteen times, and fused into it XLA would compute the map again for every read. The real
+    # samples are sharp and each is warped little, so the mouth's box is sampled cubically
+    # (`warp.sample_bicubic`), where bilinear sampling would halve the finest detail; the frame
+    # around it bilinearly. The box comes back as an output of its own and is pasted on the host:
+    # pasted in the program (a dynamic-update-slice), XLA's CPU backend ran the pair 2× slower.
+
     def _sharp(self, image, coords):
-        region = self._options.region
-        if region is None:
-            return warp.sample_bicubic(image, coords)
-        return warp.sample_sharp_inside(image, coords, (*region.origin, region.rows, region.cols))
+        """(the whole frame sampled bilinearly, the mouth's box sampled cubically), floats."""
+        row, col, rows, cols = self._mouth
+        box = coords[row : row + rows, col : col + cols]
+        return warp.sample_bilinear(image, coords), warp.sample_bicubic(image, box)
+
+    def _one_fields(self, a, target):
+        return self._map_fields(self._points[a], target)
+
+    def _one_map(self, fields):
+        return self._maps(fields)[0]
+
+    def _one_draw(self, a, coords):
+        return tuple(_to_uint8(x) for x in self._sharp(self._images[a], coords))
+
+    def _pair_fields(self, a, b, target):
+        return self._map_fields(jnp.concatenate([self._points[a], self._points[b]], axis=1), target)
+
+    def _pair_draw(self, a, b, weight, m0, m1):
+        (full0, box0), (full1, box1) = self._sharp(self._images[a], m0), self._sharp(self._images[b], m1)
+        blend = (1 - weight) * full0 + weight * full1, (1 - weight) * box0 + weight * box1
+        return tuple(_to_uint8(x) for x in blend)
+
+    def _samples_chunk(self, a, b, weight, target):
+        """Frames of one kind (one sample each, or two cross-faded), `chunk` of them."""
+        if b is None:
+            coords = self._one_maps(self._one_fields_prog(a, target))
+            return self._one_draw_prog(a, coords)
+        m0, m1 = self._pair_maps(self._pair_fields_prog(a, b, target))
+        return self._pair_draw_prog(a, b, weight, m0, m1)
+
+    def _samples_frames(self, p: Plan, window: int = 8 * CHUNK) -> Iterator[np.ndarray]:
+        a, b, w = self.select(p)
+        n = len(p.times)
+        pair = (a != b) & (w > 0)
+        for start in range(0, n, window):
+            span = np.arange(start, min(start + window, n))
+            out: dict[int, np.ndarray] = {}
+            pending = []
+            for kind in (span[~pair[span]], span[pair[span]]):
+                for k in range(0, len(kind), self.chunk):
+                    idx = kind[k : k + self.chunk]
+                    pad = np.concatenate([idx, np.full(self.chunk - len(idx), idx[-1])])
+                    target = jnp.asarray(p.targets[pad])
+                    one, two = jnp.asarray(a[pad].astype(np.int32)), jnp.asarray(b[pad].astype(np.int32))
+                    if pair[idx[0]]:
+                        frames = self._samples_chunk(one, two, jnp.asarray(w[pad]), target)
+                    else:
+                        frames = self._samples_chunk(one, None, None, target)
+                    pending.append((idx, frames))
+            row, col, rows, cols = self._mouth
+            for idx, (full, box) in pending:
+                full = np.array(full)
+                full[:, row : row + rows, col : col + cols] = np.asarray(box)
+                for i, f in zip(idx, full, strict=False):
+                    out[int(i)] = f
+            yield from (out[int(i)] for i in span)
 
     def _solve_fix(self, v0, v1, weight, target):
         return self._map_fields(self._linear(v0, v1, weight), target)
@@ -153,6 +225,9 @@ class Synthesiser:
         The next chunk is dispatched before this one is handed over, so that synthesis runs while
         the consumer (the video encoder) works.
         """
+        if self.mode == "samples":
+            yield from self._samples_frames(p)
+            return
         n = len(p.times)
         chosen = self.select(p)
         pending = self._chunk(p, chosen, 0) if n else None

@@ -53,4 +53,3 @@ from jaxtalk.warp._region import region_for as region_for
 from jaxtalk.warp._sample import coords_for as coords_for
 from jaxtalk.warp._sample import sample_bicubic as sample_bicubic
 from jaxtalk.warp._sample import sample_bilinear as sample_bilinear
-from jaxtalk.warp._sample import sample_sharp_inside as sample_sharp_inside

@@ -78,24 +78,6 @@ def sample_bicubic(image: jax.Array, coords: jax.Array) -> jax.Array:
     return out
 
 
-def sample_sharp_inside(image: jax.Array, coords: jax.Array, box: tuple[int, int, int, int]) -> jax.Array:
-    """`image` at `coords` (H', W', 2), cubic (`sample_bicubic`) inside `box` = (row, col, rows,
-    cols) of the output and bilinear elsewhere: the cubic kernel's four-fold reads spent only
-    where the detail is (a face's mouth), the rest read once each."""
-    row, col, rows, cols = box
-    h, w = coords.shape[:2]
-
-    def bilinear(ys, xs):
-        return sample_bilinear(image, coords[ys, xs])
-
-    inside = sample_bicubic(image, coords[row : row + rows, col : col + cols])
-    middle = [bilinear(slice(row, row + rows), slice(0, col)), inside,
-              bilinear(slice(row, row + rows), slice(col + cols, w))]  # fmt: skip
-    band = jnp.concatenate([m for m in middle if m.shape[1]], axis=1)
-    parts = [bilinear(slice(0, row), slice(0, w)), band, bilinear(slice(row + rows, h), slice(0, w))]
-    return jnp.concatenate([p for p in parts if p.shape[0]], axis=0)
-
-
 def coords_for(image: jax.Array, coords: jax.Array) -> jax.Array:
     """A sampling map in a float image's dtype (kept as it is for integer images)."""
     return coords.astype(image.dtype) if jnp.issubdtype(image.dtype, jnp.floating) else coords
