@@ -95,7 +95,7 @@ def predictions(fit, batch: Batch, articulation=None) -> dict[str, np.ndarray]:
     fitted = np.asarray(_model.predict(fit.params, fitted_t, batch))
     restored = {}
     if articulation is not None:
-        restored["fitted, articulation restored"] = articulation.apply(fitted)
+        restored["fitted, articulation restored"] = articulation.apply(fitted, posture=False)
     return {
         "fitted": fitted,
         **restored,
@@ -110,7 +110,8 @@ def predictions(fit, batch: Batch, articulation=None) -> dict[str, np.ndarray]:
 def articulation(fit, sentences: Sequence[Sentence], head, *, rest_offset: bool = True):
     """The `jaxtalk.coarticulation.Articulation` of a fit, measured on the speech frames of
     `sentences` (its training tracks): one gain for the whole movement, the one that gives the
-    fitted inner-lip opening the spread of the tracks' (and the tracks' mean)."""
+    fitted inner-lip opening the spread of the tracks' (and the tracks' mean), and the mean of the
+    rest offsets the fit removed from those tracks (the speaking posture)."""
     model = head.shape_model
     batch = make_batch(sentences, model, rest=head.shape(_phones.SILENCE) if rest_offset else None)
     mask = speech_mask(sentences, batch)
@@ -121,7 +122,11 @@ def articulation(fit, sentences: Sequence[Sentence], head, *, rest_offset: bool 
     def opening(pcs):
         return features.inner_gap((pcs @ comps + mean).reshape(len(pcs), model.n_points, 2))
 
-    return coarticulation.Articulation.measure(fitted[mask], observed[mask], opening)
+    art = coarticulation.Articulation.measure(fitted[mask], observed[mask], opening)
+    offsets = np.asarray(batch.offset)  # (N, k), zero without rest_offset
+    frames = mask.sum(axis=1)
+    posture = (offsets * frames[:, None]).sum(axis=0) / max(int(frames.sum()), 1)
+    return dataclasses.replace(art, posture=posture)
 
 
 def evaluate(fit, sentences: Sequence[Sentence], head, *, rest_offset: bool = True,

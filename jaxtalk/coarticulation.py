@@ -450,13 +450,19 @@ class Articulation:
     opening, `measure`), applied during speech and faded out in the silences around it
     (`speech_weight`), so that the rest pose stays the head's.
 
-    **Fields:** `model_mean`, `real_mean`, `gain`: (k,) per PC, PC units of the head the
-    parameters were fitted on (the means scale with the image, the gains do not).
+    The fit works on tracks shifted so that every sentence's rest frames match the head's rest
+    shape (`fitting.data.make_batch`); `posture` puts back, during speech, the mean of what that
+    removed: the speaker's average posture while speaking, which the head's closed-mouth rest
+    frame does not show (on GRID s1 a slightly more open mouth).
+
+    **Fields:** `model_mean`, `real_mean`, `gain`, `posture`: (k,) per PC, PC units of the head the
+    parameters were fitted on (the means and the posture scale with the image, the gains do not).
     """
 
     model_mean: np.ndarray
     real_mean: np.ndarray
     gain: np.ndarray
+    posture: np.ndarray | None = None
 
     @classmethod
     def measure(cls, model: np.ndarray, real: np.ndarray, feature=None) -> Articulation:
@@ -476,11 +482,14 @@ class Articulation:
             gain = np.full(model.shape[1], ratio)
         return cls(model.mean(axis=0), real.mean(axis=0), np.maximum(gain, 1e-3))
 
-    def apply(self, pcs, weight=1.0, *, scale: float = 1.0) -> np.ndarray:
+    def apply(self, pcs, weight=1.0, *, scale: float = 1.0, posture: bool = True) -> np.ndarray:
         """`pcs` (…, k) compensated, by `weight` (…,) in [0, 1] (1: fully); `scale`: the ratio
-        of the head's size to the one the parameters were fitted on."""
+        of the head's size to the one the parameters were fitted on; `posture`: with the speaking
+        posture (False: in the fit's rest-aligned frame, as its evaluation compares)."""
         pcs = np.asarray(pcs)
         moved = scale * self.real_mean + self.gain * (pcs - scale * self.model_mean)
+        if posture and self.posture is not None:
+            moved = moved + scale * self.posture
         w = np.asarray(weight, pcs.dtype)[..., None]
         return (pcs + w * (moved - pcs)).astype(pcs.dtype)
 
@@ -515,8 +524,8 @@ class FittedParams:
     the viseme images); ``shape_mean`` (2n,) and ``shape_components`` (n_pcs, 2n), the shape model the
     PCs refer to; ``image_size`` (height, width) of the head they were fitted on; ``info``, a JSON
     string (head, tracks, solver, held-out figures); optionally ``articulation_model_mean``,
-    ``articulation_real_mean`` and ``articulation_gain`` (k,), the `Articulation` the renderer
-    restores (files without them render without it).
+    ``articulation_real_mean``, ``articulation_gain`` and ``articulation_posture`` (k,), the
+    `Articulation` the renderer restores (files without them render without it).
 
     **Fields:** as in the file; `targets` is None where only the dominance was fitted, and
     `articulation` where it was not measured.
@@ -543,6 +552,8 @@ class FittedParams:
         if self.articulation is not None:
             for name in _ARTICULATION_FIELDS:
                 arrays[f"articulation_{name}"] = np.asarray(getattr(self.articulation, name), np.float64)
+            if self.articulation.posture is not None:
+                arrays["articulation_posture"] = np.asarray(self.articulation.posture, np.float64)
         with _io.atomic_path(path, overwrite=True) as tmp:
             with open(tmp, "wb") as f:
                 np.savez(
@@ -595,7 +606,12 @@ class FittedParams:
                 raise ValueError(
                     f"{path}: articulation must be finite arrays of shape ({shape[1]},), gains > 0"
                 )
-            articulation = Articulation(*parts)
+            posture = None
+            if "articulation_posture" in data:
+                posture = np.asarray(data["articulation_posture"], np.float64)
+                if posture.shape != (shape[1],) or not np.all(np.isfinite(posture)):
+                    raise ValueError(f"{path}: articulation_posture must be finite, of shape ({shape[1]},)")
+            articulation = Articulation(*parts, posture)
         return cls(
             DominanceParams(*(jnp.asarray(tables[k]) for k in _PARAM_FIELDS)),
             np.asarray(data["shape_mean"], np.float64),

@@ -196,11 +196,17 @@ def test_articulation_in_the_parameter_file(tmp_path):
 
     k = 3
     params = coarticulation.default_params(len(phones.VISEMES), k)
-    art = coarticulation.Articulation(np.zeros(k), np.ones(k), np.full(k, 1.3))
+    art = coarticulation.Articulation(np.zeros(k), np.ones(k), np.full(k, 1.3), np.array([0.5, 0.0, -0.5]))
     fp = FittedParams(params, np.zeros(44), np.eye(k, 44), (96, 96), None, {}, art)
     fp.save(tmp_path / "p.npz")
     back = FittedParams.load(tmp_path / "p.npz")
     np.testing.assert_allclose(back.articulation.gain, art.gain)
+    np.testing.assert_allclose(back.articulation.posture, art.posture)
+    # the posture is added during speech, not in the fit's rest-aligned frame
+    pcs = np.zeros((2, k))
+    np.testing.assert_allclose(
+        back.articulation.apply(pcs) - back.articulation.apply(pcs, posture=False), [art.posture] * 2
+    )
     data = dict(np.load(tmp_path / "p.npz"))
     data["articulation_gain"] = np.array([1.0, -1.0, 1.0])
     np.savez(tmp_path / "bad.npz", **data)
