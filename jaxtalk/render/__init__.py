@@ -3,10 +3,14 @@
 Conventions as in the engine: images are (H, W, 3) floats in [0, 1] until the video writer, which
 takes uint8; times in seconds.
 
-**Frame synthesis** at each frame time t, between the two segments whose centres enclose t
-(sᵢ, sᵢ₊₁ with linear weight w = (t − cᵢ) / (cᵢ₊₁ − cᵢ)):
+**Frame synthesis.** ``samples`` (default): unit selection (`jaxtalk.render._select`): each frame
+shows the real sample of its phones whose shape is nearest its coarticulated shape (the dominance
+blend of the PCs, paper eq. 12, reconstructed to points), chosen by Viterbi over the utterance,
+warped onto that shape; two samples cross-fade where the choice changes. The other modes work at
+each frame time t between the two segments whose centres enclose t (sᵢ, sᵢ₊₁ with linear weight
+w = (t − cᵢ) / (cᵢ₊₁ − cᵢ)):
 
-- ``coarticulated`` (default): both viseme images are warped directly onto the coarticulated shape
+- ``coarticulated``: both viseme images are warped directly onto the coarticulated shape
   (the dominance blend of the PCs, paper eq. 12, reconstructed to points) and blended with w: one
   resampling per image.
 - ``paper``: the paper's §6.1: a linear morph at w, then the further warp from its linear shape
@@ -49,6 +53,7 @@ from jaxtalk.render._plan import coarticulation_for as coarticulation_for
 from jaxtalk.render._plan import frame_times as frame_times
 from jaxtalk.render._plan import plan as plan
 from jaxtalk.render._synth import CHUNK as CHUNK
+from jaxtalk.render._synth import DEFAULT_MODE as DEFAULT_MODE
 from jaxtalk.render._synth import MODES as MODES
 from jaxtalk.render._synth import Synthesiser as Synthesiser
 from jaxtalk.render._video import write_video as write_video
@@ -81,7 +86,7 @@ class Rendering:
     fps: float
 
 
-def say(text: str, head: Head | str | None = None, *, mode: str = "coarticulated", fps: float = DEFAULT_FPS,
+def say(text: str, head: Head | str | None = None, *, mode: str = DEFAULT_MODE, fps: float = DEFAULT_FPS,
         voice: str | None = None, rate: int | None = None, params=None) -> Rendering:  # fmt: skip
     """Say `text` with a head (default: the shipped GRID head) and return frames, audio and timeline."""
     from jaxtalk import speech
@@ -92,7 +97,7 @@ def say(text: str, head: Head | str | None = None, *, mode: str = "coarticulated
     return render_utterance(utt, head, mode=mode, fps=fps, params=params)
 
 
-def render_utterance(utterance, head: Head | str | None = None, *, mode: str = "coarticulated",
+def render_utterance(utterance, head: Head | str | None = None, *, mode: str = DEFAULT_MODE,
                      fps: float = DEFAULT_FPS, params=None) -> Rendering:  # fmt: skip
     """Render an `Utterance` (speech with phone timings) with a head: frames, utterance and plan."""
     head = load_head(head)

@@ -9,7 +9,7 @@ from pathlib import Path
 from jaxtalk import _io, coarticulation, warp
 from jaxtalk.head import Head, load_default
 from jaxtalk.render._plan import DEFAULT_FPS, plan
-from jaxtalk.render._synth import MODES, Synthesiser
+from jaxtalk.render._synth import DEFAULT_MODE, MODES, Synthesiser
 from jaxtalk.render._video import write_video, write_wav
 
 #: The fields of a job: the command line's options, and a manifest's columns.
@@ -20,7 +20,7 @@ JOB_FIELDS = (
 #: What a job's inputs and outputs are; the other fields are settings, defaulted by the command.
 IO_FIELDS = ("text", "audio", "alignment", "transcript", "out")
 #: The settings' defaults (`configs/render.toml` lists them); "" and 0 stand for "not set".
-DEFAULTS = {"head": "", "voice": "", "rate": 0, "fps": DEFAULT_FPS, "size": 0, "mode": "coarticulated",
+DEFAULTS = {"head": "", "voice": "", "rate": 0, "fps": DEFAULT_FPS, "size": 0, "mode": DEFAULT_MODE,
             "kernel": "imq", "grid": "auto", "params": ""}  # fmt: skip
 
 
