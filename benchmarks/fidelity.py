@@ -5,13 +5,18 @@ read the real video, force-align its transcript, track and stabilise it exactly 
 builder does (the same reference layout, so real crops and the head's images share pose and
 scale); render the sentence from its own audio and phone alignment with the default head in each
 mode; then compare, in the mouth region of the stabilised crop, the synthetic frame with the real
-one: SSIM (scikit-image's metric, averaged over frames), PSNR (from the mean squared error pooled
-over all frames: the head's viseme images are frames of this corpus, so a frame can equal its
-viseme exactly and a per-frame PSNR would be infinite) and the RMS distance between the rendered lip points
-and the tracked ones (22 points, pixels). Away from the mouth (outside its box widened by 30 px) it
-also measures how steady each video is: the mean absolute change of a pixel from one frame to the
-next (0–255), real frames included. A real head keeps still there but for camera noise and small
-movements; a synthetic one changes wherever two viseme images differ (hair, ears, outline).
+one, on the speech frames (from the first spoken phone to the last, tracked): SSIM (scikit-image's
+metric, averaged over frames), PSNR (from the mean squared error pooled over all frames: the
+head's images are frames of this corpus, so a frame can equal one exactly and a per-frame PSNR
+would be infinite), the RMS distance between the rendered lip points and the tracked ones (22
+points, pixels, no offset removed); the articulation gain (the standard deviation of the rendered
+inner-lip opening over the speaker's) and the mean-opening ratio; the mouth's sharpness (variance
+of the Laplacian of its grey levels) over the real frames'; and the colour flicker: the mean change
+of the mean colour (the largest of R, G, B, 0–255) from one frame to the next, of the upper face
+(from below the eyes to the nose's tip) and of the mouth region. Away from the mouth (outside its box
+widened by 30 px) it also measures how steady each video is: the mean absolute change of a pixel
+from one frame to the next (0–255), real frames included. A real head keeps still there but for
+camera noise and small movements; a synthetic one changes wherever two images differ.
 
     python benchmarks/fidelity.py --grid ../shared/data/grid_s1 [--sentences 32] [--out fidelity/] [--head H]
 
@@ -29,26 +34,31 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+from skimage.color import rgb2gray
+from skimage.filters import laplace
 from skimage.metrics import structural_similarity
 
-from jaxtalk import _io, render
+from jaxtalk import _io, features, render
 from jaxtalk.capture import build, tracking
 from jaxtalk.head import Head, load_default
 from jaxtalk.speech import Utterance, grid_transcript, read_audio
 
-ROWS = (  # (name, mode, params)
-    ("coarticulated, fitted parameters", "coarticulated", None),
-    ("coarticulated, default parameters", "coarticulated", "uniform"),
-    ("paper (§6.1), fitted parameters", "paper", None),
-    ("linear", "linear", None),
-    ("crossfade", "crossfade", None),
-    ("nearest", "nearest", None),
+ROWS = (  # (name, mode, params, articulation restored)
+    ("samples, fitted, articulation restored", "samples", None, True),
+    ("samples, fitted", "samples", None, False),
+    ("coarticulated, fitted, articulation restored", "coarticulated", None, True),
+    ("coarticulated, fitted", "coarticulated", None, False),
+    ("coarticulated, default parameters", "coarticulated", "uniform", False),
+    ("paper (§6.1), fitted", "paper", None, False),
+    ("linear", "linear", None, False),
+    ("crossfade", "crossfade", None, False),
+    ("nearest", "nearest", None, False),
 )
 
 
 def shapes_of(mode: str, p: render.Plan, points: np.ndarray) -> np.ndarray:
     """(T, 22, 2) the lip points a mode shows at each frame."""
-    if mode in ("coarticulated", "paper"):
+    if mode in ("samples", "coarticulated", "paper"):
         return p.targets
     if mode == "nearest":
         return points[p.nearest]
@@ -85,12 +95,18 @@ def main() -> None:
     _, reference = build.process_clip(videos[0], grid_transcript(videos[0].stem), tracker, None, size)
     stack = head.stack_points()
     rows_y, cols_x = mouth_box(head)
-    synths = {mode: render.Synthesiser(head, mode=mode) for _, mode, _ in ROWS}
-    scores = {name: {"ssim": [], "mse": [], "px": []} for name, _, _ in ROWS}
+    synths = {mode: render.Synthesiser(head, mode=mode) for mode in {r[1] for r in ROWS}}
+    keys = ("ssim", "mse", "px", "gap", "gap_real", "sharp")
+    scores = {name: {key: [] for key in keys} for name, *_ in ROWS}
     away = np.ones(head.size, bool)
     wide_y, wide_x = mouth_box(head, margin=30)
     away[wide_y, wide_x] = False
-    steady = {name: [] for name in ("real", *(r for r, _, _ in ROWS))}  # per-pair mean changes
+    # the upper face: from below the eyes to the nose's tip, between the outer eye corners
+    eyes, nose = head.anchors[:4], head.anchors[4:8]
+    upper = (slice(int(eyes[:, 1].max()) + 6, int(nose[:, 1].max())), slice(int(eyes[0, 0]), int(eyes[3, 0])))
+    steady = {name: [] for name in ("real", *(r for r, *_ in ROWS))}  # per-pair mean changes
+    flicker = {name: {"upper": [], "mouth": []} for name in steady}
+    real_sharp = []
     args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     example_written = ""
@@ -102,44 +118,83 @@ def main() -> None:
         utt = Utterance(audio=audio, sample_rate=rate, phones=clip.phones, words=clip.words, source=name)
         real = [tracking.crop(f, m, size) if ok else None
                 for f, m, ok in zip(frames, clip.matrices, clip.tracked, strict=True)]  # fmt: skip
+        speech = _speech_frames(clip)
         for i in range(1, len(real)):
             if real[i] is not None and real[i - 1] is not None:
                 steady["real"].append(_change(real[i - 1], real[i], away))
-        for row, mode, params in ROWS:
-            p = render.plan(utt, head, params=params)
+        _flicker(flicker["real"], [r for r in real if r is not None], upper, (rows_y, cols_x))
+        real_sharp += [_sharpness(real[i][rows_y, cols_x]) for i in range(len(real)) if speech[i]]
+        for row, mode, params, restore in ROWS:
+            p = render.plan(utt, head, params=params, articulation=restore)
             synth = np.stack(list(synths[mode].frames(p)))
             shown = shapes_of(mode, p, stack)
             n = min(len(synth), len(real))
             steady[row] += [_change(synth[i - 1], synth[i], away) for i in range(1, len(synth))]
+            _flicker(flicker[row], list(synth), upper, (rows_y, cols_x))
             for i in range(n):
-                if real[i] is None:
+                if real[i] is None or not speech[i]:
                     continue
                 a, b = real[i][rows_y, cols_x], synth[i][rows_y, cols_x]
                 scores[row]["ssim"].append(structural_similarity(a, b, channel_axis=2, data_range=255))
                 scores[row]["mse"].append(np.mean((a.astype(np.float64) - b) ** 2))
                 d = np.linalg.norm(shown[i] - clip.points[i], axis=-1)
                 scores[row]["px"].append(np.sqrt(np.mean(d**2)))
+                scores[row]["gap"].append(float(features.inner_gap(shown[i])))
+                scores[row]["gap_real"].append(float(features.inner_gap(clip.points[i])))
+                scores[row]["sharp"].append(_sharpness(b))
             if not example_written and row == ROWS[0][0] and clip.tracked.all():
                 write_examples(args.out, real[:n], synth[:n], utt)
                 example_written = name
         print(f"\r{k + 1}/{len(names)} {name}", end="", flush=True)
     print(f"\nexamples of {example_written} in {args.out}")
     box = f"{cols_x.stop - cols_x.start}×{rows_y.stop - rows_y.start}"
-    print(f"\n{len(names)} held-out sentences, {len(scores[ROWS[0][0]]['ssim'])} frames each row, "
+    print(f"\n{len(names)} held-out sentences, {len(scores[ROWS[0][0]]['ssim'])} speech frames each row, "
           f"{time.perf_counter() - t0:.0f} s; mouth region {box} px")  # fmt: skip
     print()
-    print("| synthesis | SSIM | PSNR dB | lip points RMSE px |")
-    print("|---|---|---|---|")
-    for row, _, _ in ROWS:
+    print("| synthesis | SSIM | PSNR dB | lip points RMSE px | opening r | gain | mean opening | sharpness |")
+    print("|---|---|---|---|---|---|---|---|")
+    sharp_real = float(np.mean(real_sharp))
+    for row, *_ in ROWS:
         s = scores[row]
-        psnr = 10 * np.log10(255.0**2 / np.mean(s["mse"]))  # pooled: a frame can equal its viseme exactly
-        print(f"| {row} | {np.mean(s['ssim']):.3f} | {psnr:.2f} | {np.mean(s['px']):.2f} |")
+        psnr = 10 * np.log10(255.0**2 / np.mean(s["mse"]))  # pooled: a frame can equal its image exactly
+        gap, gap_real = np.array(s["gap"]), np.array(s["gap_real"])
+        r = np.corrcoef(gap, gap_real)[0, 1]
+        print(f"| {row} | {np.mean(s['ssim']):.3f} | {psnr:.2f} | {np.mean(s['px']):.2f} | {r:.3f} "
+              f"| {gap.std() / gap_real.std():.2f} | {gap.mean() / gap_real.mean():.2f} "
+              f"| {np.mean(s['sharp']) / sharp_real:.2f} |")  # fmt: skip
+    print("\ncolour flicker: mean change of the region's mean colour from frame to frame (0–255)")
+    print("| frames | upper face | mouth |")
+    print("|---|---|---|")
+    for row, f in flicker.items():
+        print(f"| {row} | {np.mean(f['upper']):.2f} | {np.mean(f['mouth']):.2f} |")
     share = f"{away.mean() * 100:.0f} % of the frame"
     print(f"\nsteadiness away from the mouth ({share}): mean |change| from frame to frame, 0–255")
     print("| frames | mean | 99th percentile |")
     print("|---|---|---|")
     for row, values in steady.items():
         print(f"| {row} | {np.mean(values):.2f} | {np.percentile(values, 99):.2f} |")
+
+
+def _speech_frames(clip) -> np.ndarray:
+    """(T,) True on the tracked frames from the first spoken phone's start to the last's end."""
+    spoken = [p for p in clip.phones if p.label != "SIL"]
+    t = clip.times
+    if not spoken:
+        return np.zeros(len(t), bool)
+    return (t >= spoken[0].start) & (t <= spoken[-1].end) & clip.tracked
+
+
+def _sharpness(image: np.ndarray) -> float:
+    """Variance of the Laplacian of a uint8 image's grey levels (0–255)."""
+    return float(np.var(laplace(rgb2gray(image) * 255.0)))
+
+
+def _flicker(into: dict, frames: list, upper, mouth) -> None:
+    """Append the mean frame-to-frame change of the upper face's and the mouth's mean colour."""
+    for key, (ys, xs) in (("upper", upper), ("mouth", mouth)):
+        means = np.array([f[ys, xs].reshape(-1, 3).mean(axis=0) for f in frames])
+        if len(means) > 1:
+            into[key].append(float(np.abs(np.diff(means, axis=0)).max(axis=1).mean()))
 
 
 def _change(a: np.ndarray, b: np.ndarray, where: np.ndarray) -> float:
