@@ -1,9 +1,13 @@
-"""The renderer's frames for a fixed utterance, pinned bit for bit in every mode.
+"""The renderer's frames for a fixed utterance, pinned bit for bit.
 
-The utterance is a hand-made alignment (no TTS, no audio), rendered with the shipped head and its
-fitted parameters; `tests/data/render/frames.json` holds the SHA-256 of every frame. A change
-that is meant to change the frames regenerates the file with ``python tests/test_frames_pinned.py``
-and says so in its commit message; any other change must leave them as they are.
+The utterance is a hand-made alignment (no TTS, no audio), rendered with two heads and their
+fitted parameters; `tests/data/render/frames.json` holds the SHA-256 of every frame:
+
+- ``old-format``: `tests/data/heads/grid-s1-96`, a head in the one-image-per-viseme format (uniform parameters),
+  in every mode such a head has. Its pins never change: old heads render as they always did.
+- ``default``: the shipped head, in every mode. A change that is meant to change its frames (a
+  rebuilt head, a new fit) regenerates them with ``python tests/test_frames_pinned.py default``
+  and says so in its commit message; any other change leaves them as they are.
 """
 
 import hashlib
@@ -16,16 +20,14 @@ import numpy as np
 import pytest
 
 from jaxtalk import render
-from jaxtalk.head import default_head_path
+from jaxtalk.head import Head, default_head_path
 from jaxtalk.speech.utterance import Interval, Utterance
 
 PINS = Path(__file__).parent / "data" / "render" / "frames.json"
+OLD_HEAD = Path(__file__).parent / "data" / "heads" / "grid-s1-96"
+OLD_MODES = ("coarticulated", "paper", "linear", "crossfade", "nearest")
 LABELS = "SIL B AA B B AO T AH B IH G M AE P SIL".split()
 DURATIONS = (0.1, 0.07, 0.12, 0.06, 0.07, 0.14, 0.06, 0.05, 0.06, 0.08, 0.07, 0.08, 0.13, 0.09, 0.1)
-
-pytestmark = pytest.mark.skipif(
-    not (default_head_path() / "head.toml").exists(), reason="default head not built"
-)
 
 
 def utterance() -> Utterance:
@@ -36,33 +38,47 @@ def utterance() -> Utterance:
     return Utterance(np.zeros(round(16000 * edges[-1]), np.float32), 16000, phones)
 
 
-def frame_hashes(mode: str) -> list[str]:
-    frames = render.render_utterance(utterance(), mode=mode).frames
+def head_of(which: str) -> Head:
+    return Head.load(OLD_HEAD if which == "old-format" else default_head_path())
+
+
+def frame_hashes(head: Head, mode: str) -> list[str]:
+    frames = render.render_utterance(utterance(), head, mode=mode).frames
     return [hashlib.sha256(np.ascontiguousarray(f).tobytes()).hexdigest() for f in frames]
 
 
-@pytest.mark.parametrize("mode", render.MODES)
-def test_frames_are_bit_identical_to_the_pinned_ones(mode):
+CASES = [("old-format", m) for m in OLD_MODES] + [("default", m) for m in render.MODES]
+
+
+@pytest.mark.parametrize("which, mode", CASES)
+def test_frames_are_bit_identical_to_the_pinned_ones(which, mode):
+    if which == "default" and not (default_head_path() / "head.toml").exists():
+        pytest.skip("default head not built")
     pins = json.loads(PINS.read_text(encoding="utf-8"))
-    got, want = frame_hashes(mode), pins["modes"][mode]
-    assert len(got) == len(want), f"{mode}: {len(got)} frames, pinned {len(want)}"
+    want = pins["heads"][which][mode]
+    got = frame_hashes(head_of(which), mode)
+    assert len(got) == len(want), f"{which} {mode}: {len(got)} frames, pinned {len(want)}"
     differ = [k for k, (a, b) in enumerate(zip(got, want, strict=True)) if a != b]
     assert not differ, (
-        f"{mode}: frames {differ} differ from the pinned ones "
-        f"(pinned with jax {pins['jax']}, jaxlib {pins['jaxlib']}; now {jax.__version__}, "
-        f"{jax.lib.__version__ if hasattr(jax.lib, '__version__') else '?'})"
+        f"{which} head, {mode}: frames {differ} differ from the pinned ones "
+        f"(pinned with jax {pins['jax']}; now {jax.__version__})"
     )
 
 
-if __name__ == "__main__":
-    import jaxlib
+def test_the_old_format_head_has_no_samples():
+    head = head_of("old-format")
+    assert not head.samples and not (OLD_HEAD / "samples.json").exists()
 
-    # the tests' settings (tests/conftest.py): the frames must not depend on them
-    jax.config.update("jax_enable_x64", "--x32" not in sys.argv)
-    pins = {
-        "jax": jax.__version__,
-        "jaxlib": jaxlib.__version__,
-        "modes": {m: frame_hashes(m) for m in render.MODES},
-    }
+
+if __name__ == "__main__":
+    # the tests' settings (tests/conftest.py): x64 on
+    jax.config.update("jax_enable_x64", True)
+    which = sys.argv[1:] or ["old-format", "default"]
+    pins = json.loads(PINS.read_text(encoding="utf-8")) if PINS.exists() else {"heads": {}}
+    pins["jax"] = jax.__version__
+    pins.setdefault("heads", {})
+    for w in which:
+        modes = OLD_MODES if w == "old-format" else render.MODES
+        pins["heads"][w] = {m: frame_hashes(head_of(w), m) for m in modes if m in render.MODES}
     PINS.write_text(json.dumps(pins, indent=1) + "\n", encoding="utf-8")
-    print(f"wrote {PINS}")
+    print(f"wrote {PINS}: {', '.join(which)}")
