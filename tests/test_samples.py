@@ -128,10 +128,13 @@ def test_viterbi_finds_the_cheapest_path_against_brute_force(rng):
     assert list(_select.viterbi(cost, candidates, join)) == list(best)
 
 
-def test_crossfade_blends_two_frames_at_a_change():
-    a, b, w = _select.crossfade(np.array([3, 3, 3, 5, 5, 5]))
+def test_crossfade_blends_at_a_change():
+    a, b, w = _select.crossfade(np.array([3, 3, 3, 5, 5, 5]), frames=2)
     assert list(a) == [3, 3, 3, 3, 5, 5] and list(b) == [3, 3, 5, 5, 5, 5]
     np.testing.assert_allclose(w, [0, 0, 0.25, 0.75, 0, 0])
+    a, b, w = _select.crossfade(np.array([3, 3, 3, 5, 5, 5]), frames=1)
+    assert list(a) == [3, 3, 3, 3, 5, 5] and list(b) == [3, 3, 3, 5, 5, 5]
+    np.testing.assert_allclose(w, [0, 0, 0, 0.5, 0, 0])
 
 
 def test_samples_mode_shows_the_sample_whose_shape_the_frame_wants():

@@ -6,7 +6,7 @@ takes uint8; times in seconds.
 **Frame synthesis.** ``samples`` (default): unit selection (`jaxtalk.render._select`): each frame
 shows the real sample of its phones whose shape is nearest its coarticulated shape (the dominance
 blend of the PCs, paper eq. 12, reconstructed to points), chosen by Viterbi over the utterance,
-warped onto that shape; two samples cross-fade where the choice changes. The other modes work at
+warped onto that shape. The other modes work at
 each frame time t between the two segments whose centres enclose t (sᵢ, sᵢ₊₁ with linear weight
 w = (t − cᵢ) / (cᵢ₊₁ − cᵢ)):
 

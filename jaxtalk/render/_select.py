@@ -10,13 +10,18 @@ warped far from where it was taken.
 - **Candidates** of a frame: the samples of the phones around it (the two whose centres enclose
   it and the one it falls in).
 - **Target cost**: the mean squared distance (px²) over the 22 points from a sample's shape to the
-  frame's coarticulated shape (the PCA space's distance: the components are orthonormal).
+  frame's coarticulated shape (the PCA space's distance: the components are orthonormal), plus
+  `opening` × the squared difference of their inner-lip openings: two of the 22 points carry the
+  opening, and without it a closed sample of the right width wins over an open one.
 - **Join cost** between consecutive frames: nothing for the same sample; otherwise `switch` plus
   `shape` × the mean squared distance between the two samples' points plus `appearance` × the
   mean squared difference of their mouth regions' pixels (0–255), both warped onto one shape
   first, so that what is compared is what a warp cannot change: teeth, tongue, shading.
-- **Viterbi** over the whole utterance; at a change of sample the two are cross-faded over two
-  frames (weights ¼ and ¾), both warped onto each frame's shape.
+- **Viterbi** over the whole utterance. Where the chosen sample changes, the video cuts from one
+  to the next (`FADE` = 0 frames of cross-fade): both are warped onto consecutive coarticulated
+  shapes, so the lips' outline moves on smoothly and only the texture changes, as it does between
+  two frames of real video at 25 fps. Every frame then shows one real mouth; a cross-fade shows
+  two at once (softer, and at a bilabial it shows the open mouth through the closed one).
 
 The selection is a discrete step on the host; given it, the warp and blend are the engine's pure
 JAX functions.
@@ -29,9 +34,12 @@ import dataclasses
 import numpy as np
 
 #: Default costs (see the module docstring), in px² of mean squared point distance.
-SWITCH = 5.0
+SWITCH = 10.0
 SHAPE = 0.5
 APPEARANCE = 0.003
+OPENING = 2.0
+#: Frames over which two samples cross-fade where the selection changes.
+FADE = 0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -105,20 +113,24 @@ def viterbi(cost: np.ndarray, candidates: np.ndarray, join: np.ndarray) -> np.nd
     return path
 
 
-def crossfade(path: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def crossfade(path: np.ndarray, frames: int = FADE) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(a, b, w) per frame from a selected `path`: the frame blends samples a and b with b's
-    weight w; where the path changes sample the two are cross-faded over two frames (¼, ¾)."""
+    weight w. Where the path changes sample the two are cross-faded over `frames` frames (0: a
+    cut; 1: one frame half and half; 2: weights ¼ and ¾)."""
     a, b = path.copy(), path.copy()
     w = np.zeros(len(path), np.float32)
     for t in np.flatnonzero(path[1:] != path[:-1]) + 1:
-        for frame, weight in ((t - 1, 0.25), (t, 0.75)):
-            a[frame], b[frame], w[frame] = path[t - 1], path[t], weight
+        first = t - frames // 2
+        for k in range(frames):
+            frame = first + k
+            if 0 <= frame < len(path):
+                a[frame], b[frame], w[frame] = path[t - 1], path[t], (k + 0.5) / frames
     return a, b, w
 
 
 def select(
     table: SampleTable, targets: np.ndarray, near: tuple[np.ndarray, ...], *, switch: float = SWITCH,
-    shape: float = SHAPE, appearance: float = APPEARANCE,
+    shape: float = SHAPE, appearance: float = APPEARANCE, opening: float = OPENING,
 ) -> np.ndarray:  # fmt: skip
     """The selected sample of every frame (`viterbi`).
 
@@ -128,8 +140,11 @@ def select(
     - `targets`: (T, n, 2) each frame's coarticulated shape.
     - `near`: viseme-row arrays (T,) whose samples are each frame's candidates (the plan's `v0`,
       `v1` and `nearest`).
-    - `switch`, `shape`, `appearance`: the join cost's weights (module docstring).
+    - `switch`, `shape`, `appearance`: the join cost's weights; `opening`: the target cost's
+      weight of the inner-lip opening (module docstring).
     """
+    from jaxtalk import features
+
     lists = [
         np.unique(np.concatenate([table.viseme_samples[v[t]] for v in near])) for t in range(len(targets))
     ]
@@ -137,9 +152,12 @@ def select(
     candidates = np.zeros((len(targets), width), np.int64)
     cost = np.full((len(targets), width), np.inf)
     pts = table.points.astype(np.float64)
+    gaps, wanted = features.inner_gap(pts), features.inner_gap(np.asarray(targets, np.float64))
     for t, c in enumerate(lists):
         candidates[t, : len(c)] = c
-        cost[t, : len(c)] = ((pts[c] - targets[t]) ** 2).sum(-1).mean(-1)
+        cost[t, : len(c)] = ((pts[c] - targets[t]) ** 2).sum(-1).mean(-1) + opening * (
+            gaps[c] - wanted[t]
+        ) ** 2
     flat = pts.reshape(len(pts), -1)
     sq = (flat**2).sum(axis=1)
     shape_d = np.maximum(sq[:, None] + sq[None, :] - 2.0 * flat @ flat.T, 0.0) / pts.shape[1]

@@ -126,10 +126,10 @@ class Synthesiser:
         return out if self.mode == "paper" else _to_uint8(out)
 
     # ---------------------------------------------------------------- the samples mode
-    # Most frames show one sample (the selection changes sample every few frames), so they are
-    # made by programs for one image: one solve, one map, one sampling; the cross-faded frames by
-    # programs for two. The maps are a program of their own: the cubic sampling reads each map
-    # sixteen times, and fused into it XLA would compute the map again for every read. The real
+    # Frames that show one sample (all of them, without a cross-fade) are made by programs for one
+    # image: one solve, one map, one sampling; cross-faded frames by programs for two. The maps
+    # are a program of their own: the cubic sampling reads each map sixteen times, and fused into
+    # it XLA would compute the map again for every read. The real
     # samples are sharp and each is warped little, so the mouth's box is sampled cubically
     # (`warp.sample_bicubic`), where bilinear sampling would halve the finest detail; the frame
     # around it bilinearly. The box comes back as an output of its own and is pasted on the host:
