@@ -1,8 +1,9 @@
-"""The README cannot rot: its Python examples run, its quick commands run for real, and every option
-of its long commands (a whole corpus to track, a full fit) is one the command accepts.
+"""The README and docs/ cannot rot: their Python examples run, their quick commands run for real,
+and every option of their long commands (a whole corpus to track, a full fit) is one the command
+accepts.
 
-The user's files the README names (`me.wav`, `me.TextGrid`) are made first: espeak-ng speech of
-"what I said" and its alignment.
+The user's files they name (`me.wav`, `me.TextGrid`, `jobs.csv`) are made first: espeak-ng speech
+of "what I said", its alignment, and a one-row manifest.
 """
 
 import re
@@ -17,8 +18,12 @@ import pytest
 from jaxtalk.head import default_head_path
 
 ROOT = Path(__file__).resolve().parents[1]
-README = (ROOT / "README.md").read_text(encoding="utf-8")
-BLOCKS = re.findall(r"```(\w*)\n(.*?)```", README, re.S)
+DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+BLOCKS = [
+    block
+    for doc in DOCS
+    for block in re.findall(r"```(\w*)\n(.*?)```", doc.read_text(encoding="utf-8"), re.S)
+]
 
 # Commands that take minutes or need what a test cannot make (a corpus, a video of "me"): their
 # options are checked against --help instead of running them.
@@ -28,7 +33,7 @@ NEEDS = {"--engine flite": "flite"}
 
 
 def commands() -> list[str]:
-    """Every `python -m …` command of the README's shell blocks, continuation lines joined."""
+    """Every `python -m …` command of the shell blocks, continuation lines joined."""
     out = []
     for lang, body in BLOCKS:
         if lang != "bash":
@@ -59,6 +64,7 @@ def workdir(tmp_path_factory):
     speech.write_textgrid(d / "me.TextGrid", utt.phones, utt.words, duration=utt.duration)
     # what `python -m fitting … --out params.npz` writes (that command itself is checked by --help)
     shutil.copy(default_head_path() / "coarticulation.npz", d / "params.npz")
+    (d / "jobs.csv").write_text("text,out\nHi there.,hi.mp4\nGood bye.,bye.gif\n", encoding="utf-8")
     return d
 
 

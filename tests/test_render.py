@@ -387,5 +387,5 @@ print("done")
 
 def test_one_synthesiser_shared_by_two_threads(finishes):
     """A server may render two requests at once with one compiled Synthesiser: both finish, with
-    the frames of a render alone. (With jaxlib 0.10.2's LAPACK solve, paper mode hung here.)"""
+    the frames of a render alone. (With XLA's CPU LAPACK solve in the warps, paper mode hangs here.)"""
     finishes(SHARED_SYNTHESISER, 240, "two threads sharing one Synthesiser")
