@@ -19,7 +19,8 @@
   "samples/AA-1.jpg", "points": [[x, y], …22]}, …], …}}``. A phone's viseme image (``AA.png``) is
   always its sample 0; ``samples.json`` lists the others, of phones that have their own image, each
   an RGB image of the head's size (JPEG or PNG) with its 22 points. A head without the file has one
-  sample per viseme.
+  sample per viseme. ``samples-appearance.npy`` (optional, written with them) caches
+  `Head.sample_appearance`, which the renderer's unit selection reads.
 
 `Head.load` validates everything and fails with a `HeadError` naming the file. The PCA shape
 model (paper §5) is fitted on load from the visemes' points.
@@ -44,6 +45,7 @@ POINTS = "points.json"
 PARAMS = "coarticulation.npz"
 SAMPLES = "samples.json"
 SAMPLES_FORMAT = 1
+APPEARANCE = "samples-appearance.npy"
 #: Feature points closer than this (px) count as coincident.
 MIN_SEPARATION = 0.5
 
@@ -170,6 +172,18 @@ class Head:
         _, _, rows = self.stack_samples_index()
         return [np.flatnonzero(rows == _phones.VISEME_INDEX[self.viseme_for(p)]) for p in _phones.VISEMES]
 
+    def sample_appearance(self) -> np.ndarray:
+        """(S, S) how different the samples of `stack_samples` look: the mean squared difference
+        (0–255) of their mouth regions (the box of all their points plus 8 px, at half
+        resolution), both warped onto the samples' mean shape, so that what is compared is what a
+        warp cannot change (teeth, tongue, shading). Cached in the head folder by `save`."""
+        cached = self.__dict__.get("_appearance")
+        if cached is None:
+            images, points, _ = self.stack_samples()
+            cached = sample_appearance(images, points, self.anchors)
+            object.__setattr__(self, "_appearance", cached)
+        return cached
+
     def stack_samples_index(self) -> tuple[int, int, np.ndarray]:
         """(number of samples, number of own visemes, viseme row of each sample) without stacking
         the images."""
@@ -271,6 +285,12 @@ class Head:
             samples=samples,
         )
         head.validate(points_path)
+        if samples and (folder / APPEARANCE).is_file():
+            cached = np.load(folder / APPEARANCE)
+            n = head.stack_samples_index()[0]
+            if cached.shape != (n, n) or not np.all(np.isfinite(cached)):
+                raise HeadError(f"{folder / APPEARANCE}: expected finite ({n}, {n}) distances of the samples")
+            object.__setattr__(head, "_appearance", cached)
         if params is not None:
             try:
                 params.for_shape_model(head.shape_model, head.size, where=str(folder / PARAMS))
@@ -359,8 +379,37 @@ class Head:
             (folder / SAMPLES).write_text(
                 json.dumps({"format": SAMPLES_FORMAT, "samples": listing}, indent=1) + "\n", encoding="utf-8"
             )
+            np.save(folder / APPEARANCE, self.sample_appearance().astype(np.float32))
         if self.fitted is not None:
             self.fitted.save(folder / PARAMS)
+
+
+def sample_appearance(images: np.ndarray, points: np.ndarray, anchors=None, *, margin: int = 8,
+                      chunk: int = 32) -> np.ndarray:  # fmt: skip
+    """(S, S) mean squared differences (0–255) of uint8 images (S, H, W, 3) in the box around
+    their points (S, n, 2) plus `margin` pixels, at half resolution, every image first warped
+    from its points onto their mean (with the fixed `anchors`)."""
+    from jaxtalk import warp
+
+    pts = np.asarray(points, np.float64)
+    h, w = images.shape[1:3]
+    mean = pts.mean(axis=0)
+    lo = np.clip(np.floor(mean.min(axis=0) - margin).astype(int), 0, None)
+    hi = np.minimum(np.ceil(mean.max(axis=0) + margin).astype(int), [w, h])
+    boxes = []
+    for a in range(0, len(images), chunk):
+        take = np.arange(a, a + chunk).clip(max=len(images) - 1)  # one batch size: one compile
+        part = np.asarray(images[take], np.float32) / 255.0
+        src = pts[take].astype(np.float32)
+        dst = np.broadcast_to(mean.astype(np.float32), src.shape)
+        out = np.asarray(warp.warp_batch(part, src, dst, anchors=anchors))[: len(images) - a]
+        boxes.append(255.0 * out[:, lo[1] : hi[1], lo[0] : hi[0]].astype(np.float64))
+    box = np.concatenate(boxes)
+    rows, cols = box.shape[1] // 2 * 2, box.shape[2] // 2 * 2
+    half = box[:, :rows, :cols].reshape(len(box), rows // 2, 2, cols // 2, 2, 3).mean(axis=(2, 4))
+    flat = half.reshape(len(box), -1)
+    sq = (flat**2).sum(axis=1)
+    return np.maximum(sq[:, None] + sq[None, :] - 2.0 * flat @ flat.T, 0.0) / flat.shape[1]
 
 
 def _to_uint8(image: np.ndarray) -> np.ndarray:

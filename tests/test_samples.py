@@ -7,7 +7,7 @@ from test_head import SHAPES, synthetic_head
 
 from jaxtalk import coarticulation, phones, render, synthetic
 from jaxtalk.capture import build
-from jaxtalk.head import Head, HeadError
+from jaxtalk.head import Head, HeadError, sample_appearance
 from jaxtalk.render import _select
 from jaxtalk.speech.utterance import Interval, Utterance
 
@@ -47,6 +47,12 @@ def test_samples_round_trip_and_stack(tmp_path):
     assert list(loaded.sample_rows()[phones.VISEME_INDEX["B"]]) == [loaded.phones.index("M")]
     small = loaded.resized(48)
     assert small.samples["AA"][0][0].shape == (48, 48, 3)
+    # the appearance distances are cached in the folder, and are those measured afresh
+    assert (tmp_path / "h" / "samples-appearance.npy").is_file()
+    np.testing.assert_allclose(loaded.sample_appearance(), head.sample_appearance(), rtol=1e-5)
+    fresh = sample_appearance(images, points, loaded.anchors)  # from the JPEG-decoded images
+    assert np.abs(fresh - loaded.sample_appearance()).max() < 0.1 * loaded.sample_appearance().max()
+    assert small.sample_appearance().shape == (n_own + 3, n_own + 3)
 
 
 @pytest.mark.parametrize(
@@ -81,7 +87,7 @@ def table(openings=(0.0, 0.3, 0.6, 0.9), size=96):
     images = np.stack([synthetic.draw_face(p, size) for p in pts])
     images = np.clip(images * 255 + 0.5, 0, 255).astype(np.uint8)
     rows = [np.arange(len(openings))] * len(phones.VISEMES)  # every viseme may show any sample
-    return _select.SampleTable.create(images, pts, rows), pts
+    return _select.SampleTable.create(pts, rows, sample_appearance(images, pts)), pts
 
 
 def near(n):

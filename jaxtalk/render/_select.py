@@ -48,7 +48,7 @@ class SampleTable:
 
     **Fields:** `points` (S, n, 2) each sample's shape; `viseme_samples`: for every viseme row
     (`jaxtalk.phones.VISEMES` order) the indices of the samples that show it; `appearance` (S, S)
-    mean squared pixel difference of the samples' mouth regions.
+    mean squared pixel difference of the samples' mouth regions, both warped onto the mean shape.
     """
 
     points: np.ndarray
@@ -56,35 +56,11 @@ class SampleTable:
     appearance: np.ndarray
 
     @classmethod
-    def create(
-        cls, images: np.ndarray, points: np.ndarray, viseme_samples, anchors=None, *, margin: int = 8,
-        chunk: int = 32,
-    ) -> SampleTable:  # fmt: skip
-        """From uint8 images (S, H, W, 3) and points (S, n, 2) (and the head's fixed `anchors`):
-        every image is warped onto the mean shape, and the appearance distances are measured on
-        the box around it (plus `margin` pixels), at half resolution."""
-        from jaxtalk import warp
-
-        pts = np.asarray(points, np.float64)
-        h, w = images.shape[1:3]
-        mean = pts.mean(axis=0)
-        lo = np.clip(np.floor(mean.min(axis=0) - margin).astype(int), 0, None)
-        hi = np.minimum(np.ceil(mean.max(axis=0) + margin).astype(int), [w, h])
-        boxes = []
-        for a in range(0, len(images), chunk):
-            take = np.arange(a, a + chunk).clip(max=len(images) - 1)  # one batch size: one compile
-            part = np.asarray(images[take], np.float32) / 255.0
-            src = pts[take].astype(np.float32)
-            dst = np.broadcast_to(mean.astype(np.float32), src.shape)
-            out = np.asarray(warp.warp_batch(part, src, dst, anchors=anchors))[: len(images) - a]
-            boxes.append(255.0 * out[:, lo[1] : hi[1], lo[0] : hi[0]].astype(np.float64))
-        box = np.concatenate(boxes)
-        rows, cols = box.shape[1] // 2 * 2, box.shape[2] // 2 * 2
-        half = box[:, :rows, :cols].reshape(len(box), rows // 2, 2, cols // 2, 2, 3).mean(axis=(2, 4))
-        flat = half.reshape(len(box), -1)
-        sq = (flat**2).sum(axis=1)
-        app = np.maximum(sq[:, None] + sq[None, :] - 2.0 * flat @ flat.T, 0.0) / flat.shape[1]
-        return cls(pts.astype(np.float32), tuple(np.asarray(v, np.int64) for v in viseme_samples), app)
+    def create(cls, points: np.ndarray, viseme_samples, appearance: np.ndarray) -> SampleTable:
+        """From the samples' points (S, n, 2), the samples of every viseme row and the (S, S)
+        appearance distances (`jaxtalk.head.Head.sample_appearance`)."""
+        vis = tuple(np.asarray(v, np.int64) for v in viseme_samples)
+        return cls(np.asarray(points, np.float32), vis, np.asarray(appearance, np.float64))
 
 
 def viterbi(cost: np.ndarray, candidates: np.ndarray, join: np.ndarray) -> np.ndarray:

@@ -51,7 +51,7 @@ class Synthesiser:
         if self.mode == "samples":
             images, points, _ = self.head.stack_samples()
             self._table = _select.SampleTable.create(
-                images, points, self.head.sample_rows(), self.head.anchors
+                points, self.head.sample_rows(), self.head.sample_appearance()
             )
         else:
             images, points = self.head.stack()
