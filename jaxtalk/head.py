@@ -200,7 +200,6 @@ class Head:
         With `fitted=False` its ``coarticulation.npz`` is not read: what refitting a head needs,
         since a rebuilt head's parameter file belongs to its old shape model and is refused.
         """
-        import imageio.v3 as iio
 
         folder = Path(path)
         if not folder.is_dir():
@@ -244,20 +243,7 @@ class Head:
                 raise HeadError(
                     f"{points_path}: {phone} has points of shape {arr.shape}, expected ({len(names)}, 2)"
                 )
-            img_path = folder / f"{phone}.png"
-            if not img_path.is_file():
-                raise HeadError(f"{img_path}: missing image for viseme {phone}")
-            try:
-                img = iio.imread(img_path)
-            except Exception as err:
-                raise HeadError(f"{img_path}: unreadable image ({err})") from None
-            if img.ndim == 2:
-                img = np.repeat(img[..., None], 3, axis=2)
-            img = img[..., :3]
-            if img.shape[:2] != (height, width):
-                raise HeadError(
-                    f"{img_path}: size {img.shape[1]}×{img.shape[0]}, expected {width}×{height} (image_size)"
-                )
+            img = _read_image(folder / f"{phone}.png", (height, width), f"image for viseme {phone}")
             images[phone] = (
                 (img.astype(np.float32) / 255.0) if img.dtype == np.uint8 else img.astype(np.float32)
             )
@@ -419,9 +405,28 @@ def _to_uint8(image: np.ndarray) -> np.ndarray:
     return np.clip(np.round(np.asarray(image) * 255.0), 0, 255).astype(np.uint8)
 
 
+def _read_image(path: Path, size: tuple[int, int], what: str) -> np.ndarray:
+    """The RGB image at `path`, of (height, width) `size`; a `HeadError` names the file."""
+    import imageio.v3 as iio
+
+    if not path.is_file():
+        raise HeadError(f"{path}: missing {what}")
+    try:
+        img = iio.imread(path)
+    except Exception as err:
+        raise HeadError(f"{path}: unreadable image ({err})") from None
+    if img.ndim == 2:
+        img = np.repeat(img[..., None], 3, axis=2)
+    img = img[..., :3]
+    if img.shape[:2] != size:
+        raise HeadError(
+            f"{path}: size {img.shape[1]}×{img.shape[0]}, expected {size[1]}×{size[0]} (image_size)"
+        )
+    return img
+
+
 def _load_samples(folder: Path, names, size: tuple[int, int], images: dict) -> dict:
     """The samples of ``samples.json`` (see the module docstring); a `HeadError` names the file."""
-    import imageio.v3 as iio
 
     path = folder / SAMPLES
     try:
@@ -449,17 +454,7 @@ def _load_samples(folder: Path, names, size: tuple[int, int], images: dict) -> d
                 raise HeadError(f"{where}: expected {{'image': …, 'points': [[x, y], …]}}") from None
             if pts.shape != (len(names), 2):
                 raise HeadError(f"{where}: points of shape {pts.shape}, expected ({len(names)}, 2)")
-            if not file.is_file():
-                raise HeadError(f"{file}: missing image of {phone} sample {k}")
-            try:
-                img = iio.imread(file)
-            except Exception as err:
-                raise HeadError(f"{file}: unreadable image ({err})") from None
-            if img.ndim == 2:
-                img = np.repeat(img[..., None], 3, axis=2)
-            img = _to_uint8(img[..., :3]) if img.dtype != np.uint8 else img[..., :3]
-            if img.shape[:2] != size:
-                raise HeadError(f"{file}: size {img.shape[1]}×{img.shape[0]}, expected {size[1]}×{size[0]}")
+            img = _to_uint8(_read_image(file, size, f"image of {phone} sample {k}"))
             out.setdefault(phone, []).append((np.ascontiguousarray(img), pts))
     return out
 
