@@ -162,6 +162,23 @@ def test_samples_mode_shows_the_sample_whose_shape_the_frame_wants():
     assert np.abs(viseme[3].astype(float) - sample).mean() > np.abs(frames[3].astype(float) - sample).mean()
 
 
+def test_a_cross_fade_blends_two_samples_where_the_choice_changes():
+    head = head_with_samples()
+    utt = Utterance(np.zeros(8000, np.float32), 16000, (Interval("AA", 0.0, 0.5),))
+    p = render.plan(utt, head, params="uniform")
+    shapes = [synthetic.face_points(96, opening=o).astype(np.float32) for o in (0.2, 0.8)]
+    wanted = np.stack([shapes[0]] * 6 + [shapes[1]] * 6)
+    p = render.Plan(p.times[:12], p.v0[:12], p.v1[:12], p.weight[:12], p.nearest[:12], wanted)
+    cut = render.Synthesiser(head, mode="samples")
+    faded = render.Synthesiser(head, mode="samples", selection={"fade": 2})
+    a, _, w = cut.select(p)
+    assert not np.any(w) and len(set(a)) == 2  # a cut: every frame one sample
+    _, _, w = faded.select(p)
+    assert np.count_nonzero(w) == 2 and set(np.round(w[w > 0], 2)) == {0.25, 0.75}
+    frames = np.stack(list(faded.frames(p)))
+    assert frames.shape == (12, 96, 96, 3) and not np.array_equal(frames[5], np.stack(list(cut.frames(p)))[5])
+
+
 def test_an_old_head_has_one_sample_per_viseme_in_the_samples_mode():
     head = synthetic_head()
     images, _, rows = head.stack_samples()

@@ -33,7 +33,8 @@ class Synthesiser:
     and small fields of every frame (`warp.map_fields`), then the maps, the sampling and the
     blend. The ``paper`` mode's further warp is a second such pair. The ``samples`` mode warps the
     samples that unit selection chose (`jaxtalk.render._select`) as ``coarticulated`` warps the
-    visemes; `selection` holds its costs.
+    visemes; `selection` holds its costs (`jaxtalk.render._select.select`'s keywords) and
+    ``fade``, the frames of cross-fade where the chosen sample changes (0: a cut).
     """
 
     head: Head
@@ -129,11 +130,11 @@ class Synthesiser:
     # Frames that show one sample (all of them, without a cross-fade) are made by programs for one
     # image: one solve, one map, one sampling; cross-faded frames by programs for two. The maps
     # are a program of their own: the cubic sampling reads each map sixteen times, and fused into
-    # it XLA would compute the map again for every read. The real
-    # samples are sharp and each is warped little, so the mouth's box is sampled cubically
-    # (`warp.sample_bicubic`), where bilinear sampling would halve the finest detail; the frame
-    # around it bilinearly. The box comes back as an output of its own and is pasted on the host:
-    # pasted in the program (a dynamic-update-slice), XLA's CPU backend ran the pair 2× slower.
+    # it XLA would compute the map again for every read. The real samples are sharp and each is
+    # warped little, so the mouth's box is sampled cubically (`warp.sample_bicubic`), where
+    # bilinear sampling would halve the finest detail; the frame around it bilinearly. The box
+    # comes back as an output of its own and is pasted on the host: pasted in the program (a
+    # dynamic-update-slice), XLA's CPU backend ran the pair 2× slower.
 
     def _sharp(self, image, coords):
         """(the whole frame sampled bilinearly, the mouth's box sampled cubically), floats."""
@@ -206,8 +207,10 @@ class Synthesiser:
         weight (`jaxtalk.render._select`); the plan's own visemes and weights in other modes."""
         if self.mode != "samples":
             return p.v0, p.v1, p.weight
-        path = _select.select(self._table, p.targets, (p.v0, p.v1, p.nearest), **self.selection)
-        return _select.crossfade(path)
+        costs = dict(self.selection)
+        fade = costs.pop("fade", _select.FADE)
+        path = _select.select(self._table, p.targets, (p.v0, p.v1, p.nearest), **costs)
+        return _select.crossfade(path, fade)
 
     def _chunk(self, p: Plan, chosen, a: int):
         idx = np.arange(a, a + self.chunk).clip(max=len(p.times) - 1)  # pad the last chunk
