@@ -111,6 +111,8 @@ def plan(utterance, head: Head, *, fps: float = DEFAULT_FPS, params=None, articu
     w = np.clip((times - centres[i]) / span, 0.0, 1.0)
     w = np.where(times < centres[0], 0.0, w)
     inside = np.clip(np.searchsorted(starts, times, side="right") - 1, 0, len(vis) - 1)
+    if isinstance(params, str | Path) and str(params) != "uniform":
+        params = coarticulation.FittedParams.load(params)  # read once, for both lookups below
     given = params
     params, fitted_targets = coarticulation_for(head, params)
     params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float32), params)
