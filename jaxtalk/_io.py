@@ -19,6 +19,8 @@ def atomic_path(path: str | os.PathLike, *, overwrite: bool = True) -> Iterator[
     folder = target.parent if str(target.parent) else Path(".")
     if not folder.is_dir():
         raise ValueError(f"{target}: the folder {folder} does not exist")
+    if target.is_dir():
+        raise ValueError(f"{target}: is a folder, not a file")
     if target.exists() and not overwrite:
         raise ValueError(f"{target}: exists already (use --force to overwrite)")
     if not os.access(folder, os.W_OK):

@@ -48,6 +48,7 @@ from jaxtalk.render._jobs import load_head as load_head
 from jaxtalk.render._jobs import read_manifest as read_manifest
 from jaxtalk.render._plan import DEFAULT_FPS as DEFAULT_FPS
 from jaxtalk.render._plan import Plan as Plan
+from jaxtalk.render._plan import articulation_for as articulation_for
 from jaxtalk.render._plan import check_fps
 from jaxtalk.render._plan import coarticulation_for as coarticulation_for
 from jaxtalk.render._plan import frame_times as frame_times
