@@ -50,20 +50,43 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _config(path: str | None) -> dict:
+_NO_OVERRIDES = argparse.Namespace(
+    solver=None, linear_solver=None, max_steps=None, precision=None, no_targets=False
+)
+
+
+def read_config(path: str | None) -> dict:
+    """The fit's config file (TOML; `configs/fit.toml` when `path` is None), checked: its keys, the
+    types of its values, and the solver and priors they make. A `ValueError` names the file."""
     file = Path(path) if path else DEFAULT_CONFIG
     if not file.is_file():
         if path:
             raise ValueError(f"--config {file}: no such file")
         return {}
     try:
-        cfg = tomllib.loads(file.read_text(encoding="utf-8"))
+        cfg = tomllib.loads(file.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError as err:
+        raise ValueError(f"--config {file}: not a text file in UTF-8 (byte {err.start})") from None
     except tomllib.TOMLDecodeError as err:
         raise ValueError(f"--config {file}: not valid TOML ({err})") from None
     known = {"held_out", "seed", "rest_offset", "solver", "priors"}
     unknown = set(cfg) - known
     if unknown:
         raise ValueError(f"--config {file}: unknown keys {', '.join(sorted(unknown))}")
+    held_out, seed = cfg.get("held_out", 0.2), cfg.get("seed", 0)
+    if isinstance(held_out, bool) or not isinstance(held_out, int | float) or not 0 < held_out < 1:
+        raise ValueError(f"--config {file}: held_out: expected a fraction between 0 and 1, got {held_out!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"--config {file}: seed: expected a non-negative integer, got {seed!r}")
+    if not isinstance(cfg.get("rest_offset", True), bool):
+        raise ValueError(f"--config {file}: rest_offset: expected true or false")
+    for table in ("solver", "priors"):
+        if not isinstance(cfg.get(table, {}), dict):
+            raise ValueError(f"--config {file}: {table}: expected a table [{table}]")
+    try:
+        _options(cfg, _NO_OVERRIDES)
+    except ValueError as err:
+        raise ValueError(f"--config {file}: {err}") from None
     return cfg
 
 
@@ -99,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
         jax.config.update("jax_enable_x64", True)
         from jaxtalk.head import Head, load_default
 
-        cfg = _config(args.config)
+        cfg = read_config(args.config)
         options, priors = _options(cfg, args)
         out = Path(args.out)
         if out.exists() and not args.force:

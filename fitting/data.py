@@ -72,13 +72,22 @@ def read_track(path: str | Path, *, n_points: int | None = None) -> Sentence:
     - `n_points`: the number of points the head has; a track with another number is refused.
     """
     path = Path(path)
-    data = _io.read_npz(path, "lip-track file", ("points", "times", "phones", "phone_start", "phone_end"))
+    data = _io.read_npz(
+        path,
+        "lip-track file",
+        ("points", "times", "phones", "phone_start", "phone_end"),
+        numeric=("points", "times", "phone_start", "phone_end", "tracked"),
+    )
+    if any(np.asarray(data[k]).ndim != 1 for k in ("times", "phones", "phone_start", "phone_end")):
+        raise ValueError(f"{path}: times, phones, phone_start and phone_end must be lists (1-D arrays)")
     points = np.asarray(data["points"], np.float64)
     times = np.asarray(data["times"], np.float64)
     labels = tuple(str(p) for p in data["phones"])
     start = np.asarray(data["phone_start"], np.float64)
     end = np.asarray(data["phone_end"], np.float64)
     tracked = np.asarray(data["tracked"], bool) if "tracked" in data else None
+    if tracked is not None and tracked.shape != times.shape:
+        raise ValueError(f"{path}: tracked must be one flag per frame, {times.shape[0]} of them")
     if points.ndim != 3 or points.shape[2] != 2:
         raise ValueError(f"{path}: points must have shape (frames, n_points, 2), got {points.shape}")
     if n_points is not None and points.shape[1] != n_points:

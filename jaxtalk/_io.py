@@ -49,12 +49,18 @@ def write_png(path: str | os.PathLike, image, *, overwrite: bool = True) -> None
         iio.imwrite(tmp, image, extension=".png")
 
 
-def read_npz(path: str | os.PathLike, what: str, required: tuple[str, ...]) -> dict:
-    """The arrays of an ``.npz`` file as a dict, after checking that it holds `required`.
+def read_npz(
+    path: str | os.PathLike, what: str, required: tuple[str, ...], *, numeric: tuple[str, ...] = ()
+) -> dict:
+    """The arrays of an ``.npz`` file as a dict, after checking that it holds `required`, and that
+    the arrays named in `numeric` (where present) hold numbers.
 
-    A `ValueError` names the file and says it is not a `what` (missing file, not a zip, missing keys).
+    A `ValueError` names the file and says it is not a `what` (missing file, not a zip, a damaged
+    array, missing keys, text where numbers belong).
     """
+    import tokenize
     import zipfile
+    import zlib
 
     import numpy as np
 
@@ -63,15 +69,25 @@ def read_npz(path: str | os.PathLike, what: str, required: tuple[str, ...]) -> d
     if os.path.isfile(path) and not zipfile.is_zipfile(path):
         # numpy would guess a pickle and suggest allow_pickle=True, which is never the answer here
         raise ValueError(f"{path}: not a {what} (not an .npz file: no zip archive)")
+    # what numpy and zipfile raise for a damaged archive or array header (numpy parses the header
+    # with Python's own tokenizer, hence the syntax errors)
+    damaged = (OSError, ValueError, EOFError, SyntaxError, tokenize.TokenError, zipfile.BadZipFile,
+               zlib.error, UnicodeDecodeError, MemoryError, OverflowError, KeyError)  # fmt: skip
     try:
-        data = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, zipfile.BadZipFile) as err:
-        raise ValueError(f"{path}: not a {what} (.npz): {err}") from None
-    with data:
-        missing = [k for k in required if k not in data.files]
-        if missing:
-            raise ValueError(f"{path}: not a {what} (missing {', '.join(missing)})")
-        return {k: data[k] for k in data.files}
+        with np.load(path, allow_pickle=False) as data:
+            missing = [k for k in required if k not in data.files]
+            if missing:
+                raise ValueError(f"{path}: not a {what} (missing {', '.join(missing)})")
+            arrays = {k: data[k] for k in data.files}
+    except damaged as err:
+        if str(path) in str(err):
+            raise
+        message = " ".join(str(err).split())
+        raise ValueError(f"{path}: not a {what} (.npz): {type(err).__name__}: {message}") from None
+    for k in numeric:
+        if k in arrays and arrays[k].dtype.kind not in "biuf":
+            raise ValueError(f"{path}: not a {what} ({k} holds {arrays[k].dtype} values, not numbers)")
+    return arrays
 
 
 def plain_warnings() -> None:

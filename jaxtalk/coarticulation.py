@@ -576,12 +576,26 @@ class FittedParams:
         from jaxtalk import phones as _phones
 
         required = (*_PARAM_FIELDS, "visemes", "shape_mean", "shape_components", "image_size")
-        data = _io.read_npz(path, "coarticulation parameter file", required)
-        visemes = tuple(str(v) for v in data["visemes"])
+        numeric = (*_PARAM_FIELDS, "shape_mean", "shape_components", "image_size", "targets",
+                   *(f"articulation_{n}" for n in (*_ARTICULATION_FIELDS, "posture")))  # fmt: skip
+        data = _io.read_npz(path, "coarticulation parameter file", required, numeric=numeric)
+        visemes = tuple(str(v) for v in np.atleast_1d(data["visemes"]))
         if visemes != _phones.VISEMES:
             raise ValueError(f"{path}: rows are for visemes {visemes}, expected {_phones.VISEMES}")
         tables = {k: np.asarray(data[k], np.float64) for k in _PARAM_FIELDS}
         comps = np.asarray(data["shape_components"], np.float64)
+        mean = np.asarray(data["shape_mean"], np.float64)
+        size = np.asarray(data["image_size"], np.float64)
+        if (
+            comps.ndim != 2
+            or mean.shape != (comps.shape[1],)
+            or not np.all(np.isfinite(comps) & np.isfinite(mean))
+        ):
+            raise ValueError(
+                f"{path}: shape_components (k, 2n) and shape_mean (2n,) must be finite and agree"
+            )
+        if size.shape != (2,) or not np.all(np.isfinite(size) & (size >= 1) & (size <= 1e5)):
+            raise ValueError(f"{path}: image_size must be [width, height] in pixels, got {size.tolist()}")
         shape = (len(visemes), comps.shape[0])
         for k, v in tables.items():
             if v.shape != shape:
@@ -593,7 +607,12 @@ class FittedParams:
             targets = np.asarray(data["targets"], np.float64)
             if targets.shape != shape or not np.all(np.isfinite(targets)):
                 raise ValueError(f"{path}: targets must be finite, of shape {shape}")
-        info = json.loads(str(data["info"])) if "info" in data else {}
+        try:
+            info = json.loads(str(data["info"])) if "info" in data else {}
+        except json.JSONDecodeError as err:
+            raise ValueError(f"{path}: info is not JSON ({err.msg})") from None
+        if not isinstance(info, dict):
+            raise ValueError(f"{path}: info must be a JSON object")
         articulation = None
         if any(f"articulation_{n}" in data for n in _ARTICULATION_FIELDS):
             try:
@@ -614,9 +633,9 @@ class FittedParams:
             articulation = Articulation(*parts, posture)
         return cls(
             DominanceParams(*(jnp.asarray(tables[k]) for k in _PARAM_FIELDS)),
-            np.asarray(data["shape_mean"], np.float64),
+            mean,
             comps,
-            tuple(int(v) for v in data["image_size"]),
+            tuple(int(v) for v in size),
             targets,
             info,
             articulation,

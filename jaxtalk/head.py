@@ -221,7 +221,9 @@ class Head:
         try:
             width, height = (int(v) for v in manifest["image_size"])
             anchors = np.asarray(manifest["anchors"], dtype=np.float32).reshape(-1, 2)
-        except (TypeError, ValueError):
+            if not (1 <= width <= 100_000 and 1 <= height <= 100_000):
+                raise ValueError("image_size out of range")
+        except (TypeError, ValueError, OverflowError):
             raise HeadError(
                 f"{manifest_path}: image_size must be [width, height] and anchors [[x, y], …]"
             ) from None
@@ -233,12 +235,17 @@ class Head:
             raw = data["visemes"]
         except (ValueError, KeyError, TypeError) as err:
             raise HeadError(f"{points_path}: not a points file ({type(err).__name__}: {err})") from None
+        if not isinstance(raw, dict):
+            raise HeadError(f"{points_path}: not a points file (visemes must map each phone to its points)")
         images: dict[str, np.ndarray] = {}
         pts: dict[str, np.ndarray] = {}
         for phone, p in raw.items():
             if phone not in _phones.VISEME_INDEX:
                 raise HeadError(f"{points_path}: unknown phone {phone!r}; expected ARPAbet phones or SIL")
-            arr = np.asarray(p, dtype=np.float32)
+            try:
+                arr = np.asarray(p, dtype=np.float32)
+            except (ValueError, TypeError, OverflowError):
+                raise HeadError(f"{points_path}: {phone} has points that are not [x, y] numbers") from None
             if arr.shape != (len(names), 2):
                 raise HeadError(
                     f"{points_path}: {phone} has points of shape {arr.shape}, expected ({len(names)}, 2)"

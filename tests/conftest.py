@@ -15,6 +15,15 @@ jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_dtype_promotion", "strict")
 
 
+def pytest_addoption(parser):
+    parser.addoption(
+        "--fuzz-long",
+        action="store_true",
+        dest="fuzz_long",
+        help="fuzz every reader with thousands of examples (tests/test_fuzz.py; 200 without it)",
+    )
+
+
 @pytest.fixture
 def rng():
     return np.random.default_rng(20261213)

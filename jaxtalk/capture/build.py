@@ -94,7 +94,9 @@ def read_frames(path: Path) -> tuple[list[np.ndarray], float]:
         frames = [np.asarray(f) for f in reader]
         reader.close()
     except Exception as err:
-        raise ValueError(f"{path}: unreadable video ({type(err).__name__}: {err})") from None
+        # imageio-ffmpeg appends ffmpeg's whole log; its first line says what is wrong
+        first = str(err).strip().splitlines()[0] if str(err).strip() else ""
+        raise ValueError(f"{path}: unreadable video ({type(err).__name__}: {first})") from None
     if not frames:
         raise ValueError(f"{path}: the video has no frames")
     return frames, fps
@@ -509,8 +511,9 @@ def build_head(
         try:
             clip, reference = process_clip(Path(path), transcript, tracker, reference, size, lips)
         except ValueError as err:
-            failures.append(f"{path}: {err}")
-            print(f"warning: skipped {err}", file=sys.stderr)
+            failures.append(str(err) if str(path) in str(err) else f"{path}: {err}")
+            if len(sources) > 1:  # with one video, its error is the build's error, said once
+                print(f"warning: skipped {err}", file=sys.stderr)
             continue
         lost = np.flatnonzero(~clip.tracked)
         if lost.size:
@@ -521,7 +524,7 @@ def build_head(
     if progress:
         print(file=sys.stderr)
     if not clips:
-        raise ValueError("no usable video: " + "; ".join(failures))
+        raise ValueError(failures[0] if len(failures) == 1 else "no usable video: " + "; ".join(failures))
     usable = consistent_colour(clips)  # computed once: the selection, the warp and the report use them
     usual = usual_outline(clips, usable)
     pose = pose_deviation(clips, usable, usual)

@@ -314,6 +314,8 @@ def _loads_xml(text: str, source: str) -> CueFile:
         parser.Parse(text.lstrip("\ufeff").encode("utf-8"), True)
     except expat.ExpatError as err:
         raise ValueError(f"{source}: line {err.lineno}: not XML ({expat.ErrorString(err.code)})") from None
+    except LookupError as err:  # the XML declaration names an encoding Python does not know
+        raise ValueError(f"{source}: line 1: not XML ({err})") from None
     if found["root"] != "rhubarbResult":
         raise ValueError(
             f"{source}: expected a <rhubarbResult> document (Rhubarb's XML format), got <{found['root']}>"

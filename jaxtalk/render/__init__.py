@@ -45,6 +45,7 @@ from jaxtalk.render._jobs import DEFAULTS as DEFAULTS
 from jaxtalk.render._jobs import JOB_FIELDS as JOB_FIELDS
 from jaxtalk.render._jobs import check_job as check_job
 from jaxtalk.render._jobs import load_head as load_head
+from jaxtalk.render._jobs import read_config as read_config
 from jaxtalk.render._jobs import read_manifest as read_manifest
 from jaxtalk.render._plan import DEFAULT_FPS as DEFAULT_FPS
 from jaxtalk.render._plan import Plan as Plan

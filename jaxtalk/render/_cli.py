@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 from jaxtalk import _io
 from jaxtalk.render._jobs import (
@@ -14,6 +13,7 @@ from jaxtalk.render._jobs import (
     Renderer,
     check_job,
     check_settings,
+    read_config,
     read_manifest,
 )
 from jaxtalk.render._synth import DEFAULT_MODE, MODES
@@ -54,18 +54,7 @@ def _settings(args, parser) -> dict:
     """The settings of every job: the options given, else --config's, else the built-in defaults."""
     values = dict(DEFAULTS)
     if args.config:
-        import tomllib
-
-        try:
-            loaded = tomllib.loads(Path(args.config).read_text(encoding="utf-8"))
-        except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
-            parser.error(f"--config: cannot read {args.config} ({err})")
-        unknown = set(loaded) - set(DEFAULTS)
-        if unknown:
-            parser.error(
-                f"--config: {args.config} has unknown keys {sorted(unknown)}; known: {sorted(DEFAULTS)}"
-            )
-        values.update(loaded)
+        values.update(read_config(args.config))  # a ValueError names the file: main prints it
     settings = {f: getattr(args, f) for f in JOB_FIELDS if f not in IO_FIELDS}
     for key, value in values.items():
         if settings[key] is None and value not in ("", 0):
@@ -83,7 +72,11 @@ def main(argv: list[str] | None = None) -> int:
     _io.plain_warnings()
     parser = _parser()
     args = parser.parse_args(argv)
-    settings = _settings(args, parser)
+    try:
+        settings = _settings(args, parser)
+    except ValueError as err:
+        print(f"error: --config: {err}", file=sys.stderr)
+        return 2
     if args.manifest:
         if args.text is not None or args.audio is not None or args.out:
             parser.error(

@@ -54,6 +54,42 @@ def check_settings(job: dict, *, flag: str = "") -> dict:
     return {**settings, "fps": fps, "grid": grid}
 
 
+_CONFIG_TYPES = {"head": str, "voice": str, "params": str, "mode": str, "kernel": str,
+                 "rate": int, "size": int, "fps": (int, float), "grid": (str, int)}  # fmt: skip
+
+
+def read_config(path: str | Path) -> dict:
+    """The settings in a render config file (TOML; the keys of `DEFAULTS`, all optional), checked:
+    a `ValueError` names the file and the key, or the line of a syntax error."""
+    import tomllib
+
+    p = Path(path)
+    try:
+        loaded = tomllib.loads(p.read_bytes().decode("utf-8"))
+    except FileNotFoundError:
+        raise ValueError(f"{p}: config file not found") from None
+    except UnicodeDecodeError as err:
+        raise ValueError(f"{p}: not a text file in UTF-8 (byte {err.start})") from None
+    except OSError as err:
+        raise ValueError(f"{p}: cannot read it ({err.strerror})") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ValueError(f"{p}: not TOML ({err})") from None
+    unknown = set(loaded) - set(DEFAULTS)
+    if unknown:
+        raise ValueError(f"{p}: unknown keys {sorted(unknown)}; known: {sorted(DEFAULTS)}")
+    for key, value in loaded.items():
+        kind = _CONFIG_TYPES[key]
+        if isinstance(value, bool) or not isinstance(value, kind):
+            said = {str: "a string", int: "an integer", float: "a number"}
+            names = " or ".join(said[t] for t in (kind if isinstance(kind, tuple) else (kind,)))
+            raise ValueError(f"{p}: {key}: expected {names}, got {value!r}")
+    for key in ("rate", "size"):
+        if key in loaded and not 0 <= loaded[key] <= 100_000:
+            raise ValueError(f"{p}: {key}: expected 0 (the default) or a positive integer, got {loaded[key]}")
+    check_settings(loaded, flag=f"{p}: ")
+    return loaded
+
+
 def check_job(job: dict, *, flag: str = "") -> dict:
     """The job `job` (a dict of `JOB_FIELDS`) with its settings normalised, or a `ValueError`
     that names the field (as ``--field`` with ``flag="--"``, the command line's spelling).
@@ -105,19 +141,32 @@ def read_manifest(path: str | Path) -> list[dict]:
     Raises `ValueError` naming the file and row for an unreadable row or an unknown field.
     """
     import csv
+    import io
     import json
 
     p = Path(path)
     if not p.is_file():
         raise ValueError(f"{p}: manifest not found")
     rows: list[tuple[int, dict]] = []
+    try:
+        text = p.read_bytes().decode("utf-8-sig")
+    except UnicodeDecodeError as err:
+        raise ValueError(f"{p}: not a text file in UTF-8 (byte {err.start})") from None
+    if "\x00" in text:
+        raise ValueError(f"{p}: not a text manifest (it holds NUL bytes)")
     if p.suffix.lower() == ".csv":
-        with p.open(newline="", encoding="utf-8") as f:
-            for k, row in enumerate(csv.DictReader(f), start=2):
+        reader = csv.DictReader(io.StringIO(text, newline=""))
+        try:
+            for row in reader:
+                extra = row.pop(None, None)
+                if extra:
+                    raise ValueError(f"{p}:{reader.line_num}: more values than the header has fields")
                 fields = {key.strip(): v.strip() for key, v in row.items() if key is not None and v}
-                rows.append((k, fields))
+                rows.append((reader.line_num, fields))
+        except csv.Error as err:
+            raise ValueError(f"{p}:{reader.line_num}: not a CSV row ({err})") from None
     elif p.suffix.lower() in (".jsonl", ".ndjson"):
-        for k, line in enumerate(p.read_text(encoding="utf-8").splitlines(), start=1):
+        for k, line in enumerate(text.splitlines(), start=1):
             if line.strip():
                 try:
                     row = json.loads(line)

@@ -20,6 +20,7 @@ and TSV, shaped after Rhubarb Lip Sync's machine-readable output.
 from __future__ import annotations
 
 import json
+import math
 import re
 import subprocess
 from pathlib import Path
@@ -212,7 +213,8 @@ def read_textgrid(
     try:
         tg = textgrid.openTextgrid(str(p), includeEmptyIntervals=True)
     except Exception as err:
-        raise AlignmentError(f"{p}: not a readable TextGrid ({type(err).__name__}: {err})") from None
+        message = " ".join(str(err).split())  # praatio's messages run over several lines
+        raise AlignmentError(f"{p}: not a readable TextGrid ({type(err).__name__}: {message})") from None
     names = list(tg.tierNames)
     intervals = [n for n in names if tg.getTier(n).tierType == "IntervalTier"]
     phone_tier = _pick_tier(tg, p, names, intervals, tier)
@@ -272,9 +274,12 @@ def _read_lines(p: Path) -> list[tuple[int, str]]:
 
 def _number(s: str, p: Path, no: int) -> float:
     try:
-        return float(s)
+        value = float(s)
     except ValueError:
         raise AlignmentError(f"{p}:{no}: expected a number, got {s!r}") from None
+    if not math.isfinite(value):
+        raise AlignmentError(f"{p}:{no}: expected a finite time, got {s!r}")
+    return value
 
 
 # ---------------------------------------------------------------------------------- GRID
