@@ -524,7 +524,7 @@ def build_head(
     if progress:
         print(file=sys.stderr)
     if not clips:
-        raise ValueError(failures[0] if len(failures) == 1 else "no usable video: " + "; ".join(failures))
+        raise ValueError("no usable video: " + "; ".join(failures))
     usable = consistent_colour(clips)  # computed once: the selection, the warp and the report use them
     usual = usual_outline(clips, usable)
     pose = pose_deviation(clips, usable, usual)
