@@ -39,6 +39,20 @@ def atomic_path(path: str | os.PathLike, *, overwrite: bool = True) -> Iterator[
             tmp_path.unlink()
 
 
+def read_text(path: str | os.PathLike, what: str, *, encoding: str = "utf-8") -> str:
+    """The text of the user's file `path`; a `ValueError` names the file when it is missing
+    (``{path}: {what} not found``), unreadable, or not UTF-8 (``utf-8-sig`` also drops a BOM)."""
+    p = Path(path)
+    try:
+        return p.read_bytes().decode(encoding)
+    except FileNotFoundError:
+        raise ValueError(f"{p}: {what} not found") from None
+    except UnicodeDecodeError as err:
+        raise ValueError(f"{p}: not a text file in UTF-8 (byte {err.start})") from None
+    except OSError as err:
+        raise ValueError(f"{p}: cannot read it ({err.strerror})") from None
+
+
 def write_png(path: str | os.PathLike, image, *, overwrite: bool = True) -> None:
     """Write a uint8 (H, W, 3) image as PNG, atomically; a ValueError names a bad output path."""
     import imageio.v3 as iio
@@ -75,15 +89,13 @@ def read_npz(
                zlib.error, UnicodeDecodeError, MemoryError, OverflowError, KeyError)  # fmt: skip
     try:
         with np.load(path, allow_pickle=False) as data:
-            missing = [k for k in required if k not in data.files]
-            if missing:
-                raise ValueError(f"{path}: not a {what} (missing {', '.join(missing)})")
             arrays = {k: data[k] for k in data.files}
     except damaged as err:
-        if str(path) in str(err):
-            raise
         message = " ".join(str(err).split())
         raise ValueError(f"{path}: not a {what} (.npz): {type(err).__name__}: {message}") from None
+    missing = [k for k in required if k not in arrays]
+    if missing:
+        raise ValueError(f"{path}: not a {what} (missing {', '.join(missing)})")
     for k in numeric:
         if k in arrays and arrays[k].dtype.kind not in "biuf":
             raise ValueError(f"{path}: not a {what} ({k} holds {arrays[k].dtype} values, not numbers)")

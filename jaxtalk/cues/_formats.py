@@ -66,7 +66,7 @@ def _t(seconds: float) -> str:
     return f"{round(seconds * 100) / 100:.2f}"
 
 
-def check_dat_fps(fps) -> float:
+def check_dat_fps(fps, *, where: str = "dat_fps") -> float:
     """`fps` for a DAT file: a number from 24 to 100 (Rhubarb's range: the cues are on a 100 fps
     grid, and below 24 fps short cues vanish)."""
     try:
@@ -75,7 +75,7 @@ def check_dat_fps(fps) -> float:
         value = float("nan")
     lo, hi = DAT_FPS_RANGE
     if not (math.isfinite(value) and lo <= value <= hi):
-        raise ValueError(f"dat_fps: expected a frame rate from {lo:g} to {hi:g}, got {fps!r}")
+        raise ValueError(f"{where}: expected a frame rate from {lo:g} to {hi:g}, got {fps!r}")
     return value
 
 
@@ -391,12 +391,4 @@ def read(path: str | Path, fmt: str | None = None, **options) -> CueFile:
     """Read a cue file (format from the suffix unless given); `options` as in `loads`."""
     p = Path(path)
     fmt = format_of(p, fmt, where=str(p))
-    try:
-        text = p.read_bytes().decode("utf-8")
-    except FileNotFoundError:
-        raise ValueError(f"{p}: cue file not found") from None
-    except UnicodeDecodeError as err:
-        raise ValueError(f"{p}: not a text file in UTF-8 (byte {err.start})") from None
-    except OSError as err:
-        raise ValueError(f"{p}: cannot read it ({err.strerror})") from None
-    return loads(text, fmt, source=str(p), **options)
+    return loads(_io.read_text(p, "cue file"), fmt, source=str(p), **options)

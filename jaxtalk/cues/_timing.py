@@ -262,11 +262,13 @@ def from_shapes(
     pause = np.array([phones[i].label == _phones.SILENCE for i in idx])
     labels = np.where(pause, closing(extended), nearest)
     table = load_cue_map() if cue_map is None else cue_map
-    entries = [table.shapes_of(p.label) for p in phones]
-    fixed = np.array(
-        [e[0] if len(e) == 1 and e[0] != NEXT and to_set(e[0], extended) in own else "" for e in entries]
-    )
-    fixed = np.array([to_set(v, extended) if v else "" for v in fixed])[idx]
+
+    def own_shape(phone: str) -> str:
+        entry = table.shapes_of(phone)
+        single = to_set(entry[0], extended) if len(entry) == 1 and entry[0] != NEXT else ""
+        return single if single in own else ""
+
+    fixed = np.array([own_shape(p.label) for p in phones])[idx]
     labels = np.where((fixed != "") & ~pause, fixed, labels)
     runs = [(k, k + 1, str(v)) for k, v in enumerate(labels)]
     return _finish(runs, end, extended, smoothing)

@@ -49,7 +49,6 @@ from jaxtalk.render._jobs import read_config as read_config
 from jaxtalk.render._jobs import read_manifest as read_manifest
 from jaxtalk.render._plan import DEFAULT_FPS as DEFAULT_FPS
 from jaxtalk.render._plan import Plan as Plan
-from jaxtalk.render._plan import articulation_for as articulation_for
 from jaxtalk.render._plan import check_fps
 from jaxtalk.render._plan import coarticulation_for as coarticulation_for
 from jaxtalk.render._plan import frame_times as frame_times

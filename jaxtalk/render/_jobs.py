@@ -65,13 +65,7 @@ def read_config(path: str | Path) -> dict:
 
     p = Path(path)
     try:
-        loaded = tomllib.loads(p.read_bytes().decode("utf-8"))
-    except FileNotFoundError:
-        raise ValueError(f"{p}: config file not found") from None
-    except UnicodeDecodeError as err:
-        raise ValueError(f"{p}: not a text file in UTF-8 (byte {err.start})") from None
-    except OSError as err:
-        raise ValueError(f"{p}: cannot read it ({err.strerror})") from None
+        loaded = tomllib.loads(_io.read_text(p, "config file"))
     except tomllib.TOMLDecodeError as err:
         raise ValueError(f"{p}: not TOML ({err})") from None
     unknown = set(loaded) - set(DEFAULTS)
@@ -148,10 +142,7 @@ def read_manifest(path: str | Path) -> list[dict]:
     if not p.is_file():
         raise ValueError(f"{p}: manifest not found")
     rows: list[tuple[int, dict]] = []
-    try:
-        text = p.read_bytes().decode("utf-8-sig")
-    except UnicodeDecodeError as err:
-        raise ValueError(f"{p}: not a text file in UTF-8 (byte {err.start})") from None
+    text = _io.read_text(p, "manifest", encoding="utf-8-sig")
     if "\x00" in text:
         raise ValueError(f"{p}: not a text manifest (it holds NUL bytes)")
     if p.suffix.lower() == ".csv":

@@ -122,9 +122,9 @@ def _check_cue_options(args, parser) -> None:
     try:
         cues.format_of(args.cues, args.cues_format)
         cues.check_extended(args.extended_shapes, where="--extended-shapes")
-        cues.check_dat_fps(args.dat_fps)
+        cues.check_dat_fps(args.dat_fps, where="--dat-fps")
     except ValueError as err:
-        parser.error(str(err).replace("dat_fps:", "--dat-fps:"))
+        parser.error(str(err))
     if args.cues == "-" and not args.quiet:
         args.quiet = True  # standard output holds the cues, not the phone table
 
