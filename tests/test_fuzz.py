@@ -304,6 +304,16 @@ def _alarm(signum, frame):
     raise Hang(f"no answer in {DEADLINE} s")
 
 
+def check_intervals(name: str, got) -> None:
+    """What a timing reader returns (intervals, or a TextGrid's (phones, words)) holds finite,
+    non-negative times, each interval ending at or after its start."""
+    for intervals in got if isinstance(got, tuple) else (got,):
+        if isinstance(intervals, list) and intervals and isinstance(intervals[0], speech.Interval):
+            times = np.array([(iv.start, iv.end) for iv in intervals])
+            assert np.all(np.isfinite(times)) and np.all(times >= 0), f"{name}: bad times {times}"
+            assert np.all(times[:, 1] >= times[:, 0]), f"{name}: an interval ends before it starts"
+
+
 def check_reader(name: str, data: bytes) -> None:
     file_name, _, reader = READERS[name]
     with tempfile.TemporaryDirectory() as d:
@@ -316,11 +326,7 @@ def check_reader(name: str, data: bytes) -> None:
         signal.alarm(DEADLINE)
         try:
             got = reader(path)
-            if isinstance(got, list) and got and isinstance(got[0], speech.Interval):
-                times = np.array([(iv.start, iv.end) for iv in got])
-                assert np.all(np.isfinite(times)) and np.all(times[:, 1] >= times[:, 0]), (
-                    f"{name}: bad intervals"
-                )
+            check_intervals(name, got)
         except ValueError as err:
             message = str(err)
             assert str(path) in message or str(path.parent / "head") in message, (

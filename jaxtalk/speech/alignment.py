@@ -19,6 +19,8 @@ and TSV, shaped after Rhubarb Lip Sync's machine-readable output.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import math
 import re
@@ -101,6 +103,10 @@ def _ffmpeg_audio(p: Path, sample_rate: int | None) -> tuple[np.ndarray, int]:
 def _check_intervals(rows: list[tuple[float, float, str, int]], path: Path, what: str) -> None:
     """rows: (start, end, label, line or index). Sorted, non-negative, non-overlapping."""
     for i, (start, end, label, where) in enumerate(rows):
+        if not (math.isfinite(start) and math.isfinite(end)):
+            raise AlignmentError(
+                f"{path}:{where}: {what} {label!r} has a time that is not finite ({start} … {end} s)"
+            )
         if start < 0 or end < 0:
             raise AlignmentError(f"{path}:{where}: negative time in {what} {label!r} ({start} … {end} s)")
         if end <= start:
@@ -211,7 +217,9 @@ def read_textgrid(
     if not p.is_file():
         raise AlignmentError(f"{p}: alignment file not found")
     try:
-        tg = textgrid.openTextgrid(str(p), includeEmptyIntervals=True)
+        # praatio prints its repairs of a tier's range to stdout, where a caller's output goes
+        with contextlib.redirect_stdout(io.StringIO()):
+            tg = textgrid.openTextgrid(str(p), includeEmptyIntervals=True)
     except Exception as err:
         message = " ".join(str(err).split())  # praatio's messages run over several lines
         raise AlignmentError(f"{p}: not a readable TextGrid ({type(err).__name__}: {message})") from None
@@ -467,4 +475,8 @@ def read_timeline(path: str | Path) -> tuple[list[Interval], list[Interval]]:
         words = [Interval(r["word"], float(r["start"]), float(r["end"])) for r in data.get("words", [])]
     except (OSError, ValueError, KeyError, TypeError) as err:
         raise AlignmentError(f"{p}: not a jaxtalk timeline ({type(err).__name__}: {err})") from None
+    for key, rows in (("phones", phones), ("words", words)):
+        _check_intervals(
+            [(iv.start, iv.end, iv.label, f"{key}[{i}]") for i, iv in enumerate(rows)], p, key[:-1]
+        )
     return phones, words
