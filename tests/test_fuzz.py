@@ -181,6 +181,7 @@ READERS: dict[str, tuple[str, Callable[[], bytes], Callable[[Path], object]]] = 
     "cues-xml": ("a.xml", lambda: (DATA / "rhubarb" / "hi.xml").read_bytes(), cues.read),
     "cues-json": ("a.json", lambda: (DATA / "rhubarb" / "hello-there.json").read_bytes(), cues.read),
     "cues-dat": ("a.dat", lambda: (DATA / "rhubarb" / "moho-switch.dat").read_bytes(), cues.read),
+    "cue-map": ("cues.toml", lambda: cues.DEFAULT_TABLE.read_bytes(), cues.load_cue_map),
     "audio": ("a.wav", seed_wav, speech.read_audio),
     "video": ("a.mp4", seed_video, read_video),
 }
@@ -425,6 +426,16 @@ def _cli(reader: str, path: Path, tmp: Path) -> tuple[str, list[str]] | None:
         return "jaxtalk.render", ["--params", str(path), "--text", "Hi.", "-o", out]
     if reader == "fit-config":
         return "fitting", ["--config", str(path), "--tracks", str(tmp), "--out", str(tmp / "p.npz")]
+    if reader == "cue-map":
+        return "jaxtalk.speech", [
+            "Hi.",
+            "--cues",
+            str(tmp / "x.tsv"),
+            "--cue-map",
+            str(path),
+            "--cues-from",
+            "phones",
+        ]
     if reader == "video":
         return "jaxtalk.capture", [
             "build",
