@@ -216,7 +216,7 @@ def test_manifest_renders_rows_and_reports_failures(tmp_path):
     )
     assert (
         "jobs.csv:3" in proc.stderr
-        and "2 of 3 jobs rendered" in proc.stderr
+        and "3 rows: 2 done, 1 failed, 0 skipped;" in proc.stderr
         and "Traceback" not in proc.stderr
     )
     jsonl = tmp_path / "jobs.jsonl"

@@ -24,8 +24,8 @@ streamed to ffmpeg as they are made, so memory does not grow with the utterance;
 written to a temporary file beside the target and renamed at the end.
 
 The modules: `_plan` (the plan of an utterance), `_synth` (the `Synthesiser`'s programs), `_video`
-(mp4, gif, PNG and WAV files), `_jobs` (the rules of a job, manifests, the render of a job) and
-`_cli` (the command line).
+(mp4, gif, PNG and WAV files), `_jobs` (the rules of a job, manifests, the render of a job),
+`_batch` (manifest runs, in this process or on a Dask cluster) and `_cli` (the command line).
 """
 
 from __future__ import annotations
@@ -40,6 +40,11 @@ import numpy as np
 
 from jaxtalk import _checks
 from jaxtalk.head import Head
+from jaxtalk.render._batch import Row as Row
+from jaxtalk.render._batch import Summary as Summary
+from jaxtalk.render._batch import connect as connect
+from jaxtalk.render._batch import run_manifest as run_manifest
+from jaxtalk.render._batch import start_cluster as start_cluster
 from jaxtalk.render._cli import main as main
 from jaxtalk.render._jobs import DEFAULTS as DEFAULTS
 from jaxtalk.render._jobs import JOB_FIELDS as JOB_FIELDS
@@ -57,6 +62,7 @@ from jaxtalk.render._synth import CHUNK as CHUNK
 from jaxtalk.render._synth import DEFAULT_MODE as DEFAULT_MODE
 from jaxtalk.render._synth import MODES as MODES
 from jaxtalk.render._synth import Synthesiser as Synthesiser
+from jaxtalk.render._video import is_complete as is_complete
 from jaxtalk.render._video import write_video as write_video
 from jaxtalk.render._video import write_wav as write_wav
 

@@ -6,6 +6,7 @@ import argparse
 import sys
 
 from jaxtalk import _io
+from jaxtalk.render._batch import run_manifest
 from jaxtalk.render._jobs import (
     DEFAULTS,
     IO_FIELDS,
@@ -14,7 +15,6 @@ from jaxtalk.render._jobs import (
     check_job,
     check_settings,
     read_config,
-    read_manifest,
 )
 from jaxtalk.render._synth import DEFAULT_MODE, MODES
 
@@ -31,6 +31,11 @@ def _parser() -> argparse.ArgumentParser:
     src.add_argument(
         "--manifest", help="a .csv or .jsonl of jobs, one output per row (fields as the options)"
     )
+    batch = p.add_argument_group("where a manifest runs (default: in this process)")
+    batch.add_argument("--workers", type=_positive, metavar="N",
+                       help="on a local Dask cluster of N processes (needs jaxtalk[dask])")  # fmt: skip
+    batch.add_argument("--scheduler", metavar="ADDRESS",
+                       help="on the running Dask cluster at ADDRESS, e.g. tcp://host:8786")  # fmt: skip
     p.add_argument("-o", "--out", help="output: .mp4 (with audio), .gif, or a folder for PNG frames")
     p.add_argument("--config", help="TOML file of defaults (see configs/render.toml)")
     p.add_argument("--head", help="head folder (default: the shipped GRID s1 head)")
@@ -45,9 +50,20 @@ def _parser() -> argparse.ArgumentParser:
                    "(default: the head's fitted parameters)")  # fmt: skip
     p.add_argument("--timeline", help="also write the phones and visemes with times (.json or .tsv)")
     p.add_argument("--wav", help="also write the audio as a WAV file")
-    p.add_argument("--force", action="store_true", help="overwrite existing outputs")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite existing outputs (a manifest run skips complete ones)")  # fmt: skip
     p.add_argument("-q", "--quiet", action="store_true", help="no progress or summary")
     return p
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive number of processes, got {text!r}")
+    return value
 
 
 def _settings(args, parser) -> dict:
@@ -86,8 +102,12 @@ def main(argv: list[str] | None = None) -> int:
             check_settings(settings, flag="--")
         except ValueError as err:
             parser.error(str(err))
+        if args.workers is not None and args.scheduler is not None:
+            parser.error("give --workers (a new local cluster) or --scheduler (a running one), not both")
         enable_compilation_cache()
-        return _run_manifest(args.manifest, settings, args.quiet)
+        return _run_manifest(args, settings)
+    if args.workers is not None or args.scheduler is not None:
+        parser.error("--workers and --scheduler run a --manifest")
     try:
         job = check_job({**settings, **{f: getattr(args, f) for f in IO_FIELDS}}, flag="--")
     except ValueError as err:
@@ -106,30 +126,18 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _run_manifest(path: str, settings: dict, quiet: bool) -> int:
+def _run_manifest(args, settings: dict) -> int:
     try:
-        jobs = read_manifest(path)
+        summary = run_manifest(args.manifest, settings, workers=args.workers, scheduler=args.scheduler,
+                               quiet=args.quiet)  # fmt: skip
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    renderer = Renderer()
-    failed = []
-    for row in jobs:
-        where = f"{path}:{row.pop('_row')}"
-        given = {k: v for k, v in row.items() if v not in (None, "")}
-        try:
-            line = renderer.render(check_job({**settings, **given}), quiet=quiet)
-            if not quiet:
-                print(f"{where}: {line}")
-        except KeyboardInterrupt:
-            print("error: interrupted; the current output was not written", file=sys.stderr)
-            return 130
-        except (ValueError, RuntimeError, OSError) as err:
-            failed.append((where, str(err)))
-            print(f"error: {where}: {err}", file=sys.stderr)
-    print(
-        f"{len(jobs) - len(failed)} of {len(jobs)} jobs rendered", file=sys.stderr if failed else sys.stdout
-    )
-    for where, why in failed:
-        print(f"  failed {where}: {why}", file=sys.stderr)
-    return 1 if failed else 0
+    failed = [row for row in summary.rows if row.status == "failed"]
+    if summary.interrupted:
+        print("error: interrupted; the unfinished rows were cancelled and left no files", file=sys.stderr)
+    if not args.quiet or failed or summary.interrupted:
+        print(summary.line(), file=sys.stderr if failed or summary.interrupted else sys.stdout)
+    for row in failed:
+        print(f"  failed {row.where}: {row.message}", file=sys.stderr)
+    return 130 if summary.interrupted else 1 if failed else 0

@@ -84,14 +84,15 @@ def read_config(path: str | Path) -> dict:
     return loaded
 
 
-def check_job(job: dict, *, flag: str = "") -> dict:
+def check_job(job: dict, *, flag: str = "", check_outputs: bool = True) -> dict:
     """The job `job` (a dict of `JOB_FIELDS`) with its settings normalised, or a `ValueError`
     that names the field (as ``--field`` with ``flag="--"``, the command line's spelling).
 
     The rules: an ``out`` of .mp4, .gif or a folder; ``text``, or ``audio`` with exactly one of
     ``alignment`` or ``transcript``; a frame rate in (0, 240]; a known mode and kernel; a grid
     stride that is a positive integer or ``auto``; integer ``rate`` and ``size``; and no existing
-    output overwritten without ``force``.
+    output overwritten without ``force`` (unless `check_outputs` is false: a manifest run decides
+    itself what to do with existing outputs).
     """
     job = {key: value for key, value in job.items() if value is not None}
     name = {f: f"{flag}{f}" for f in JOB_FIELDS}
@@ -120,7 +121,7 @@ def check_job(job: dict, *, flag: str = "") -> dict:
                 job[key] = int(job[key])
             except (TypeError, ValueError):
                 raise ValueError(f"{name[key]}: expected an integer, got {job[key]!r}") from None
-    if not job.get("force"):
+    if check_outputs and not job.get("force"):
         for key in ("out", "timeline", "wav"):
             out = Path(job[key]) if job.get(key) else None
             if out is not None and out.exists() and (out.is_file() or any(out.iterdir())):
@@ -205,6 +206,10 @@ class Renderer:
 
     def render(self, job: dict, *, quiet: bool = False) -> str:
         """Render one job; returns its summary line."""
+        return self.render_counted(job, quiet=quiet)[0]
+
+    def render_counted(self, job: dict, *, quiet: bool = False) -> tuple[str, int]:
+        """Render one job; returns its summary line and its number of frames."""
         from jaxtalk import speech
 
         head = self._head(job.get("head", ""), job.get("size", 0))
@@ -234,8 +239,9 @@ class Renderer:
                 speech.write_timeline(tmp, utt, sound_file=job.get("wav"))
         if job.get("wav"):
             write_wav(job["wav"], utt.audio, utt.sample_rate, overwrite=force)
-        return (f"wrote {job['out']}: {len(p.times)} frames at {fps:g} fps, {utt.duration:.2f} s, "
+        line = (f"wrote {job['out']}: {len(p.times)} frames at {fps:g} fps, {utt.duration:.2f} s, "
                 f"{len(utt.phones)} phones, head {head.name!r}, mode {job['mode']}")  # fmt: skip
+        return line, len(p.times)
 
 
 def _progress(frames, total):

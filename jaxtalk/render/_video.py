@@ -3,6 +3,7 @@ atomically (a temporary file beside the target, renamed at the end)."""
 
 from __future__ import annotations
 
+import os
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -46,6 +47,9 @@ def write_video(path: str | Path, frames, audio: np.ndarray, sample_rate: int, *
         try:
             for k, f in enumerate(frames):
                 iio.imwrite(tmp / f"frame_{k:06d}.png", f)
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(tmp, 0o777 & ~umask)  # mkdtemp's 0700 is for the temporary folder only
             if path.exists():
                 import shutil
 
@@ -128,3 +132,36 @@ def _write_mp4(path: Path, frames, audio, sample_rate, fps, overwrite) -> None:
                 writer.send(np.ascontiguousarray(f))
         finally:
             writer.close()  # also on an error or Ctrl-C: ffmpeg is stopped, the temporary file removed
+
+
+def is_complete(path: str | Path) -> bool:
+    """Whether `path` is a whole video this module could have written: an mp4 that ffmpeg decodes
+    from end to end without a complaint, a gif whose frames all read, or a folder of PNG frames
+    that all read. A truncated or empty file, or a missing one, is not."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix == ".mp4":
+        import subprocess
+
+        import imageio_ffmpeg
+
+        if not path.is_file() or path.stat().st_size == 0:
+            return False
+        cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-nostdin", "-v", "error", "-i", str(path),
+               "-map", "0:v:0", "-f", "null", "-"]  # fmt: skip
+        done = subprocess.run(cmd, capture_output=True, text=True, errors="replace")
+        return done.returncode == 0 and not done.stderr.strip()
+    import imageio.v3 as iio
+
+    if suffix == ".gif":
+        files = [path] if path.is_file() else []
+    else:
+        files = sorted(path.glob("frame_*.png")) if path.is_dir() else []
+    if not files:
+        return False
+    try:
+        for f in files:
+            iio.imread(f, index=None)
+    except Exception:  # any reader's complaint means the file is damaged: it is rendered again
+        return False
+    return True

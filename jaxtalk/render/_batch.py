@@ -1,0 +1,344 @@
+"""Manifest runs: every row of a manifest rendered in this process (the default), on a local Dask
+cluster (``--workers N``) or on an existing one (``--scheduler ADDRESS``).
+
+The client reads and checks the rows, skips those whose outputs are complete already, sends the
+rest out and reports each one as done, failed or skipped. A worker keeps one `Renderer` for its
+process (heads, parameter files and compiled programs cached, keyed by head, size and setting)
+and writes every output atomically where its row says, so a cluster needs a filesystem shared
+with the client.
+
+A worker that dies (killed, out of memory) takes its row with it: the scheduler gives the row to
+another worker once, and reports it as failed if that worker dies too (the local cluster's
+``allowed-failures`` is 1; an existing scheduler keeps its own setting). Ctrl-C cancels the rows
+that are left, stops a local cluster and removes the temporary files of unfinished rows.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+from jaxtalk.render._jobs import Renderer, check_job, read_manifest
+from jaxtalk.render._video import is_complete
+
+#: The fields of a job that name files: made absolute on the client, so that a worker started in
+#: another folder (or on another machine with the same filesystem) finds them.
+PATH_FIELDS = ("head", "audio", "alignment", "params", "out", "timeline", "wav")
+#: The outputs of a job, each written atomically.
+OUTPUT_FIELDS = ("out", "timeline", "wav")
+
+
+@dataclasses.dataclass(frozen=True)
+class Row:
+    """What became of one row: ``status`` is ``"done"``, ``"failed"`` or ``"skipped"``; ``message``
+    is the summary line of a done row, the one-line error of a failed one, or why it was skipped;
+    ``seconds`` is the time its render took where it ran."""
+
+    where: str
+    status: str
+    message: str
+    frames: int = 0
+    seconds: float = 0.0
+
+    def line(self) -> str:
+        prefix = "error: " if self.status == "failed" else ""
+        return f"{prefix}{self.where}: {self.message}"
+
+
+@dataclasses.dataclass(frozen=True)
+class Summary:
+    """A manifest run: the rows that ended (in manifest order), the manifest's number of rows, the
+    wall time (seconds, including starting a local cluster) and whether Ctrl-C stopped it."""
+
+    rows: tuple[Row, ...]
+    total: int
+    wall: float
+    interrupted: bool = False
+
+    def count(self, status: str) -> int:
+        return sum(r.status == status for r in self.rows)
+
+    @property
+    def frames(self) -> int:
+        return sum(r.frames for r in self.rows)
+
+    def line(self) -> str:
+        rate = self.frames / self.wall if self.wall > 0 else 0.0
+        cancelled = f", {self.total - len(self.rows)} cancelled" if self.interrupted else ""
+        return (f"{self.total} rows: {self.count('done')} done, {self.count('failed')} failed, "
+                f"{self.count('skipped')} skipped{cancelled}; {self.frames} frames in {self.wall:.1f} s, "
+                f"{rate:.1f} frames/s")  # fmt: skip
+
+
+def start_cluster(workers: int):
+    """A `distributed.Client` of a new local cluster of `workers` processes, one thread each (a
+    render already uses every core XLA is given), without a dashboard, each row retried once when
+    its worker dies, and one row at a time given to each worker."""
+    dask, distributed = _dask("--workers")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"--workers: expected a positive number of processes, got {workers!r}")
+    import logging
+
+    config = {"distributed.scheduler.allowed-failures": 1, "distributed.scheduler.worker-saturation": 1.0}
+    with dask.config.set(config):
+        cluster = distributed.LocalCluster(
+            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+            silence_logs=logging.CRITICAL, preload=[__name__],
+        )  # fmt: skip
+    return distributed.Client(cluster)
+
+
+def dask_setup(worker) -> None:
+    """Run by each local worker as it starts (Dask's preload hook): Ctrl-C in the terminal reaches
+    the workers too, but stopping them is the client's job (it cancels the rows and closes the
+    cluster), so a worker ignores it rather than printing its own traceback."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def connect(address: str):
+    """A `distributed.Client` of the running scheduler at `address`; a `ValueError` says why not."""
+    _, distributed = _dask("--scheduler")
+    try:
+        return distributed.Client(address, timeout="20s")
+    except (OSError, TimeoutError, ValueError) as err:
+        raise ValueError(f"--scheduler {address}: cannot connect ({err})") from None
+
+
+def _dask(flag: str):
+    try:
+        import dask
+        import distributed
+    except ImportError:
+        raise ValueError(f"{flag} needs Dask: pip install 'jaxtalk[dask]'") from None
+    return dask, distributed
+
+
+def run_manifest(manifest: str | Path, settings: dict | None = None, *, workers: int | None = None,
+                 scheduler: str | None = None, client=None, quiet: bool = True,
+                 ) -> Summary:  # fmt: skip
+    """Render every row of `manifest` (see `read_manifest`), its empty fields taken from `settings`.
+
+    By default in this process; with `workers`, on a new local Dask cluster of that many processes
+    (closed at the end); with `scheduler`, on the cluster at that address; with `client`, on that
+    `distributed.Client`'s cluster. Rows whose outputs are complete already (`is_complete`) are
+    skipped unless the row or `settings` says ``force``; an incomplete output is rendered again.
+    Unless `quiet`, each row's line is printed as it ends (with a progress bar over the rows on a
+    terminal). A `ValueError` is raised for an unreadable manifest or a cluster that cannot start.
+    """
+    started = time.perf_counter()
+    where_base = str(manifest)
+    results: dict[int, Row] = {}
+    pending: list[tuple[int, dict]] = []
+    claimed: dict[Path, str] = {}
+    for k, row in enumerate(read_manifest(manifest)):
+        where = f"{where_base}:{row.pop('_row')}"
+        given = {f: v for f, v in row.items() if v not in (None, "")}
+        try:
+            job = check_job({**(settings or {}), **given}, check_outputs=False)
+            if client is not None or workers is not None or scheduler is not None:
+                job = _absolute(job)
+            for field in OUTPUT_FIELDS:
+                if job.get(field):
+                    target = Path(job[field])
+                    if target in claimed:
+                        raise ValueError(f"{target}: {claimed[target]} writes it too")
+                    claimed[target] = where
+        except ValueError as err:
+            results[k] = Row(where, "failed", str(err))
+            continue
+        if not job.get("force"):
+            if _complete(job):
+                why = f"skipped: {job['out']} is complete (--force renders it again)"
+                results[k] = Row(where, "skipped", why)
+                continue
+            job["force"] = any(Path(job[f]).exists() for f in OUTPUT_FIELDS if job.get(f))
+        pending.append((k, {**job, "_where": where}))
+    total = len(results) + len(pending)
+    bar = _bar(total, quiet)
+    for k in sorted(results):
+        _report(results[k], bar, quiet)
+    interrupted = False
+    own_client = client is None and (workers is not None or scheduler is not None)
+    try:
+        if own_client:
+            client = start_cluster(workers) if scheduler is None else connect(scheduler)
+        run = _on_cluster(client, pending) if client is not None else _here(pending)
+        for k, result in run:
+            results[k] = result
+            _report(result, bar, quiet)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        if own_client and client is not None:
+            _close(client, stop_now=interrupted and scheduler is None)
+        for _, job in pending:
+            _sweep(job)
+        if bar is not None:
+            bar.close()
+    rows = tuple(results[k] for k in sorted(results))
+    return Summary(rows, total, time.perf_counter() - started, interrupted)
+
+
+def _absolute(job: dict) -> dict:
+    for field in PATH_FIELDS:
+        value = job.get(field)
+        if value and not (field == "params" and value == "uniform"):
+            job[field] = os.path.abspath(value)
+    return job
+
+
+def _complete(job: dict) -> bool:
+    if not is_complete(job["out"]):
+        return False
+    extras = [Path(job[f]) for f in ("timeline", "wav") if job.get(f)]
+    return all(p.is_file() and p.stat().st_size > 0 for p in extras)
+
+
+def _sweep(job: dict) -> None:
+    """Remove what an unfinished render of `job` left beside its outputs: the temporary files (and
+    PNG-frame folders) that `atomic_path` and `write_video` name ``.{name}.*``."""
+    import shutil
+
+    for field in OUTPUT_FIELDS:
+        if not job.get(field):
+            continue
+        target = Path(job[field])
+        for leftover in target.parent.glob(f".{target.name}.*"):
+            if leftover.is_dir():
+                shutil.rmtree(leftover, ignore_errors=True)
+            else:
+                leftover.unlink(missing_ok=True)
+
+
+_renderer: Renderer | None = None
+_lock = threading.Lock()
+
+
+def render_row(job: dict) -> Row:
+    """Render one checked job in this process with its `Renderer` (made on the first call); a
+    failure is returned as a failed `Row` with its one-line error, not raised. The function a
+    worker runs."""
+    import warnings
+
+    from jaxtalk import _io
+    from jaxtalk.render import enable_compilation_cache
+
+    global _renderer
+    job = dict(job)
+    where = job.pop("_where")
+    with _lock:  # one render at a time in a process: TTS engines are not reentrant, and XLA is busy
+        if _renderer is None:
+            # imageio-ffmpeg starts ffmpeg with subprocess (fork + exec at once): JAX's warning does not apply
+            warnings.filterwarnings("ignore", message="os.fork", category=RuntimeWarning)
+            _io.plain_warnings()
+            enable_compilation_cache()
+            _renderer = Renderer()
+        start = time.perf_counter()
+        try:
+            line, frames = _renderer.render_counted(job, quiet=True)
+        except (ValueError, RuntimeError, OSError) as err:
+            return Row(where, "failed", str(err), seconds=time.perf_counter() - start)
+    return Row(where, "done", line, frames, time.perf_counter() - start)
+
+
+def _here(pending: list[tuple[int, dict]]) -> Iterator[tuple[int, Row]]:
+    for k, job in pending:
+        yield k, render_row(job)
+
+
+def _on_cluster(client, pending: list[tuple[int, dict]]) -> Iterator[tuple[int, Row]]:
+    import uuid
+
+    import distributed
+
+    _check_workers(client)
+    token = uuid.uuid4().hex[:8]
+    futures = {}
+    for k, job in pending:
+        key = f"jaxtalk-row {job['_where']} {token}"
+        futures[client.submit(render_row, job, key=key, pure=False)] = (k, job["_where"])
+    try:
+        for future in distributed.as_completed(futures):
+            k, where = futures[future]
+            if future.status == "finished":
+                yield k, future.result()
+                continue
+            err = future.exception()
+            if isinstance(err, distributed.KilledWorker):
+                why = "the worker rendering it died, and so did the one it was retried on"
+            else:
+                why = f"{type(err).__name__}: {err}"
+            yield k, Row(where, "failed", why)
+    finally:
+        client.cancel(list(futures), force=True)
+
+
+def _check_workers(client) -> None:
+    def version() -> str:
+        import jaxtalk
+
+        return jaxtalk.__version__
+
+    import jaxtalk
+
+    try:
+        versions = client.run(version)
+    except ImportError as err:
+        raise ValueError(f"a worker of the cluster cannot import jaxtalk ({err})") from None
+    for address, theirs in versions.items():
+        if theirs != jaxtalk.__version__:
+            raise ValueError(f"worker {address} has jaxtalk {theirs}, this process {jaxtalk.__version__}")
+
+
+def _close(client, *, stop_now: bool = False) -> None:
+    """Close `client` and its local cluster; with `stop_now` (Ctrl-C), kill the workers first, so
+    that a long row does not run on to its end (what it left is swept away by the caller)."""
+    cluster = client.cluster
+    if stop_now:
+        import signal
+
+        try:
+            pids = client.run(os.getpid, on_error="return")
+        except (OSError, TimeoutError):
+            pids = {}
+        import psutil  # a requirement of distributed
+
+        for pid in pids.values():
+            if not isinstance(pid, int):
+                continue
+            try:
+                worker = psutil.Process(pid)
+                for process in [*worker.children(recursive=True), worker]:  # its ffmpeg too
+                    process.send_signal(signal.SIGKILL)
+            except psutil.Error:
+                pass
+    client.close()
+    if cluster is not None:
+        cluster.close()
+
+
+def _bar(total: int, quiet: bool):
+    if quiet or not sys.stderr.isatty():
+        return None
+    try:
+        from tqdm import tqdm
+    except ImportError:  # no progress bar without tqdm; the run itself is unaffected
+        return None
+    return tqdm(total=total, unit="row", leave=False)
+
+
+def _report(row: Row, bar, quiet: bool) -> None:
+    if bar is not None:
+        bar.update(1)
+    if quiet:
+        return
+    stream = sys.stderr if row.status == "failed" else sys.stdout
+    write: Callable = bar.write if bar is not None else print
+    write(row.line(), file=stream)
