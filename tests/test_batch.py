@@ -132,6 +132,7 @@ def test_a_killed_worker_loses_no_row_and_a_row_that_kills_twice_fails(tmp_path)
             time.sleep(0.02)
         run.join(timeout=60)
         assert not run.is_alive()
+        cached = client.run(cache_sizes)  # every worker that rendered loaded the head and compiled once
     finally:
         client.close()
         client.cluster.close()
@@ -143,6 +144,44 @@ def test_a_killed_worker_loses_no_row_and_a_row_that_kills_twice_fails(tmp_path)
     assert render.is_complete(out / "once.mp4") and not (out / "twice.mp4").exists()
     assert frames_of(out / "once.mp4").shape[0] == summary.rows[0].frames
     assert leftovers(out) == []
+    assert set(cached.values()) <= {None, (1, 1)} and (1, 1) in cached.values(), cached
+
+
+def cache_sizes() -> tuple[int, int] | None:
+    from jaxtalk.render import _batch
+
+    renderer = _batch._renderer
+    return None if renderer is None else (len(renderer._heads), len(renderer._synths))
+
+
+def test_a_running_cluster_renders_the_rows(tmp_path):
+    """``--scheduler``: a scheduler and a worker started with Dask's own command line."""
+    scheduler_file = tmp_path / "scheduler.json"
+    dask = [sys.executable, "-m", "distributed.cli.dask_scheduler"]
+    started = [
+        subprocess.Popen([*dask, "--scheduler-file", str(scheduler_file), "--port", "0", "--dashboard-address", ":0"],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True),
+        subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", "--scheduler-file", str(scheduler_file),
+                          "--nthreads", "1", "--nworkers", "1"],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True),
+    ]  # fmt: skip
+    try:
+        import json
+
+        deadline = time.monotonic() + 60
+        while not scheduler_file.exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        address = json.loads(scheduler_file.read_text())["address"]
+        rows = [{"text": t, "out": str(tmp_path / f"{k}.mp4")} for k, t in enumerate(SHORT[:2])]
+        manifest = write_manifest(tmp_path / "jobs.csv", rows)
+        proc = run_cli("--manifest", str(manifest), "--scheduler", address)
+    finally:
+        for p in started:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+    assert proc.returncode == 0, proc.stderr
+    assert "2 rows: 2 done, 0 failed, 0 skipped;" in proc.stdout
+    assert render.is_complete(tmp_path / "0.mp4") and render.is_complete(tmp_path / "1.mp4")
 
 
 def test_a_resumed_run_skips_finished_rows_and_redoes_a_truncated_file(tmp_path):

@@ -2,6 +2,9 @@
 and every option of their long commands (a whole corpus to track, a full fit) is one the command
 accepts.
 
+Code blocks marked ```py (not ```python) are examples that need what no test can make, a SLURM
+cluster: they are shown, not run.
+
 The user's files they name (`me.wav`, `me.TextGrid`, `jobs.csv`) are made first: espeak-ng speech
 of "what I said", its alignment, and a one-row manifest.
 """

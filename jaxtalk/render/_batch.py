@@ -161,14 +161,14 @@ def run_manifest(manifest: str | Path, settings: dict | None = None, *, workers:
             job["force"] = any(Path(job[f]).exists() for f in OUTPUT_FIELDS if job.get(f))
         pending.append((k, {**job, "_where": where}))
     total = len(results) + len(pending)
-    bar = _bar(total, quiet)
-    for k in sorted(results):
-        _report(results[k], bar, quiet)
-    interrupted = False
     own_client = client is None and (workers is not None or scheduler is not None)
+    if own_client and pending:  # first, so that a cluster that cannot start is the one error said
+        client = start_cluster(workers) if scheduler is None else connect(scheduler)
+    bar = _bar(total, quiet)
+    interrupted = False
     try:
-        if own_client:
-            client = start_cluster(workers) if scheduler is None else connect(scheduler)
+        for k in sorted(results):
+            _report(results[k], bar, quiet)
         run = _on_cluster(client, pending) if client is not None else _here(pending)
         for k, result in run:
             results[k] = result

@@ -133,6 +133,9 @@ def _run_manifest(args, settings: dict) -> int:
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # while the cluster was starting: no row had begun
+        print("error: interrupted before any row began", file=sys.stderr)
+        return 130
     failed = [row for row in summary.rows if row.status == "failed"]
     if summary.interrupted:
         print("error: interrupted; the unfinished rows were cancelled and left no files", file=sys.stderr)
