@@ -21,6 +21,9 @@
   an RGB image of the head's size (JPEG or PNG) with its 22 points. A head without the file has one
   sample per viseme. ``samples-appearance.npy`` (optional, written with them) caches
   `Head.sample_appearance`, which the renderer's unit selection reads.
+- ``idle.npz`` (optional) — the speaker's blinks and head motion, measured on the recordings the
+  head was built from (`jaxtalk.idle`, written by ``python -m jaxtalk.capture idle`` and
+  ``capture build``); without it the head neither blinks nor moves.
 
 `Head.load` validates everything and fails with a `HeadError` naming the file. The PCA shape
 model (paper §5) is fitted on load from the visemes' points.
@@ -36,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxtalk import features
+from jaxtalk import idle as _idle
 from jaxtalk import phones as _phones
 from jaxtalk.coarticulation import FittedParams
 from jaxtalk.shape import ShapeModel
@@ -68,6 +72,7 @@ class Head:
     - `fitted`: fitted coarticulation parameters (`FittedParams`) shipped with the head, or None.
     - `samples`: phone → further real frames of it, a list of `(image, points)` pairs: (H, W, 3)
       uint8 and (22, 2) float32 (the viseme image is sample 0 and is not listed).
+    - `idle`: the speaker's blinks and head motion (`jaxtalk.idle.Idle`), or None.
     """
 
     name: str
@@ -81,6 +86,7 @@ class Head:
     path: Path | None = None
     fitted: FittedParams | None = None
     samples: dict[str, list[tuple[np.ndarray, np.ndarray]]] = dataclasses.field(default_factory=dict)
+    idle: _idle.Idle | None = None
 
     @property
     def size(self) -> tuple[int, int]:
@@ -138,7 +144,10 @@ class Head:
                 for img, pt in items]
             for p, items in self.samples.items()
         }  # fmt: skip
-        return dataclasses.replace(self, images=images, points=points, anchors=anchors, samples=samples)
+        idle = self.idle.resized(s) if self.idle is not None else None
+        return dataclasses.replace(
+            self, images=images, points=points, anchors=anchors, samples=samples, idle=idle
+        )
 
     def stack_points(self) -> np.ndarray:
         """Points (40, 22, 2) of every viseme in `VISEMES` order, borrowed ones filled in."""
@@ -258,6 +267,12 @@ class Head:
         samples = (
             _load_samples(folder, names, (height, width), images) if (folder / SAMPLES).is_file() else {}
         )
+        idle = None
+        if (folder / _idle.IDLE).is_file():
+            try:
+                idle = _idle.load(folder / _idle.IDLE, (height, width))
+            except ValueError as err:
+                raise HeadError(str(err)) from None
         params = None
         if fitted and (folder / PARAMS).is_file():
             try:
@@ -276,6 +291,7 @@ class Head:
             path=folder,
             fitted=params,
             samples=samples,
+            idle=idle,
         )
         head.validate(points_path)
         if samples and (folder / APPEARANCE).is_file():
@@ -375,6 +391,8 @@ class Head:
             np.save(folder / APPEARANCE, self.sample_appearance().astype(np.float32))
         if self.fitted is not None:
             self.fitted.save(folder / PARAMS)
+        if self.idle is not None:
+            self.idle.save(folder / _idle.IDLE)
 
 
 def sample_appearance(images: np.ndarray, points: np.ndarray, anchors=None, *, margin: int = 8,

@@ -128,6 +128,9 @@ def test_build_a_head_and_tracks_from_one_clip(tmp_path):
     again = Head.load(tmp_path / "head")
     assert again.size == (128, 128)
     assert again.viseme_for("P") in ("B", "M", "P")
+    # the speaker's head motion, measured on the clip, travels with the head
+    assert again.idle is not None and again.idle.motion is not None and again.idle.size == (128, 128)
+    assert 0 < report["idle"]["rms_translation"] < 10 and report["idle"]["clips"] == 1
     tracks = np.load(tmp_path / "tracks" / "bbaf2n.npz")
     assert tracks["points"].shape == (75, 22, 2) and tracks["tracked"].all()
     assert list(tracks["words"]) == TRANSCRIPT.split()
@@ -363,6 +366,30 @@ def test_capture_command_errors(tmp_path):
                "--cavity-darkness", "1.5")  # fmt: skip
     assert proc.returncode != 0 and "--cavity-darkness: expected a fraction in (0, 1)" in proc.stderr
     assert not (tmp_path / "h").exists()
+
+
+def test_capture_idle_adds_blinks_and_motion_to_a_head(tmp_path):
+    import shutil
+
+    from jaxtalk import idle
+
+    head_dir = tmp_path / "h"
+    shutil.copytree(Path(__file__).parent / "data" / "heads" / "grid-s1-96", head_dir)
+
+    def run(*args):
+        cmd = [sys.executable, "-m", "jaxtalk.capture", "idle", "--head", str(head_dir), *args]
+        return subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+
+    proc = run("--video", str(CLIP), "--transcript", TRANSCRIPT)
+    assert proc.returncode == 0, proc.stderr
+    assert "wrote" in proc.stdout and "head motion" in proc.stdout and "RMS over 1 clip" in proc.stdout
+    living = Head.load(head_dir).idle
+    assert living.motion is not None and living.size == (96, 96)
+    assert idle.stationary(living.motion.coef[1, 0]) and living.stats["clips"] == 1
+    again = run("--video", str(CLIP), "--transcript", TRANSCRIPT)
+    assert again.returncode == 2 and "idle.npz: exists already (use --force" in again.stderr
+    missing = run("--video", str(tmp_path / "none.mp4"), "--transcript", "hi", "--force")
+    assert missing.returncode == 2 and "none.mp4: video not found" in missing.stderr
 
 
 def test_inner_lip_thresholds_and_dlib_option(tmp_path):

@@ -1,7 +1,9 @@
 """The renderer's frames for a fixed utterance, pinned bit for bit.
 
 The utterance is a hand-made alignment (no TTS, no audio), rendered with two heads and their
-fitted parameters; `tests/data/render/frames.json` holds the SHA-256 of every frame:
+fitted parameters, the head still and without blinks (what perception experiments need: the
+frames of a static face, unchanged by the living face's motion and blinks);
+`tests/data/render/frames.json` holds the SHA-256 of every frame:
 
 - ``old-format``: `tests/data/heads/grid-s1-96`, a head in the one-image-per-viseme format (uniform parameters),
   in every mode such a head has. Its pins never change: old heads render as they always did.
@@ -43,7 +45,7 @@ def head_of(which: str) -> Head:
 
 
 def frame_hashes(head: Head, mode: str) -> list[str]:
-    frames = render.render_utterance(utterance(), head, mode=mode).frames
+    frames = render.render_utterance(utterance(), head, mode=mode, motion="still", blinks=False).frames
     return [hashlib.sha256(np.ascontiguousarray(f).tobytes()).hexdigest() for f in frames]
 
 

@@ -25,7 +25,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from jaxtalk import cues, render, speech
+from jaxtalk import cues, idle, render, speech
 from jaxtalk.coarticulation import FittedParams
 from jaxtalk.head import Head, default_head_path
 
@@ -105,6 +105,19 @@ def seed_video() -> bytes:
     return _written(lambda p: iio.imwrite(p, frames, extension=".mp4", fps=25, codec="libx264"), ".mp4")
 
 
+def seed_idle() -> bytes:
+    """A small ``idle.npz`` for the 96-pixel test head: two blink sequences and a motion model."""
+    rng = np.random.default_rng(0)
+    blinks = idle.Blinks(
+        tuple(rng.integers(0, 255, (n, 8, 30, 3), dtype=np.uint8) for n in (4, 5)), (20, 28, 30, 60),
+        np.ones((8, 30), np.float32), 25.0, np.array([0.16, 0.2, 0.3]), 25.0,
+    )  # fmt: skip
+    coef = np.zeros((2, 4, 2))
+    coef[..., 0], coef[..., 1] = 1.5, -0.6
+    motion = idle.Motion(coef, np.full((2, 4), 0.01), np.array([48.0, 50.0]), 25.0)
+    return _written(lambda p: idle.Idle(blinks, motion, (96, 96), {"blink_rate": 25.0}).save(p), ".npz")
+
+
 # ---- the readers --------------------------------------------------------------------------------
 
 
@@ -171,6 +184,7 @@ READERS: dict[str, tuple[str, Callable[[], bytes], Callable[[Path], object]]] = 
         lambda: (HEAD / "points.json").read_bytes(),
         read_head_file("points.json"),
     ),
+    "head-idle": ("idle.npz", seed_idle, read_head_file("idle.npz")),
     "params-npz": (
         "params.npz",
         lambda: (default_head_path() / "coarticulation.npz").read_bytes(),

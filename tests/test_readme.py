@@ -30,7 +30,7 @@ BLOCKS = [
 
 # Commands that take minutes or need what a test cannot make (a corpus, a video of "me"): their
 # options are checked against --help instead of running them.
-LONG = ("jaxtalk.capture build", "fitting", "pytest")
+LONG = ("jaxtalk.capture build", "jaxtalk.capture idle", "fitting", "pytest")
 # Commands whose engine may be absent (Flite / Festival are system packages).
 NEEDS = {"--engine flite": "flite"}
 
@@ -53,7 +53,7 @@ def commands() -> list[str]:
 
 def module_of(cmd: str) -> str:
     words = shlex.split(cmd)[2:]
-    sub = [w for w in words[1:2] if not w.startswith("-") and w in ("build", "show")]
+    sub = [w for w in words[1:2] if not w.startswith("-") and w in ("build", "idle", "show")]
     return " ".join(words[:1] + sub)
 
 

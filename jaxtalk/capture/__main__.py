@@ -1,4 +1,5 @@
-"""``python -m jaxtalk.capture build``: a head folder and lip tracks from videos with transcripts.
+"""``python -m jaxtalk.capture build``: a head folder and lip tracks from videos with transcripts;
+``python -m jaxtalk.capture idle``: a head's blinks and head motion, measured on its videos.
 
 Examples::
 
@@ -8,6 +9,8 @@ Examples::
     # your own videos
     python -m jaxtalk.capture build --video me1.mp4 --transcript "what I said first" \\
         --video me2.mp4 --transcript "and then this" --out my-head
+    # the blinks and head motion of an existing head, from the videos it was built from
+    python -m jaxtalk.capture idle --head jaxtalk/data/heads/grid-s1 --grid ../shared/data/grid_s1
 """
 
 from __future__ import annotations
@@ -77,7 +80,17 @@ def main(argv: list[str] | None = None) -> int:
     )  # fmt: skip
     b.add_argument("--force", action="store_true", help="write into an existing head folder")
     b.add_argument("-q", "--quiet", action="store_true")
+    i = sub.add_parser("idle", help="measure a head's blinks and head motion on its videos (writes idle.npz)")
+    i.add_argument("--head", required=True, type=Path, help="the head folder the videos built")
+    i.add_argument("--grid", type=Path, help="a GRID speaker folder (video/*.mpg; transcripts from the ids)")
+    i.add_argument("--limit", type=int, help="use only the first N GRID videos")
+    i.add_argument("--video", action="append", default=[], help="a video of the person speaking (repeatable)")
+    i.add_argument("--transcript", action="append", default=[], help="what the matching --video says")
+    i.add_argument("--force", action="store_true", help="replace the head's idle.npz")
+    i.add_argument("-q", "--quiet", action="store_true")
     args = parser.parse_args(argv)
+    if args.command == "idle":
+        return _idle(args, parser)
     if args.samples < 1:
         parser.error(f"--samples: expected at least 1, got {args.samples}")
     if args.size < 64:
@@ -86,21 +99,7 @@ def main(argv: list[str] | None = None) -> int:
         value = getattr(args, opt)
         if not (0.0 < value < 1.0):
             parser.error(f"--{opt.replace('_', '-')}: expected a fraction in (0, 1), got {value}")
-    if len(args.video) != len(args.transcript):
-        parser.error("each --video needs its --transcript (give them in pairs)")
-    sources = [(Path(v), t) for v, t in zip(args.video, args.transcript, strict=True)]
-    meta = {"source": "user videos", "licence": "", "attribution": ""}
-    if args.grid:
-        from jaxtalk.speech import grid_transcript
-
-        videos = sorted((args.grid / "video").glob("*.mpg"))[: args.limit]
-        if not videos:
-            parser.error(f"--grid: no video/*.mpg under {args.grid}")
-        sources += [(v, grid_transcript(v.stem)) for v in videos]
-        meta = {"source": f"GRID corpus speaker s1, {len(videos)} sentences", "licence": "CC BY 4.0",
-                "attribution": GRID_ATTRIBUTION}  # fmt: skip
-    if not sources:
-        parser.error("nothing to build from: give --grid or --video/--transcript pairs")
+    sources, meta = _sources(args, parser)
     for path, _ in sources:
         if not path.is_file():
             print(f"error: {path}: video not found", file=sys.stderr)
@@ -150,6 +149,60 @@ def main(argv: list[str] | None = None) -> int:
                 f"{what}: B/P/M closed in {closed:.1f} % of {report['bpm_occurrences']}, "
                 f"AA/AE open in {opened:.1f} % of {report['aa_ae_occurrences']}"
             )
+    return 0
+
+
+def _sources(args, parser) -> tuple[list[tuple[Path, str]], dict]:
+    """The (video, transcript) pairs of --video/--transcript and --grid, and the head's metadata."""
+    if len(args.video) != len(args.transcript):
+        parser.error("each --video needs its --transcript (give them in pairs)")
+    sources = [(Path(v), t) for v, t in zip(args.video, args.transcript, strict=True)]
+    meta = {"source": "user videos", "licence": "", "attribution": ""}
+    if args.grid:
+        from jaxtalk.speech import grid_transcript
+
+        videos = sorted((args.grid / "video").glob("*.mpg"))[: args.limit]
+        if not videos:
+            parser.error(f"--grid: no video/*.mpg under {args.grid}")
+        sources += [(v, grid_transcript(v.stem)) for v in videos]
+        meta = {"source": f"GRID corpus speaker s1, {len(videos)} sentences", "licence": "CC BY 4.0",
+                "attribution": GRID_ATTRIBUTION}  # fmt: skip
+    if not sources:
+        parser.error("nothing to measure: give --grid or --video/--transcript pairs")
+    return sources, meta
+
+
+def _idle(args, parser) -> int:
+    from jaxtalk import idle
+    from jaxtalk.head import Head, HeadError
+
+    sources, _ = _sources(args, parser)
+    for path, _ in sources:
+        if not path.is_file():
+            print(f"error: {path}: video not found", file=sys.stderr)
+            return 2
+    target = args.head / idle.IDLE
+    if target.exists() and not args.force:
+        print(f"error: {target}: exists already (use --force to replace it)", file=sys.stderr)
+        return 2
+    try:
+        head = Head.load(args.head, fitted=False)
+        from jaxtalk.capture.build import measure_idle
+
+        measured = measure_idle(sources, head, progress=not args.quiet and sys.stderr.isatty())
+        measured.save(target)
+    except (ValueError, RuntimeError, HeadError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    if not args.quiet:
+        st = measured.stats
+        blinks = measured.blinks
+        said = (f"{len(blinks.sequences)} blinks kept of {st['blinks_complete']} seen whole, "
+                f"{st['blink_rate']:.1f} a minute, {st['blink_mean_duration'] * 1000:.0f} ms on average"
+                if blinks is not None else "no blinks found")  # fmt: skip
+        clips = f"{st['clips']} clip{'s' if st['clips'] != 1 else ''}"
+        print(f"wrote {target}: {said}; head motion {st['rms_translation']:.2f} px, "
+              f"{st['rms_rotation_deg']:.2f}° RMS over {clips}")  # fmt: skip
     return 0
 
 

@@ -83,6 +83,7 @@ class Clip:
     phones: tuple  # Interval tuple
     words: tuple
     fps: float
+    landmarks: np.ndarray | None = None  # (T, 68, 2) dlib's, in the frame (NaN where lost)
 
 
 def read_frames(path: Path) -> tuple[list[np.ndarray], float]:
@@ -152,7 +153,20 @@ def process_clip(
     colour = np.mean([f.reshape(-1, 3).mean(0) for f in frames[:: max(1, len(frames) // 8)]], axis=0)
     ear = np.where(found, ear, np.nan)
     clip = Clip(
-        path.stem, path, times, pts, found, eyes_open, ear, outline, colour, mats, utt.phones, utt.words, fps
+        path.stem,
+        path,
+        times,
+        pts,
+        found,
+        eyes_open,
+        ear,
+        outline,
+        colour,
+        mats,
+        utt.phones,
+        utt.words,
+        fps,
+        landmarks,
     )
     return clip, reference
 
@@ -577,10 +591,18 @@ def build_head(
         if len(items) > 1
     }
     images = {label: crop.astype(np.float32) / 255.0 for label, crop in images.items()}
+    living = None
+    try:
+        from jaxtalk.capture import idle as _idle
+
+        living = _idle.measure(clips, size)
+    except ValueError as err:  # too few frames for a motion model: the head is still, and says why
+        print(f"warning: no blinks or head motion: {err}", file=sys.stderr)
     head = Head(name=name, images=images, points=points, anchors=anchors, source=source, licence=licence,
-                attribution=attribution, samples=extra)  # fmt: skip
+                attribution=attribution, samples=extra, idle=living)  # fmt: skip
     head.validate(name)
     report = quality(clips)
+    report["idle"] = living.stats if living is not None else None
     report["visemes"] = {
         label: [
             {
@@ -604,6 +626,33 @@ def build_head(
     if tracks is not None:
         write_tracks(clips, Path(tracks), size)
     return head, report
+
+
+def measure_idle(sources: Iterable[tuple[str | Path, str]], head: Head, *, progress: bool = False):
+    """The blinks and head motion (`jaxtalk.idle.Idle`) of the speaker of `head`, measured on
+    (video, transcript) pairs: tracked and stabilised onto the head's own layout (its first eight
+    anchors are the reference points), as `build_head` does."""
+    from jaxtalk.capture import idle as _idle
+
+    tracker = tracking.Tracker()
+    reference = np.asarray(head.anchors[: len(tracking.RIGID)], np.float64)
+    size = head.size[0]
+    clips = []
+    sources = list(sources)
+    for k, (path, transcript) in enumerate(sources):
+        try:
+            clip, _ = process_clip(Path(path), transcript, tracker, reference, size, None)
+        except ValueError as err:
+            print(f"warning: skipped {err}", file=sys.stderr)
+            continue
+        clips.append(clip)
+        if progress:
+            print(f"\r{k + 1}/{len(sources)} {Path(path).name}", end="", file=sys.stderr, flush=True)
+    if progress:
+        print(file=sys.stderr)
+    if not clips:
+        raise ValueError("no usable video")
+    return _idle.measure(clips, size, progress=progress)
 
 
 def _anchors(reference: np.ndarray, size: int, per_side: int = 5) -> np.ndarray:

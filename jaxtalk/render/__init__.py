@@ -38,7 +38,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from jaxtalk import _checks
+from jaxtalk import _checks, idle
 from jaxtalk.head import Head
 from jaxtalk.render._batch import Row as Row
 from jaxtalk.render._batch import Summary as Summary
@@ -49,6 +49,7 @@ from jaxtalk.render._cli import main as main
 from jaxtalk.render._jobs import DEFAULTS as DEFAULTS
 from jaxtalk.render._jobs import JOB_FIELDS as JOB_FIELDS
 from jaxtalk.render._jobs import check_job as check_job
+from jaxtalk.render._jobs import check_settings
 from jaxtalk.render._jobs import load_head as load_head
 from jaxtalk.render._jobs import read_config as read_config
 from jaxtalk.render._jobs import read_manifest as read_manifest
@@ -85,29 +86,47 @@ def enable_compilation_cache() -> None:
 
 @dataclasses.dataclass
 class Rendering:
-    """What `say` returns: the frames (uint8), the utterance (audio, phones, words) and the plan."""
+    """What `say` returns: the frames (uint8), the utterance (audio, phones, words), the plan and
+    the animation (the blinks placed and the head's pose per frame, `jaxtalk.idle.Animation`)."""
 
     frames: np.ndarray
     utterance: object
     plan: Plan
     fps: float
+    animation: idle.Animation | None = None
 
 
 def say(text: str, head: Head | str | None = None, *, mode: str = DEFAULT_MODE, fps: float = DEFAULT_FPS,
-        voice: str | None = None, rate: int | None = None, params=None) -> Rendering:  # fmt: skip
-    """Say `text` with a head (default: the shipped GRID head) and return frames, audio and timeline."""
+        voice: str | None = None, rate: int | None = None, params=None, motion: str = "natural",
+        blinks: bool | str = True, seed: int = 0) -> Rendering:  # fmt: skip
+    """Say `text` with a head (default: the shipped GRID head) and return frames, audio and timeline.
+
+    `motion` ("natural" or "still"), `blinks` (True / "on" or False / "off") and `seed` as in
+    `render_utterance`."""
     from jaxtalk import speech
 
     check_fps(fps)
     _checks.choice(mode, "mode", MODES)
+    check_settings({"motion": motion, "blinks": blinks, "seed": seed})
     utt = speech.say_text(text, voice=voice, rate=rate)
-    return render_utterance(utt, head, mode=mode, fps=fps, params=params)
+    return render_utterance(
+        utt, head, mode=mode, fps=fps, params=params, motion=motion, blinks=blinks, seed=seed
+    )
 
 
 def render_utterance(utterance, head: Head | str | None = None, *, mode: str = DEFAULT_MODE,
-                     fps: float = DEFAULT_FPS, params=None) -> Rendering:  # fmt: skip
-    """Render an `Utterance` (speech with phone timings) with a head: frames, utterance and plan."""
+                     fps: float = DEFAULT_FPS, params=None, motion: str = "natural",
+                     blinks: bool | str = True, seed: int = 0) -> Rendering:  # fmt: skip
+    """Render an `Utterance` (speech with phone timings) with a head: frames, utterance and plan.
+
+    The head's own blinks and head motion (`jaxtalk.idle`, if it has them) are added unless
+    `motion` is "still" and `blinks` False (or "off"); `seed` picks them: the same seed, the same
+    frames. A still head without blinks gives the frozen head's frames exactly.
+    """
+    settings = check_settings({"motion": motion, "blinks": blinks, "seed": seed})
     head = load_head(head)
     p = plan(utterance, head, fps=fps, params=params)
-    frames = np.stack(list(Synthesiser(head, mode=mode).frames(p)))
-    return Rendering(frames, utterance, p, fps)
+    anim = idle.animate(head.idle, utterance.phones, p.times, fps, motion=settings["motion"] == "natural",
+                        blinks=settings["blinks"] == "on", seed=settings["seed"])  # fmt: skip
+    frames = np.stack(list(idle.apply(Synthesiser(head, mode=mode).frames(p), anim, head.idle, fps)))
+    return Rendering(frames, utterance, p, fps, anim)

@@ -48,6 +48,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--grid", help="coarse-grid stride in pixels, or auto (default)")
     p.add_argument("--params", help="coarticulation parameter file (python -m fitting), or 'uniform' "
                    "(default: the head's fitted parameters)")  # fmt: skip
+    p.add_argument("--motion", help="head motion: natural (the speaker's own, default) or still")
+    p.add_argument("--blinks", help="blinks: on (default) or off")
+    p.add_argument(
+        "--seed", type=int, help="seed of the blinks and motion (default 0): same seed, same video"
+    )
     p.add_argument("--timeline", help="also write the phones and visemes with times (.json or .tsv)")
     p.add_argument("--wav", help="also write the audio as a WAV file")
     p.add_argument("--force", action="store_true",

@@ -6,7 +6,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from jaxtalk import _io, coarticulation, warp
+from jaxtalk import _io, coarticulation, idle, warp
 from jaxtalk.head import Head, load_default
 from jaxtalk.render._plan import DEFAULT_FPS, plan
 from jaxtalk.render._synth import DEFAULT_MODE, MODES, Synthesiser
@@ -15,22 +15,26 @@ from jaxtalk.render._video import write_video, write_wav
 #: The fields of a job: the command line's options, and a manifest's columns.
 JOB_FIELDS = (
     "text", "audio", "alignment", "transcript", "out", "head", "voice", "rate", "fps", "size", "mode",
-    "kernel", "grid", "params", "timeline", "wav", "force",
+    "kernel", "grid", "params", "motion", "blinks", "seed", "timeline", "wav", "force",
 )  # fmt: skip
 #: What a job's inputs and outputs are; the other fields are settings, defaulted by the command.
 IO_FIELDS = ("text", "audio", "alignment", "transcript", "out")
 #: The settings' defaults (`configs/render.toml` lists them); "" and 0 stand for "not set".
 DEFAULTS = {"head": "", "voice": "", "rate": 0, "fps": DEFAULT_FPS, "size": 0, "mode": DEFAULT_MODE,
-            "kernel": "imq", "grid": "auto", "params": ""}  # fmt: skip
+            "kernel": "imq", "grid": "auto", "params": "", "motion": "natural", "blinks": "on",
+            "seed": 0}  # fmt: skip
+#: The head's motion: the speaker's own (`jaxtalk.idle`), or none at all.
+MOTIONS = ("natural", "still")
+#: Blinks on or off (a manifest's and the command line's spelling; the API also takes True, False).
+BLINKS = ("on", "off")
 
 
 def check_settings(job: dict, *, flag: str = "") -> dict:
     """The frame rate, mode, kernel and grid of `job` (its own, else `DEFAULTS`), checked and
     normalised; a `ValueError` names the field otherwise (see `check_job`)."""
     name = {f: f"{flag}{f}" for f in JOB_FIELDS}
-    settings = {
-        key: DEFAULTS[key] if job.get(key) is None else job[key] for key in ("fps", "mode", "kernel", "grid")
-    }
+    keys = ("fps", "mode", "kernel", "grid", "motion", "blinks", "seed")
+    settings = {key: DEFAULTS[key] if job.get(key) is None else job[key] for key in keys}
     try:
         fps = float(settings["fps"])
     except (TypeError, ValueError):
@@ -51,11 +55,26 @@ def check_settings(job: dict, *, flag: str = "") -> dict:
             grid = 0
         if grid < 1:
             raise ValueError(f"{name['grid']}: expected a positive integer or auto, got {settings['grid']!r}")
-    return {**settings, "fps": fps, "grid": grid}
+    if settings["motion"] not in MOTIONS:
+        raise ValueError(
+            f"{name['motion']}: expected one of {', '.join(MOTIONS)}, got {settings['motion']!r}"
+        )
+    blinks = {True: "on", False: "off"}.get(settings["blinks"], settings["blinks"])
+    if blinks not in BLINKS:
+        raise ValueError(f"{name['blinks']}: expected on or off, got {settings['blinks']!r}")
+    seed = settings["seed"]
+    try:
+        seed = int(seed) if not isinstance(seed, bool | float) else None
+    except (TypeError, ValueError):
+        seed = None
+    if seed is None or not 0 <= seed < 2**63:
+        raise ValueError(f"{name['seed']}: expected a whole number ≥ 0, got {settings['seed']!r}")
+    return {**settings, "fps": fps, "grid": grid, "blinks": blinks, "seed": seed}
 
 
 _CONFIG_TYPES = {"head": str, "voice": str, "params": str, "mode": str, "kernel": str,
-                 "rate": int, "size": int, "fps": (int, float), "grid": (str, int)}  # fmt: skip
+                 "rate": int, "size": int, "fps": (int, float), "grid": (str, int), "motion": str,
+                 "blinks": str, "seed": int}  # fmt: skip
 
 
 def read_config(path: str | Path) -> dict:
@@ -90,7 +109,8 @@ def check_job(job: dict, *, flag: str = "", check_outputs: bool = True) -> dict:
 
     The rules: an ``out`` of .mp4, .gif or a folder; ``text``, or ``audio`` with exactly one of
     ``alignment`` or ``transcript``; a frame rate in (0, 240]; a known mode and kernel; a grid
-    stride that is a positive integer or ``auto``; integer ``rate`` and ``size``; and no existing
+    stride that is a positive integer or ``auto``; ``motion`` natural or still, ``blinks`` on or
+    off, a ``seed`` ≥ 0; integer ``rate`` and ``size``; and no existing
     output overwritten without ``force`` (unless `check_outputs` is false: a manifest run decides
     itself what to do with existing outputs).
     """
@@ -230,6 +250,10 @@ class Renderer:
         fps = job["fps"]
         p = plan(utt, head, fps=fps, params=params)
         frames = self._synths[key].frames(p)
+        motion, blinks = job.get("motion", "natural"), job.get("blinks", "on")
+        anim = idle.animate(head.idle, utt.phones, p.times, fps, motion=motion == "natural",
+                            blinks=blinks == "on", seed=job.get("seed", 0))  # fmt: skip
+        frames = idle.apply(frames, anim, head.idle, fps)
         if not quiet and sys.stderr.isatty() and len(p.times) > 2 * fps:
             frames = _progress(frames, len(p.times))
         force = bool(job.get("force"))
@@ -240,8 +264,17 @@ class Renderer:
         if job.get("wav"):
             write_wav(job["wav"], utt.audio, utt.sample_rate, overwrite=force)
         line = (f"wrote {job['out']}: {len(p.times)} frames at {fps:g} fps, {utt.duration:.2f} s, "
-                f"{len(utt.phones)} phones, head {head.name!r}, mode {job['mode']}")  # fmt: skip
+                f"{len(utt.phones)} phones, head {head.name!r}, mode {job['mode']}"
+                f"{_living(anim)}")  # fmt: skip
         return line, len(p.times)
+
+
+def _living(anim) -> str:
+    """What the summary line says of an animation: nothing for a still face without blinks."""
+    parts = ["moving"] if anim.poses is not None else []
+    if anim.blinks:
+        parts.append(f"{len(anim.blinks)} blink{'s' if len(anim.blinks) != 1 else ''}")
+    return (", " + ", ".join(parts)) if parts else ""
 
 
 def _progress(frames, total):

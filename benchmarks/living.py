@@ -1,0 +1,190 @@
+"""The living face against the recordings: blinks, head motion and steadiness of rendered GRID s1
+sentences, measured as the real videos are.
+
+    python benchmarks/living.py --grid ../shared/data/grid_s1 [--sentences 32] [--seeds 4] [--head H]
+
+For each sentence held out from the shipped fit: track the real video (dlib) and stabilise it as
+the head builder does; render it from its own audio and alignment with the default head
+(``motion natural``, ``blinks on``), once per seed; then track the rendered frames with the same
+tracker and stabilise them the same way. From both, by the same functions:
+
+- blinks (`jaxtalk.idle.blink_events` on the eye aspect ratio): rate per minute of tracked video
+  and mean duration. The real figures are the whole corpus' too (the head's ``idle.npz`` stats,
+  160 sentences), since 32 three-second clips hold few blinks;
+- head motion (`jaxtalk.idle.motion_params` of the stabilising transforms, each clip's own mean
+  removed): RMS translation (px of the crop) and rotation (degrees), and the power of the
+  translation and rotation in 0–1 Hz and 1–4 Hz;
+- steadiness: the mean |change| of a pixel from one frame to the next away from the mouth (outside
+  its box widened by 30 px, 0–255), as in `benchmarks/fidelity.py`;
+- lip-point error: the RMS distance of the 22 points tracked in the rendered frames (after their
+  own stabilisation: the motion compensated) from the real ones, for the moving render and for
+  the still one (``--motion still --blinks off``) of seed 0.
+
+Also the correlation of the head's nodding speed (|Δdy|, |Δθ| per frame) with the speech energy
+on the real clips: speech-linked motion is added only where the data shows one.
+Needs the capture extra (dlib). Prints figures; asserts nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from jaxtalk import idle, render
+from jaxtalk.capture import build, tracking
+from jaxtalk.capture import idle as capture_idle
+from jaxtalk.head import Head, load_default
+from jaxtalk.speech import Utterance, grid_transcript, read_audio
+
+
+def away_from_mouth(head: Head, margin: int = 30) -> np.ndarray:
+    pts = head.stack_points().reshape(-1, 2)
+    h, w = head.size
+    x0, y0 = np.maximum(pts.min(axis=0) - margin, 0).astype(int)
+    x1, y1 = np.minimum(pts.max(axis=0) + margin, [w - 1, h - 1]).astype(int)
+    away = np.ones(head.size, bool)
+    away[y0 : y1 + 1, x0 : x1 + 1] = False
+    return away
+
+
+def steadiness(frames, away: np.ndarray) -> list[float]:
+    return [float(np.abs(a[away].astype(np.float32) - b[away]).mean()) for a, b in itertools.pairwise(frames)]
+
+
+class Measured:
+    """Blink events, motion series and tracked points of a set of videos."""
+
+    def __init__(self) -> None:
+        self.blinks: list[float] = []  # durations, s
+        self.cut = 0
+        self.minutes = 0.0
+        self.motion: list[np.ndarray] = []
+        self.steady: list[float] = []
+
+    def add(self, landmarks, found, matrices, fps: float, pivot) -> None:
+        ear = build.eye_aspect_ratio(landmarks)
+        done, cut = idle.blink_events(np.where(found, ear, np.nan), found, fps)
+        self.blinks += [(off - on + 1) / fps for on, off in done]
+        self.cut += cut
+        self.minutes += found.sum() / fps / 60.0
+        self.motion.append(idle.motion_params(matrices, found, pivot))
+
+    def figures(self, fps: float) -> dict:
+        out = capture_idle.motion_stats(self.motion, fps)
+        out["blink_rate"] = (len(self.blinks) + self.cut) / self.minutes
+        out["blink_mean_duration"] = float(np.mean(self.blinks)) if self.blinks else float("nan")
+        out["steadiness"] = float(np.mean(self.steady)) if self.steady else float("nan")
+        return out
+
+
+def track_rendered(tracker, frames, reference, size):
+    landmarks, found = tracker.track(frames)
+    mats = tracking.stabilising_transforms(landmarks, found, reference)
+    return landmarks, found, mats
+
+
+def points_of(landmarks, found, mats) -> np.ndarray:
+    raw = tracking.smooth_zero_phase(tracking.fdp_points(landmarks), found, 3)
+    out = np.full(raw.shape, np.nan)
+    for i in np.flatnonzero(found):
+        out[i] = tracking.apply(mats[i], raw[i])
+    return out
+
+
+def main() -> None:
+    warnings.filterwarnings("ignore", message="os.fork", category=RuntimeWarning)
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--grid", type=Path, required=True, help="the GRID s1 folder (video/, align/)")
+    ap.add_argument("--sentences", type=int, default=None, help="the first N held-out sentences")
+    ap.add_argument("--seeds", type=int, default=4, help="renders of each sentence (default 4)")
+    ap.add_argument("--head", type=Path, help="a head folder with idle.npz (default: shipped)")
+    args = ap.parse_args()
+    head = Head.load(args.head) if args.head else load_default()
+    if head.idle is None or head.idle.motion is None or head.idle.blinks is None:
+        ap.error("the head has no blinks and head motion (idle.npz): python -m jaxtalk.capture idle")
+    size = head.size[0]
+    names = head.fitted.info["held_out"][: args.sentences]
+    reference = np.asarray(head.anchors[: len(tracking.RIGID)], np.float64)
+    pivot = head.idle.motion.pivot
+    tracker = tracking.Tracker()
+    synth = render.Synthesiser(head)
+    away = away_from_mouth(head)
+    real, moving = Measured(), Measured()
+    still_steady: list[float] = []
+    lip_error = {"moving": [], "still": []}
+    energy, nod = [], []
+    fps = 25.0
+    t0 = time.perf_counter()
+    for k, name in enumerate(names):
+        path = args.grid / "video" / f"{name}.mpg"
+        clip, _ = build.process_clip(path, grid_transcript(name), tracker, reference, size)
+        fps = clip.fps
+        frames, _ = build.read_frames(path)
+        real.add(clip.landmarks, clip.tracked, clip.matrices, fps, pivot)
+        kept = [(f, m) for f, m, ok in zip(frames, clip.matrices, clip.tracked, strict=True) if ok]
+        crops = [tracking.crop(f, m, size) for f, m in kept]
+        real.steady += steadiness(crops, away)
+        audio, rate = read_audio(path)
+        utt = Utterance(audio=audio, sample_rate=rate, phones=clip.phones, words=clip.words, source=name)
+        params = real.motion[-1]
+        e = capture_idle.speech_energy(audio, rate, clip.times)
+        v = np.abs(np.diff(params[:, [1, 2]], axis=0, prepend=np.nan))
+        ok = np.all(np.isfinite(v), axis=1)
+        energy.append(e[ok])
+        nod.append(v[ok])
+        p = render.plan(utt, head, fps=fps)
+        still = np.stack(list(synth.frames(p)))
+        still_steady += steadiness(list(still), away)
+        for seed in range(args.seeds):
+            anim = idle.animate(head.idle, utt.phones, p.times, fps, seed=seed)
+            shown = np.stack(list(idle.apply(list(still), anim, head.idle, fps)))
+            lm, found, mats = track_rendered(tracker, shown, reference, size)
+            moving.add(lm, found, mats, fps, pivot)
+            moving.steady += steadiness(list(shown), away)
+            if seed == 0:
+                for key, frames_ in (("moving", shown), ("still", still)):
+                    if key == "still":
+                        lm, found, mats = track_rendered(tracker, frames_, reference, size)
+                    pts = points_of(lm, found, mats)
+                    n = min(len(pts), len(clip.points))
+                    d = np.linalg.norm(pts[:n] - clip.points[:n], axis=-1)
+                    ok = np.all(np.isfinite(d), axis=1) & clip.tracked[:n]
+                    lip_error[key] += list(np.sqrt((d[ok] ** 2).mean(axis=1)))
+        print(f"\r{k + 1}/{len(names)} {name}", end="", flush=True)
+    print(f"\n{len(names)} held-out sentences × {args.seeds} seeds, {time.perf_counter() - t0:.0f} s\n")
+    r, s = real.figures(fps), moving.figures(fps)
+    corpus = head.idle.stats
+    rows = [
+        ("blink rate, per minute", "blink_rate", 0.20),
+        ("mean blink duration, s", "blink_mean_duration", 0.20),
+        ("RMS translation, px", "rms_translation", 0.25),
+        ("RMS rotation, degrees", "rms_rotation_deg", 0.25),
+        ("translation power 0–1 Hz, px²", "translation_power_0_1", 0.25),
+        ("translation power 1–4 Hz, px²", "translation_power_1_4", 0.25),
+        ("rotation power 0–1 Hz, deg²", "rotation_power_0_1", 0.25),
+        ("rotation power 1–4 Hz, deg²", "rotation_power_1_4", 0.25),
+    ]
+    print("| figure | corpus (160 clips) | real, these clips | rendered | rendered / corpus | target |")
+    print("|---|---|---|---|---|---|")
+    for label, key, tol in rows:
+        c = corpus.get(key, float("nan"))
+        print(f"| {label} | {c:.4g} | {r[key]:.4g} | {s[key]:.4g} | {s[key] / c:.2f} | within {tol:.0%} |")
+    print(f"\nblinks seen: {len(real.blinks)} whole + {real.cut} cut in {real.minutes:.2f} min real; "
+          f"{len(moving.blinks)} + {moving.cut} in {moving.minutes:.2f} min rendered")  # fmt: skip
+    print("\nsteadiness away from the mouth (0–255, mean |change| per frame; target 1.5–3.5):")
+    print(f"  real stabilised {r['steadiness']:.2f}, rendered still {np.mean(still_steady):.2f}, "
+          f"rendered living {s['steadiness']:.2f}")  # fmt: skip
+    print("\nlip points tracked in the rendered frames against the real ones (RMS px, motion compensated):")
+    print(f"  still {np.mean(lip_error['still']):.2f}, living {np.mean(lip_error['moving']):.2f}")
+    e, v = np.concatenate(energy), np.concatenate(nod)
+    r_dy, r_theta = np.corrcoef(e, v[:, 0])[0, 1], np.corrcoef(e, v[:, 1])[0, 1]
+    print(f"\ncorrelation with the speech energy (real clips): |Δdy| r = {r_dy:.3f}, |Δθ| r = {r_theta:.3f}")
+
+
+if __name__ == "__main__":
+    main()
