@@ -7,10 +7,9 @@ build``), with two parts, each optional:
   stabilised crop (``blink_frames``, ``blink_lengths``: every sequence starts and ends with open
   eyes), the region's box and soft mask, and the speaker's blink statistics measured on the
   corpus: rate per minute and every blink's duration. The renderer places blinks by a renewal
-  process fitted to the rate (`place_blinks`) and adds each sequence's change from its first,
-  open frame to the rendered frame under the mask (`composite_blink`), so the face keeps its own
-  colour and gaze and only the lids move. The mask lies above the nose: a blink never touches
-  the mouth.
+  process fitted to the rate (`place_blinks`) and shows each sequence's eyes under the mask,
+  brought to the rendered face's colour (`composite_blink`). The mask lies above the nose: a
+  blink never touches the mouth.
 - **Head motion**: the stabilising transforms of the tracks are the recorded head motion. Each
   frame's pose relative to its clip's mean is four numbers (`motion_params`): the displacement of
   a pivot (dx, dy, pixels of the crop), a rotation θ (radians) and a log scale. An autoregressive
@@ -509,16 +508,26 @@ def blink_frame(blinks: Blinks, index: int, age: float) -> np.ndarray | None:
 
 
 def composite_blink(frame: np.ndarray, blinks: Blinks, index: int, age: float) -> np.ndarray:
-    """`frame` with the eyelids of blink `index` at `age` s: its change from its first (open) frame,
-    added under the mask. The rest of the frame is untouched."""
-    shown = blink_frame(blinks, index, age)
-    if shown is None:
+    """`frame` with the eyes of blink `index` at `age` s, under the mask.
+
+    The sequence's frames between its open first and last ones replace the frame's eye region,
+    brought to its colour (each channel scaled by the ratio of the frame's mean under the mask to
+    the sequence's first, open frame's); its open first and last frames leave the frame as it is,
+    so the blink starts and ends on the rendered face's own eyes. The rest of the frame is
+    untouched.
+    """
+    seq = blinks.sequences[index]
+    k = round(age * blinks.fps)
+    if not 0 < k < len(seq) - 1:
         return frame
     y0, y1, x0, x1 = blinks.box
-    change = shown.astype(np.float32) - blinks.sequences[index][0].astype(np.float32)
+    m = blinks.mask[..., None]
+    here = frame[y0:y1, x0:x1].astype(np.float32)
+    open_ = seq[0].astype(np.float32)
+    gain = (here * m).sum(axis=(0, 1)) / np.maximum((open_ * m).sum(axis=(0, 1)), 1.0)
+    shown = seq[k].astype(np.float32) * gain
     out = np.array(frame, copy=True)
-    region = out[y0:y1, x0:x1].astype(np.float32) + blinks.mask[..., None] * change
-    out[y0:y1, x0:x1] = np.clip(region + 0.5, 0, 255).astype(np.uint8)
+    out[y0:y1, x0:x1] = np.clip(here + m * (shown - here) + 0.5, 0, 255).astype(np.uint8)
     return out
 
 
