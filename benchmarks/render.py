@@ -5,7 +5,8 @@
    (JAX's persistent cache warm, as for every later run), then another sentence of about the same
    length (what a new text costs once the cache is warm); and the phases of such a process
    (imports, TTS, head load + compile, synthesis + encoding), from timestamps a child prints.
-2. Warm throughput of frame synthesis (frames per second and × real time at 25 fps), per mode.
+2. Warm throughput of frame synthesis (frames per second and × real time at 25 fps), per mode,
+   and of the default render's living face (the samples mode with blinks and head motion).
 3. Peak RSS of a full render to mp4 of a 1-minute and a 10-minute utterance, each in a fresh
    process (`resource.getrusage` of the child).
 
@@ -124,6 +125,18 @@ def main() -> None:
         n = sum(1 for _ in synth.frames(p))
         dt = time.perf_counter() - t
         print(f"  {mode:14s} {n / dt:7.1f} frames/s = {n / dt / 25:5.2f}× real time")
+    # the default render adds the living face: blinks composited, every frame moved by its pose
+    from jaxtalk import idle
+
+    if head.idle is not None:
+        synth = render.Synthesiser(head)
+        anim = idle.animate(head.idle, utt.phones, p.times, 25.0, seed=0)
+        next(idle.apply(synth.frames(p), anim, head.idle, 25.0))  # compile
+        t = time.perf_counter()
+        n = sum(1 for _ in idle.apply(synth.frames(p), anim, head.idle, 25.0))
+        dt = time.perf_counter() - t
+        print(f"  {'samples, living':14s} {n / dt:7.1f} frames/s = {n / dt / 25:5.2f}× real time "
+              f"(motion and {len(anim.blinks)} blinks)")  # fmt: skip
 
     durations = (60,) if args.quick else (60, 600)
     print("\npeak RSS of a full render to mp4 (fresh process each):")

@@ -517,28 +517,7 @@ def build_head(
     **Returns:** the head and the quality report (`quality`).
     """
     tracker = tracking.Tracker()
-    clips: list[Clip] = []
-    reference = None
-    failures = []
-    sources = list(sources)
-    for k, (path, transcript) in enumerate(sources):
-        try:
-            clip, reference = process_clip(Path(path), transcript, tracker, reference, size, lips)
-        except ValueError as err:
-            failures.append(str(err) if str(path) in str(err) else f"{path}: {err}")
-            if len(sources) > 1:  # with one video, its error is the build's error, said once
-                print(f"warning: skipped {err}", file=sys.stderr)
-            continue
-        lost = np.flatnonzero(~clip.tracked)
-        if lost.size:
-            print(f"warning: {path}: face lost in frames {lost.tolist()} (marked missing)", file=sys.stderr)
-        clips.append(clip)
-        if progress:
-            print(f"\r{k + 1}/{len(sources)} {Path(path).name}", end="", file=sys.stderr, flush=True)
-    if progress:
-        print(file=sys.stderr)
-    if not clips:
-        raise ValueError("no usable video: " + "; ".join(failures))
+    clips, reference, failures = process_clips(sources, None, size, lips, progress=progress, tracker=tracker)
     usable = consistent_colour(clips)  # computed once: the selection, the warp and the report use them
     usual = usual_outline(clips, usable)
     pose = pose_deviation(clips, usable, usual)
@@ -628,30 +607,47 @@ def build_head(
     return head, report
 
 
-def measure_idle(sources: Iterable[tuple[str | Path, str]], head: Head, *, progress: bool = False):
-    """The blinks and head motion (`jaxtalk.idle.Idle`) of the speaker of `head`, measured on
-    (video, transcript) pairs: tracked and stabilised onto the head's own layout (its first eight
-    anchors are the reference points), as `build_head` does."""
-    from jaxtalk.capture import idle as _idle
-
-    tracker = tracking.Tracker()
-    reference = np.asarray(head.anchors[: len(tracking.RIGID)], np.float64)
-    size = head.size[0]
-    clips = []
+def process_clips(sources: Iterable[tuple[str | Path, str]], reference, size: int, lips, *,
+                  progress: bool = False, tracker: tracking.Tracker | None = None,
+                  ) -> tuple[list[Clip], np.ndarray, list[str]]:  # fmt: skip
+    """`process_clip` of every (video, transcript) pair: the clips, the reference layout (the
+    first clip's, unless `reference` is given) and the failures. A video that fails is skipped
+    with a warning (when there are others: one video's error is the caller's error, said once);
+    none usable is a `ValueError` that says why."""
+    tracker = tracking.Tracker() if tracker is None else tracker
+    clips: list[Clip] = []
+    failures = []
     sources = list(sources)
     for k, (path, transcript) in enumerate(sources):
         try:
-            clip, _ = process_clip(Path(path), transcript, tracker, reference, size, None)
+            clip, reference = process_clip(Path(path), transcript, tracker, reference, size, lips)
         except ValueError as err:
-            print(f"warning: skipped {err}", file=sys.stderr)
+            failures.append(str(err) if str(path) in str(err) else f"{path}: {err}")
+            if len(sources) > 1:
+                print(f"warning: skipped {err}", file=sys.stderr)
             continue
+        lost = np.flatnonzero(~clip.tracked)
+        if lost.size:
+            print(f"warning: {path}: face lost in frames {lost.tolist()} (marked missing)", file=sys.stderr)
         clips.append(clip)
         if progress:
             print(f"\r{k + 1}/{len(sources)} {Path(path).name}", end="", file=sys.stderr, flush=True)
     if progress:
         print(file=sys.stderr)
     if not clips:
-        raise ValueError("no usable video")
+        raise ValueError("no usable video: " + "; ".join(failures))
+    return clips, reference, failures
+
+
+def measure_idle(sources: Iterable[tuple[str | Path, str]], head: Head, *, progress: bool = False):
+    """The blinks and head motion (`jaxtalk.idle.Idle`) of the speaker of `head`, measured on
+    (video, transcript) pairs: tracked and stabilised onto the head's own layout (its first eight
+    anchors are the reference points), as `build_head` does."""
+    from jaxtalk.capture import idle as _idle
+
+    reference = np.asarray(head.anchors[: len(tracking.RIGID)], np.float64)
+    size = head.size[0]
+    clips, _, _ = process_clips(sources, reference, size, None, progress=progress)
     return _idle.measure(clips, size, progress=progress)
 
 
