@@ -20,6 +20,11 @@ tracker and stabilise them the same way. From both, by the same functions:
   own stabilisation: the motion compensated) from the real ones, for the moving render and for
   the still one (``--motion still --blinks off``) of seed 0.
 
+The rendered videos are measured twice: from what the renderer applied (the blinks it placed,
+their durations counted as `blink_events` counts them, and its poses, through the same
+`motion_params`), and by tracking the rendered frames as the real ones are, which adds what dlib
+reads into a rendered face: the tracked pose of the still render is printed as that floor.
+
 Also the correlation of the head's nodding speed (|Δdy|, |Δθ| per frame) with the speech energy
 on the real clips: speech-linked motion is added only where the data shows one.
 Needs the capture extra (dlib). Prints figures; asserts nothing.
@@ -74,6 +79,18 @@ class Measured:
         self.minutes += found.sum() / fps / 60.0
         self.motion.append(idle.motion_params(matrices, found, pivot))
 
+    def add_applied(self, anim, blinks, n_frames: int, fps: float, pivot) -> None:
+        """What the renderer put into a video: its blinks (a sequence's duration is its frames
+        less the open one before and after, as `blink_events` counts) and its poses."""
+        for first, k in anim.blinks:
+            length = len(blinks.sequences[k])
+            if first + length <= n_frames:
+                self.blinks.append((length - 2) / blinks.fps)
+            else:
+                self.cut += 1
+        self.minutes += n_frames / fps / 60.0
+        self.motion.append(idle.motion_params(np.linalg.inv(anim.poses), np.ones(n_frames, bool), pivot))
+
     def figures(self, fps: float) -> dict:
         out = capture_idle.motion_stats(self.motion, fps)
         out["blink_rate"] = (len(self.blinks) + self.cut) / self.minutes
@@ -114,7 +131,7 @@ def main() -> None:
     tracker = tracking.Tracker()
     synth = render.Synthesiser(head)
     away = away_from_mouth(head)
-    real, moving = Measured(), Measured()
+    real, moving, applied, floor = Measured(), Measured(), Measured(), Measured()
     still_steady: list[float] = []
     lip_error = {"moving": [], "still": []}
     energy, nod = [], []
@@ -140,24 +157,26 @@ def main() -> None:
         p = render.plan(utt, head, fps=fps)
         still = np.stack(list(synth.frames(p)))
         still_steady += steadiness(list(still), away)
+        lm0, found0, mats0 = track_rendered(tracker, still, reference, size)
+        floor.add(lm0, found0, mats0, fps, pivot)
         for seed in range(args.seeds):
             anim = idle.animate(head.idle, utt.phones, p.times, fps, seed=seed)
             shown = np.stack(list(idle.apply(list(still), anim, head.idle, fps)))
+            applied.add_applied(anim, head.idle.blinks, len(shown), fps, pivot)
             lm, found, mats = track_rendered(tracker, shown, reference, size)
             moving.add(lm, found, mats, fps, pivot)
             moving.steady += steadiness(list(shown), away)
             if seed == 0:
-                for key, frames_ in (("moving", shown), ("still", still)):
-                    if key == "still":
-                        lm, found, mats = track_rendered(tracker, frames_, reference, size)
-                    pts = points_of(lm, found, mats)
+                tracked = {"moving": (lm, found, mats), "still": (lm0, found0, mats0)}
+                for key, (marks, ok_frames, stab) in tracked.items():
+                    pts = points_of(marks, ok_frames, stab)
                     n = min(len(pts), len(clip.points))
                     d = np.linalg.norm(pts[:n] - clip.points[:n], axis=-1)
                     ok = np.all(np.isfinite(d), axis=1) & clip.tracked[:n]
                     lip_error[key] += list(np.sqrt((d[ok] ** 2).mean(axis=1)))
         print(f"\r{k + 1}/{len(names)} {name}", end="", flush=True)
     print(f"\n{len(names)} held-out sentences × {args.seeds} seeds, {time.perf_counter() - t0:.0f} s\n")
-    r, s = real.figures(fps), moving.figures(fps)
+    r, s, a = real.figures(fps), moving.figures(fps), applied.figures(fps)
     corpus = head.idle.stats
     rows = [
         ("blink rate, per minute", "blink_rate", 0.20),
@@ -169,13 +188,21 @@ def main() -> None:
         ("rotation power 0–1 Hz, deg²", "rotation_power_0_1", 0.25),
         ("rotation power 1–4 Hz, deg²", "rotation_power_1_4", 0.25),
     ]
-    print("| figure | corpus (160 clips) | real, these clips | rendered | rendered / corpus | target |")
-    print("|---|---|---|---|---|---|")
+    print("| figure | corpus (160 clips) | real, these clips | rendered: applied | applied / corpus "
+          "| rendered: tracked | tracked / corpus | target |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|")
     for label, key, tol in rows:
         c = corpus.get(key, float("nan"))
-        print(f"| {label} | {c:.4g} | {r[key]:.4g} | {s[key]:.4g} | {s[key] / c:.2f} | within {tol:.0%} |")
-    print(f"\nblinks seen: {len(real.blinks)} whole + {real.cut} cut in {real.minutes:.2f} min real; "
-          f"{len(moving.blinks)} + {moving.cut} in {moving.minutes:.2f} min rendered")  # fmt: skip
+        print(f"| {label} | {c:.4g} | {r[key]:.4g} | {a[key]:.4g} | {a[key] / c:.2f} | {s[key]:.4g} "
+              f"| {s[key] / c:.2f} | within {tol:.0%} |")  # fmt: skip
+    print(f"\nblinks: {len(real.blinks)} whole + {real.cut} cut in {real.minutes:.2f} min real; "
+          f"{len(applied.blinks)} + {applied.cut} placed and {len(moving.blinks)} + {moving.cut} found by "
+          f"the tracker in {moving.minutes:.2f} min rendered")  # fmt: skip
+    f = floor.figures(fps)
+    print(f"\ntracked pose of the still render (the tracker's floor): {f['rms_translation']:.3f} px, "
+          f"{f['rms_rotation_deg']:.3f}° RMS; power 0–1 / 1–4 Hz {f['translation_power_0_1']:.4f} / "
+          f"{f['translation_power_1_4']:.4f} px², {f['rotation_power_0_1']:.4f} / "
+          f"{f['rotation_power_1_4']:.4f} deg²")  # fmt: skip
     print("\nsteadiness away from the mouth (0–255, mean |change| per frame; target 1.5–3.5):")
     print(f"  real stabilised {r['steadiness']:.2f}, rendered still {np.mean(still_steady):.2f}, "
           f"rendered living {s['steadiness']:.2f}")  # fmt: skip

@@ -464,21 +464,28 @@ def place_blinks(blinks: Blinks, n_frames: int, fps: float, rng: np.random.Gener
     """Where blinks go in a video of `n_frames` at `fps`: (first frame, sequence index) pairs.
 
     Blink onsets follow a renewal process whose intervals are Gamma(`INTERVAL_SHAPE`) with the
-    corpus' mean interval (60 / rate s), started at a random phase; each blink is one of the
-    head's sequences, drawn uniformly (so durations follow the corpus'). A blink that would overlap
-    an interval of `avoid` (s) is moved to start just after it; one that does not end before the
-    video does is dropped.
+    corpus' mean interval (60 / rate s), seen from a random moment (the first onset is the
+    residual of a length-biased interval, so that a video of any length has the rate); each blink
+    is one of the head's sequences, drawn uniformly (so durations follow the corpus'). A blink
+    that would overlap
+    an interval of `avoid` (s) is moved to start just after it; one that would not end before the
+    video does is the longest sequence that does (or, with too little time left, the shortest, cut
+    by the end), so that short videos keep the rate.
     """
     if blinks.rate <= 0 or n_frames < 2:
         return []
     duration = n_frames / fps
     mean = 60.0 / blinks.rate
     scale = mean / INTERVAL_SHAPE
-    t = -rng.uniform(0.0, 1.0) * rng.gamma(INTERVAL_SHAPE, scale)
+    # a stationary start: the video begins at a uniform point of a length-biased interval
+    t = rng.uniform(0.0, 1.0) * rng.gamma(INTERVAL_SHAPE + 1, scale)
     placed = []
     end_of_last = -np.inf
+    first_onset = True
     while True:
-        t += rng.gamma(INTERVAL_SHAPE, scale)
+        if not first_onset:
+            t += rng.gamma(INTERVAL_SHAPE, scale)
+        first_onset = False
         k = int(rng.integers(len(blinks.sequences)))
         if t >= duration:
             break
@@ -493,7 +500,15 @@ def place_blinks(blinks: Blinks, n_frames: int, fps: float, rng: np.random.Gener
                     moved = True
         first = int(np.ceil(start * fps))
         if (first / fps) + length > duration:
-            continue
+            room = duration - first / fps
+            fits = [j for j, seq in enumerate(blinks.sequences) if len(seq) / blinks.fps <= room]
+            if fits:
+                k = max(fits, key=lambda j: len(blinks.sequences[j]))
+            else:  # the shortest, cut by the end of the video as a recording's would be
+                k = min(range(len(blinks.sequences)), key=lambda j: len(blinks.sequences[j]))
+            if first >= n_frames:
+                break
+            length = len(blinks.sequences[k]) / blinks.fps
         placed.append((first, k))
         end_of_last = first / fps + length
         t = max(t, start)
@@ -588,16 +603,22 @@ class Animation:
 
 def animate(idle: Idle | None, phones, times: np.ndarray, fps: float, *, motion: bool = True,
             blinks: bool = True, seed: int = 0) -> Animation:  # fmt: skip
-    """The blinks and head motion of one utterance (its `phones` and frame `times`), from `seed`:
-    the same seed, the same animation. Without `idle` data, or with both off, nothing moves."""
+    """The blinks and head motion of one utterance (its `phones` and frame `times`), from `seed`
+    and the utterance itself: the same seed and utterance, the same animation. Without `idle`
+    data, or with both off, nothing moves."""
+    import zlib
+
+    # the utterance is part of the seed: with one seed, every sentence of a batch blinks and moves
+    # its own way, and the same sentence the same way each time
+    said = zlib.crc32(repr([(p.label, round(p.start, 4), round(p.end, 4)) for p in phones]).encode())
     placed: list[tuple[int, int]] = []
     poses = None
     if idle is not None and blinks and idle.blinks is not None:
-        placed = place_blinks(
-            idle.blinks, len(times), fps, np.random.default_rng([seed, 1]), closures(phones)
-        )
+        rng = np.random.default_rng([seed, said, 1])
+        placed = place_blinks(idle.blinks, len(times), fps, rng, closures(phones))
     if idle is not None and motion and idle.motion is not None:
-        path = motion_path(idle.motion, speech_mask(phones, times), fps, np.random.default_rng([seed, 2]))
+        rng = np.random.default_rng([seed, said, 2])
+        path = motion_path(idle.motion, speech_mask(phones, times), fps, rng)
         poses = pose_matrix(path, idle.motion.pivot)
     return Animation(placed, poses)
 

@@ -52,8 +52,9 @@ def test_blink_placement_is_deterministic_and_avoids_bilabial_closures():
         assert a == b
         placements.append(a)
         for first, k in a:
+            assert first >= 0
             start, end = first / 25.0, first / 25.0 + len(blinks.sequences[k]) / blinks.fps
-            assert end <= 30.0
+            assert start < 30.0
             assert not any(start < hi and end > lo for lo, hi in closures), (seed, first, k)
     assert len({tuple(p) for p in placements}) == 20  # seeds differ
     counts = [len(p) for p in placements]
@@ -64,7 +65,12 @@ def test_blink_rate_and_durations_follow_the_statistics_without_closures():
     blinks = toy_blinks(rate=20.0)
     rng = np.random.default_rng(0)
     n = sum(len(idle.place_blinks(blinks, 25 * 600, 25.0, rng)) for _ in range(4))  # 40 minutes
-    assert 20.0 * 40 * 0.85 < n < 20.0 * 40 * 1.15
+    assert 20.0 * 40 * 0.9 < n < 20.0 * 40 * 1.1
+    # three-second videos keep the rate too: a blink that would run past the end is a shorter one
+    placed = [idle.place_blinks(blinks, 75, 25.0, rng) for _ in range(800)]
+    assert 20.0 * 40 * 0.9 < sum(len(p) for p in placed) < 20.0 * 40 * 1.1
+    assert all(0 <= f < 75 for p in placed for f, k in p)
+    assert sum(f + len(blinks.sequences[k]) > 75 for p in placed for f, k in p) < 0.1 * 800  # a few cut
 
 
 def test_composited_blink_changes_only_the_masked_box_and_returns_to_the_frame():

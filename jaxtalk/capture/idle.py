@@ -5,11 +5,12 @@
 of the clip's median that reaches under 60 %, widened to the frames under 90 % around it, and
 lasting at most 0.6 s (`jaxtalk.idle.blink_events`).
 The rate counts every blink (those cut by a clip's ends too) over the tracked time; the durations
-are those of the blinks seen whole. Up to `KEEP` of those, spread over the durations, are kept as
+are those of the blinks seen whole. Up to `KEEP` of those, spread over the durations (the one
+whose eyes close the most from each of `KEEP` runs of them sorted by duration), are kept as
 sequences of the eye region of the stabilised crop, from the open frame before to the open frame
 after. The region and its soft mask come from the corpus' median eye and brow landmarks in the
-crop: each eye's outline with the lid up to 40 % of the way to the brow, grown and feathered, and
-nothing below the eyes' lower lids, far above the mouth.
+crop: each eye's outline with the lid up to 70 % of the way to the brow, grown and feathered, and
+nothing far below the eyes' lower lids, far above the mouth.
 
 **Head motion.** Each clip's stabilising transforms (frame → crop, already smoothed with zero
 phase) give its pose relative to its mean (`jaxtalk.idle.motion_params`, about the nose tip), and
@@ -29,6 +30,12 @@ from jaxtalk.capture import tracking
 KEEP = 16
 #: The eye and brow landmarks of dlib's 68 (each side: eye, brow).
 EYES = ((np.arange(36, 42), np.arange(17, 22)), (np.arange(42, 48), np.arange(22, 27)))
+#: The blink mask: each eye's outline with its upper lid raised `LID` of the way to the brow, grown
+#: by `GROW` and feathered over `FEATHER` pixels (of a 256² crop). With a smaller mask the rendered
+#: face's open eye shows at the closing lids' edges, and dlib reads the blink as shallower.
+LID = 0.7
+GROW = 6.0
+FEATHER = 5.0
 #: Order of the autoregressive motion model.
 ORDER = 3
 
@@ -43,13 +50,21 @@ def eye_mask(landmarks: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     inside = np.zeros(shape, bool)
     for eye, brow in EYES:
         e, b = landmarks[eye], landmarks[brow]
-        lid = e[[1, 2]] + 0.4 * (b[[1, 3]] - e[[1, 2]])  # the upper lid, raised towards the brow
+        lid = e[[1, 2]] + LID * (b[[1, 3]] - e[[1, 2]])  # the upper lid, raised towards the brow
         pts = np.concatenate([e, lid])
         hull = pts[ConvexHull(pts).vertices]
         rr, cc = polygon(hull[:, 1], hull[:, 0], shape)
         inside[rr, cc] = True
-    grow, feather = 3.0 * scale, 4.0 * scale
+    grow, feather = GROW * scale, FEATHER * scale
     return np.clip(1.0 - (distance_transform_edt(~inside) - grow) / feather, 0.0, 1.0)
+
+
+def _clearest(durations: np.ndarray, depth: np.ndarray, keep: int) -> np.ndarray:
+    """Indices of `keep` blinks spread over the `durations`: the events sorted by duration, split
+    into `keep` runs of about equal size, and from each the one whose eyes close the most."""
+    order = np.argsort(durations, kind="stable")
+    runs = np.array_split(order, min(keep, len(order)))
+    return np.array([run[np.argmin(depth[run])] for run in runs if len(run)])
 
 
 def speech_energy(audio: np.ndarray, rate: int, times: np.ndarray) -> np.ndarray:
@@ -80,6 +95,7 @@ def measure(clips, size: int, *, progress: bool = False) -> idle.Idle:
     pivot = None
     crop_marks = []
     events = []  # (clip index, onset, offset)
+    depth = []  # each event's lowest eye aspect ratio, over its clip's median
     partial = 0
     tracked_seconds = 0.0
     for ci, c in enumerate(clips):
@@ -89,6 +105,8 @@ def measure(clips, size: int, *, progress: bool = False) -> idle.Idle:
         done, cut = idle.blink_events(np.where(found, ear, np.nan), found, c.fps)
         partial += cut
         events += [(ci, on, off) for on, off in done]
+        median = np.median(ear[found])
+        depth += [float(ear[on : off + 1].min() / median) for on, off in done]
         for i in np.flatnonzero(found)[::5]:
             crop_marks.append(tracking.apply(c.matrices[i], c.landmarks[i]))
     marks = np.median(np.stack(crop_marks), axis=0)
@@ -101,8 +119,7 @@ def measure(clips, size: int, *, progress: bool = False) -> idle.Idle:
         rows, cols = np.flatnonzero(mask.max(axis=1) > 0), np.flatnonzero(mask.max(axis=0) > 0)
         box = (int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1)
         durations = np.array([(off - on + 1) / clips[ci].fps for ci, on, off in events])
-        order = np.argsort(durations, kind="stable")
-        keep = order[np.unique(np.linspace(0, len(order) - 1, min(KEEP, len(order))).round().astype(int))]
+        keep = _clearest(durations, np.array(depth), KEEP)
         sequences = []
         by_clip: dict[int, list[int]] = {}
         for k in keep:
