@@ -31,6 +31,9 @@ BLOCKS = [
 # Commands that take minutes or need what a test cannot make (a corpus, a video of "me"): their
 # options are checked against --help instead of running them.
 LONG = ("jaxtalk.capture build", "jaxtalk.capture idle", "fitting", "pytest")
+# Commands that start a Dask cluster: tests/test_batch.py runs them (a cluster costs seconds to
+# start), so here their options are checked against --help.
+CLUSTER = ("--workers", "--scheduler")
 # Commands whose engine may be absent (Flite / Festival are system packages).
 NEEDS = {"--engine flite": "flite"}
 
@@ -94,7 +97,7 @@ def test_the_readme_has_commands_to_check():
 def test_command(cmd, inputs):
     mod = module_of(cmd)
     words = shlex.split(cmd)
-    if mod in LONG or mod.split()[0] in LONG:
+    if mod in LONG or mod.split()[0] in LONG or any(opt in words for opt in CLUSTER):
         res = subprocess.run([sys.executable, "-m", *mod.split(), "--help"], capture_output=True, text=True)
         assert res.returncode == 0, res.stderr
         for opt in (w for w in words if w.startswith("--")):

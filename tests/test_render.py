@@ -86,9 +86,9 @@ def test_modes_differ_and_nearest_is_a_step():
     lin = render.render_utterance(utt, mode="linear").frames.astype(float)
     co = render.render_utterance(utt, mode="coarticulated").frames.astype(float)
     assert np.abs(lin - co).mean() > 0.1
-    near = render.render_utterance(utt, mode="nearest").frames
+    near = render.render_utterance(utt, mode="nearest", motion="still", blinks=False).frames
     distinct = {f.tobytes() for f in near}
-    assert len(distinct) <= len(utt.phones)
+    assert len(distinct) <= len(utt.phones)  # a still face shows one image per phone
 
 
 @pytest.mark.parametrize("mode", ["coarticulated", "linear"])

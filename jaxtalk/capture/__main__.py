@@ -30,9 +30,14 @@ GRID_ATTRIBUTION = (
 
 
 def main(argv: list[str] | None = None) -> int:
+    import warnings
+
     from jaxtalk.capture import tracking  # numpy only: dlib is imported when a tracker is made
 
     _io.plain_warnings()
+    # the aligner and ffmpeg are started with subprocess (fork + exec at once): JAX's warning about
+    # forks that keep running Python does not apply
+    warnings.filterwarnings("ignore", message="os.fork", category=RuntimeWarning)
 
     parser = argparse.ArgumentParser(prog="python -m jaxtalk.capture", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -78,6 +83,14 @@ def main(argv: list[str] | None = None) -> int:
         "--keep-colour", action="store_true",
         help="keep each frame's own colour (default: every face is matched to the silence frame's)",
     )  # fmt: skip
+    b.add_argument(
+        "--allow-mixed", action="store_true",
+        help="accept videos of another person than the first video's (refused by default)",
+    )  # fmt: skip
+    b.add_argument(
+        "--strict", action="store_true",
+        help="fail when the head lacks a bilabial, labiodental, open- or rounded-vowel viseme",
+    )  # fmt: skip
     b.add_argument("--force", action="store_true", help="write into an existing head folder")
     b.add_argument("-q", "--quiet", action="store_true")
     i = sub.add_parser("idle", help="measure a head's blinks and head motion on its videos (writes idle.npz)")
@@ -86,6 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     i.add_argument("--limit", type=int, help="use only the first N GRID videos")
     i.add_argument("--video", action="append", default=[], help="a video of the person speaking (repeatable)")
     i.add_argument("--transcript", action="append", default=[], help="what the matching --video says")
+    i.add_argument("--allow-mixed", action="store_true", help="accept videos of another person")
     i.add_argument("--force", action="store_true", help="replace the head's idle.npz")
     i.add_argument("-q", "--quiet", action="store_true")
     args = parser.parse_args(argv)
@@ -115,7 +129,8 @@ def main(argv: list[str] | None = None) -> int:
             progress=not args.quiet and sys.stderr.isatty(), **meta,
             lips=None if args.dlib_inner_lips else (args.cavity_redness, args.cavity_darkness),
             normalise_pose=not args.keep_pose, share_background=not args.keep_background,
-            samples=args.samples, match_colour=not args.keep_colour,
+            samples=args.samples, match_colour=not args.keep_colour, allow_mixed=args.allow_mixed,
+            strict=args.strict,
         )  # fmt: skip
         head.save(args.out)
     except (ValueError, RuntimeError) as err:
@@ -142,6 +157,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"wrote {args.out}: {len(head.phones)} visemes, {n_samples} samples; "
               f"missing (borrowed): {report['missing_phones']}")  # fmt: skip
         print(f"tracked {report['tracked_fraction'] * 100:.2f} % of {report['frames']} frames")
+        cover = report["coverage"]["phones"]
+        few = sorted(p for p, c in cover.items() if p in head.phones and c["samples"] < 3)
+        print(f"coverage: {len(head.phones)} of {len(cover)} visemes of their own"
+              + (f"; under 3 samples: {', '.join(few)}" if few else ""))  # fmt: skip
+        if report["coverage"]["borrowed"]:
+            print("  borrowed: " + ", ".join(f"{p} from {cover[p]['borrows']} ({cover[p]['from_class']})"
+                                             for p in report["coverage"]["borrowed"]))  # fmt: skip
         for key, what in (("centre", "at the frame nearest the centre"), ("apex", "at the apex frame")):
             closed = (report[f"bpm_closed_fraction_{key}"] or 0) * 100
             opened = (report[f"aa_ae_open_fraction_{key}"] or 0) * 100
@@ -189,7 +211,8 @@ def _idle(args, parser) -> int:
         head = Head.load(args.head, fitted=False)
         from jaxtalk.capture.build import measure_idle
 
-        measured = measure_idle(sources, head, progress=not args.quiet and sys.stderr.isatty())
+        measured = measure_idle(sources, head, progress=not args.quiet and sys.stderr.isatty(),
+                                allow_mixed=args.allow_mixed)  # fmt: skip
         measured.save(target)
     except (ValueError, RuntimeError, HeadError) as err:
         print(f"error: {err}", file=sys.stderr)

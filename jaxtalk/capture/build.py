@@ -84,6 +84,7 @@ class Clip:
     words: tuple
     fps: float
     landmarks: np.ndarray | None = None  # (T, 68, 2) dlib's, in the frame (NaN where lost)
+    descriptor: np.ndarray | None = None  # (128,) dlib's face descriptor of the first tracked frame
 
 
 def read_frames(path: Path) -> tuple[list[np.ndarray], float]:
@@ -167,6 +168,7 @@ def process_clip(
         utt.words,
         fps,
         landmarks,
+        tracker.descriptor(frames[int(np.flatnonzero(found)[0])]),
     )
     return clip, reference
 
@@ -504,6 +506,8 @@ def build_head(
     share_background: bool = True,
     samples: int = 1,
     match_colour: bool = True,
+    allow_mixed: bool = False,
+    strict: bool = False,
 ) -> tuple[Head, dict]:
     """Build a `Head` from (video, transcript) pairs; optionally write the lip tracks.
 
@@ -512,18 +516,30 @@ def build_head(
     take the hair, background and shoulders of every viseme from the silence frame
     (`shared_background`); False keeps each frame whole. `samples`: how many real frames to keep
     per phone (`choose_samples`; the first is the viseme image). `match_colour`: bring every
-    sample's face to the colour of the silence frame's (`matched_colour`).
+    sample's face to the colour of the silence frame's (`matched_colour`). `allow_mixed`: accept
+    videos of other people than the first video's (`same_person`). `strict`: a critical viseme
+    class without a sample of its own (`coverage`) is a `ValueError`, not a warning.
 
-    **Returns:** the head and the quality report (`quality`).
+    **Returns:** the head and the quality report (`quality`, with the `coverage`).
     """
     tracker = tracking.Tracker()
-    clips, reference, failures = process_clips(sources, None, size, lips, progress=progress, tracker=tracker)
+    clips, reference, failures = process_clips(sources, None, size, lips, progress=progress, tracker=tracker,
+                                               allow_mixed=allow_mixed)  # fmt: skip
     usable = consistent_colour(clips)  # computed once: the selection, the warp and the report use them
     usual = usual_outline(clips, usable)
     pose = pose_deviation(clips, usable, usual)
     chosen = choose_samples(clips, usable=usable, pose=pose, samples=samples)
     if _phones.SILENCE not in chosen:
         raise ValueError("no closed-mouth pause frame found for the silence viseme")
+    covered = coverage(clips, chosen)
+    for cls in covered["missing_critical"]:
+        members = ", ".join(_phones.VISEME_CLASSES[cls])
+        why = (f"no {cls} viseme of its own ({members}): the head borrows "
+               f"{_phones.borrow(_phones.VISEME_CLASSES[cls][0], chosen)} for them; record, for example, "
+               f"{COVER[cls]!r}")  # fmt: skip
+        if strict:
+            raise ValueError(f"{why} (--strict)")
+        print(f"warning: {why}", file=sys.stderr)
     crops: dict[tuple[str, int], np.ndarray] = {}
     shapes: dict[tuple[str, int], np.ndarray] = {}
     by_clip: dict[int, list[tuple[tuple[str, int], int]]] = {}
@@ -601,6 +617,10 @@ def build_head(
     report["pose_normalised"] = normalise_pose
     report["shared_background"] = share_background
     report["skipped"] = failures
+    report["coverage"] = covered
+    report["same_person"] = (
+        [round(same_person(clips[0], c), 3) for c in clips[1:]] if allow_mixed is False else None
+    )
     report["clips_with_other_colour"] = [c.name for c, ok in zip(clips, usable, strict=True) if not ok]
     if tracks is not None:
         write_tracks(clips, Path(tracks), size)
@@ -609,11 +629,15 @@ def build_head(
 
 def process_clips(sources: Iterable[tuple[str | Path, str]], reference, size: int, lips, *,
                   progress: bool = False, tracker: tracking.Tracker | None = None,
-                  ) -> tuple[list[Clip], np.ndarray, list[str]]:  # fmt: skip
+                  allow_mixed: bool = False) -> tuple[list[Clip], np.ndarray, list[str]]:  # fmt: skip
     """`process_clip` of every (video, transcript) pair: the clips, the reference layout (the
     first clip's, unless `reference` is given) and the failures. A video that fails is skipped
     with a warning (when there are others: one video's error is the caller's error, said once);
-    none usable is a `ValueError` that says why."""
+    none usable is a `ValueError` that says why.
+
+    Every clip's face must be the first clip's person (`same_person`): another person is a
+    `ValueError` naming the video, unless `allow_mixed`.
+    """
     tracker = tracking.Tracker() if tracker is None else tracker
     clips: list[Clip] = []
     failures = []
@@ -626,6 +650,8 @@ def process_clips(sources: Iterable[tuple[str | Path, str]], reference, size: in
             if len(sources) > 1:
                 print(f"warning: skipped {err}", file=sys.stderr)
             continue
+        if clips and not allow_mixed:
+            same_person(clips[0], clip)
         lost = np.flatnonzero(~clip.tracked)
         if lost.size:
             print(f"warning: {path}: face lost in frames {lost.tolist()} (marked missing)", file=sys.stderr)
@@ -639,7 +665,60 @@ def process_clips(sources: Iterable[tuple[str | Path, str]], reference, size: in
     return clips, reference, failures
 
 
-def measure_idle(sources: Iterable[tuple[str | Path, str]], head: Head, *, progress: bool = False):
+#: The viseme classes a head must have of its own: without them it cannot close its lips, touch
+#: the lip with the teeth, open the mouth or round the lips.
+CRITICAL = ("bilabial", "labiodental", "open vowel", "rounded vowel")
+#: A sentence that covers each critical class, to suggest when a build lacks it.
+COVER = {
+    "bilabial": "Bob may pay a big bill by May.",
+    "labiodental": "Five fine vans have a view.",
+    "open vowel": "My father had a cup and a cow.",
+    "rounded vowel": "Two old boys saw a good book.",
+}
+
+
+def coverage(clips: list[Clip], chosen: dict) -> dict:
+    """What a build covers: per phone of the inventory, how often the videos say it and how many
+    samples the head keeps, and for a phone without its own image the viseme it borrows (and its
+    class); and the `CRITICAL` classes with no sample of their own."""
+    said: dict[str, int] = {}
+    for c in clips:
+        for p in c.phones:
+            said[p.label] = said.get(p.label, 0) + 1
+    phones = {}
+    for p in _phones.VISEMES:
+        entry = {"occurrences": said.get(p, 0), "samples": len(chosen.get(p, []))}
+        if p not in chosen:
+            borrowed = _phones.borrow(p, chosen)
+            entry |= {"borrows": borrowed, "from_class": _phones.CLASS_OF[borrowed]}
+        phones[p] = entry
+    missing = [cls for cls in CRITICAL if not any(p in chosen for p in _phones.VISEME_CLASSES[cls])]
+    return {"phones": phones, "missing_critical": missing,
+            "borrowed": sorted(p for p in _phones.VISEMES if p not in chosen)}  # fmt: skip
+
+
+def face_distance(first: Clip, other: Clip) -> float:
+    """The Euclidean distance between two clips' face descriptors (NaN where one has none)."""
+    if first.descriptor is None or other.descriptor is None:
+        return float("nan")
+    return float(np.linalg.norm(first.descriptor - other.descriptor))
+
+
+def same_person(first: Clip, other: Clip) -> float:
+    """The distance between two clips' face descriptors; a `ValueError` naming `other`'s video when
+    it is `tracking.SAME_PERSON` or more (another person: a head mixing two faces changes face
+    from viseme to viseme)."""
+    d = face_distance(first, other)
+    if d >= tracking.SAME_PERSON:
+        raise ValueError(
+            f"{other.path}: not the person of {first.path} (face descriptors {d:.2f} apart; the same "
+            f"person is under {tracking.SAME_PERSON}); give --allow-mixed to build from both"
+        )
+    return d
+
+
+def measure_idle(sources: Iterable[tuple[str | Path, str]], head: Head, *, progress: bool = False,
+                 allow_mixed: bool = False):  # fmt: skip
     """The blinks and head motion (`jaxtalk.idle.Idle`) of the speaker of `head`, measured on
     (video, transcript) pairs: tracked and stabilised onto the head's own layout (its first eight
     anchors are the reference points), as `build_head` does."""
@@ -647,7 +726,7 @@ def measure_idle(sources: Iterable[tuple[str | Path, str]], head: Head, *, progr
 
     reference = np.asarray(head.anchors[: len(tracking.RIGID)], np.float64)
     size = head.size[0]
-    clips, _, _ = process_clips(sources, reference, size, None, progress=progress)
+    clips, _, _ = process_clips(sources, reference, size, None, progress=progress, allow_mixed=allow_mixed)
     return _idle.measure(clips, size, progress=progress)
 
 

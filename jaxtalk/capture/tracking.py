@@ -150,6 +150,11 @@ def refine_inner_lips(
     return np.asarray(points, np.float64)
 
 
+#: dlib's threshold on the distance between face descriptors: under it, the same person (its
+#: model's documented accuracy on LFW is 99.38 % at this threshold).
+SAME_PERSON = 0.6
+
+
 class Tracker:
     """dlib's frontal face detector and 68-point shape predictor (model from face-recognition-models)."""
 
@@ -165,6 +170,7 @@ class Tracker:
         self._detector = dlib.get_frontal_face_detector()
         self._predictor = dlib.shape_predictor(face_recognition_models.pose_predictor_model_location())
         self._dlib = dlib
+        self._recogniser = None
 
     def landmarks(self, frame: np.ndarray, *, previous=None) -> np.ndarray | None:
         """(68, 2) landmarks of the largest face in `frame`, or None if no face is found.
@@ -180,6 +186,24 @@ class Tracker:
         box = max(faces, key=lambda r: r.width() * r.height())
         shape = self._predictor(frame, box)
         return np.array([[p.x, p.y] for p in shape.parts()], np.float64)
+
+    def descriptor(self, frame: np.ndarray) -> np.ndarray | None:
+        """dlib's 128-number face descriptor of the largest face in `frame` (its ResNet model from
+        face-recognition-models), or None if no face is found. Two frames of one person are
+        usually under `SAME_PERSON` apart (Euclidean), of two people over it."""
+        frame = np.ascontiguousarray(frame)
+        faces = self._detector(frame, 0) or self._detector(frame, 1)
+        if not faces:
+            return None
+        if self._recogniser is None:
+            import face_recognition_models
+
+            self._recogniser = self._dlib.face_recognition_model_v1(
+                face_recognition_models.face_recognition_model_location()
+            )
+        box = max(faces, key=lambda r: r.width() * r.height())
+        shape = self._predictor(frame, box)
+        return np.asarray(self._recogniser.compute_face_descriptor(frame, shape), np.float64)
 
     def track(self, frames) -> tuple[np.ndarray, np.ndarray]:
         """Landmarks of every frame: (T, 68, 2) (NaN where lost) and the (T,) found mask."""
