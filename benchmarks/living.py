@@ -148,12 +148,9 @@ def main() -> None:
         real.steady += steadiness(crops, away)
         audio, rate = read_audio(path)
         utt = Utterance(audio=audio, sample_rate=rate, phones=clip.phones, words=clip.words, source=name)
-        params = real.motion[-1]
-        e = capture_idle.speech_energy(audio, rate, clip.times)
-        v = np.abs(np.diff(params[:, [1, 2]], axis=0, prepend=np.nan))
-        ok = np.all(np.isfinite(v), axis=1)
-        energy.append(e[ok])
-        nod.append(v[ok])
+        e, v = capture_idle.nodding(real.motion[-1], audio, rate, clip.times)
+        energy.append(e)
+        nod.append(v)
         p = render.plan(utt, head, fps=fps)
         still = np.stack(list(synth.frames(p)))
         still_steady += steadiness(list(still), away)
@@ -208,9 +205,9 @@ def main() -> None:
           f"rendered living {s['steadiness']:.2f}")  # fmt: skip
     print("\nlip points tracked in the rendered frames against the real ones (RMS px, motion compensated):")
     print(f"  still {np.mean(lip_error['still']):.2f}, living {np.mean(lip_error['moving']):.2f}")
-    e, v = np.concatenate(energy), np.concatenate(nod)
-    r_dy, r_theta = np.corrcoef(e, v[:, 0])[0, 1], np.corrcoef(e, v[:, 1])[0, 1]
-    print(f"\ncorrelation with the speech energy (real clips): |Δdy| r = {r_dy:.3f}, |Δθ| r = {r_theta:.3f}")
+    r = capture_idle.energy_correlation(energy, nod)
+    print(f"\ncorrelation with the speech energy (real clips): |Δdy| r = {r['dy_speed']:.3f}, "
+          f"|Δθ| r = {r['theta_speed']:.3f}")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -28,7 +28,11 @@ import dataclasses
 import json
 from pathlib import Path
 
+import jax
+import jax.numpy as jnp
 import numpy as np
+
+from jaxtalk.warp import sample_bilinear
 
 IDLE = "idle.npz"
 FORMAT = 1
@@ -547,10 +551,6 @@ def composite_blink(frame: np.ndarray, blinks: Blinks, index: int, age: float) -
 
 
 def _move_one(frame, matrix):
-    import jax.numpy as jnp
-
-    from jaxtalk.warp import sample_bilinear
-
     h, w = frame.shape[:2]
     ys, xs = jnp.mgrid[0:h, 0:w]
     xy = jnp.stack([xs, ys], axis=-1).astype(jnp.float32)
@@ -560,7 +560,7 @@ def _move_one(frame, matrix):
     return jnp.clip(jnp.round(out), 0, 255).astype(jnp.uint8)
 
 
-_move_jit = None
+_move = jax.jit(_move_one)
 
 
 def move(frame: np.ndarray, matrix: np.ndarray) -> np.ndarray:
@@ -568,12 +568,7 @@ def move(frame: np.ndarray, matrix: np.ndarray) -> np.ndarray:
     matrix · input): each output pixel samples the frame at matrix⁻¹ · x, bilinearly, clamped to
     the frame's edge where that falls outside (the border is the frame's own background, never
     black)."""
-    global _move_jit
-    import jax
-
-    if _move_jit is None:
-        _move_jit = jax.jit(_move_one)
-    return np.asarray(_move_jit(np.asarray(frame), np.asarray(matrix, np.float32)))
+    return np.asarray(_move(np.asarray(frame), np.asarray(matrix, np.float32)))
 
 
 def speech_mask(phones, times: np.ndarray) -> np.ndarray:
@@ -621,6 +616,14 @@ def animate(idle: Idle | None, phones, times: np.ndarray, fps: float, *, motion:
         path = motion_path(idle.motion, speech_mask(phones, times), fps, rng)
         poses = pose_matrix(path, idle.motion.pivot)
     return Animation(placed, poses)
+
+
+def living_frames(frames, idle: Idle | None, phones, times: np.ndarray, fps: float, settings: dict):
+    """`frames` with the animation of `settings` (checked ``motion``, ``blinks``, ``seed``, as
+    `jaxtalk.render.check_settings` gives them) applied, and the `Animation`."""
+    anim = animate(idle, phones, times, fps, motion=settings.get("motion", "natural") == "natural",
+                   blinks=settings.get("blinks", "on") == "on", seed=settings.get("seed", 0))  # fmt: skip
+    return apply(frames, anim, idle, fps), anim
 
 
 def apply(frames, animation: Animation, idle: Idle | None, fps: float):

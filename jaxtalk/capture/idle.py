@@ -92,7 +92,6 @@ def measure(clips, size: int, *, progress: bool = False) -> idle.Idle:
     if not clips:
         raise ValueError("idle: no clips to measure")
     fps = float(np.median([c.fps for c in clips]))
-    pivot = None
     crop_marks = []
     events = []  # (clip index, onset, offset)
     depth = []  # each event's lowest eye aspect ratio, over its clip's median
@@ -120,7 +119,6 @@ def measure(clips, size: int, *, progress: bool = False) -> idle.Idle:
         box = (int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1)
         durations = np.array([(off - on + 1) / clips[ci].fps for ci, on, off in events])
         keep = _clearest(durations, np.array(depth), KEEP)
-        sequences = []
         by_clip: dict[int, list[int]] = {}
         for k in keep:
             by_clip.setdefault(events[k][0], []).append(int(k))
@@ -153,11 +151,9 @@ def measure(clips, size: int, *, progress: bool = False) -> idle.Idle:
             audio, rate = read_audio(c.path)
         except ValueError:
             continue
-        e = speech_energy(audio, rate, c.times)
-        v = np.abs(np.diff(params[:, [1, 2]], axis=0, prepend=np.nan))  # nodding: dy and θ speeds
-        ok = np.all(np.isfinite(v), axis=1)
-        energy.append(e[ok])
-        speed.append(v[ok])
+        e, v = nodding(params, audio, rate, c.times)
+        energy.append(e)
+        speed.append(v)
     motion = idle.fit_motion(series, speech, order=ORDER, pivot=pivot, fps=fps)
     stats = {"fps": fps, "clips": len(clips), "tracked_minutes": tracked_seconds / 60.0}
     stats |= motion_stats(series, fps)
@@ -165,11 +161,23 @@ def measure(clips, size: int, *, progress: bool = False) -> idle.Idle:
         stats |= {"blink_rate": blinks.rate, "blink_mean_duration": float(np.mean(blinks.durations)),
                   "blinks_complete": len(events), "blinks_cut": partial}  # fmt: skip
     if energy:
-        e, v = np.concatenate(energy), np.concatenate(speed)
-        stats["energy_correlation"] = {
-            name: float(np.corrcoef(e, v[:, j])[0, 1]) for j, name in enumerate(("dy_speed", "theta_speed"))
-        }
+        stats["energy_correlation"] = energy_correlation(energy, speed)
     return idle.Idle(blinks, motion, shape, stats)
+
+
+def nodding(params: np.ndarray, audio: np.ndarray, rate: int, times: np.ndarray):
+    """The speech energy (`speech_energy`) and the head's nodding speed, |Δdy| and |Δθ| per frame
+    ((n, 2)), at the frames where the speed is known, of one clip's `motion_params`."""
+    e = speech_energy(audio, rate, times)
+    v = np.abs(np.diff(params[:, [1, 2]], axis=0, prepend=np.nan))
+    ok = np.all(np.isfinite(v), axis=1)
+    return e[ok], v[ok]
+
+
+def energy_correlation(energy: list[np.ndarray], speed: list[np.ndarray]) -> dict:
+    """Pearson's r of the pooled speech energy with each nodding speed (`nodding` of every clip)."""
+    e, v = np.concatenate(energy), np.concatenate(speed)
+    return {name: float(np.corrcoef(e, v[:, j])[0, 1]) for j, name in enumerate(("dy_speed", "theta_speed"))}
 
 
 def motion_stats(series: list[np.ndarray], fps: float) -> dict:

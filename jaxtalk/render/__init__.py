@@ -126,7 +126,7 @@ def render_utterance(utterance, head: Head | str | None = None, *, mode: str = D
     settings = check_settings({"motion": motion, "blinks": blinks, "seed": seed})
     head = load_head(head)
     p = plan(utterance, head, fps=fps, params=params)
-    anim = idle.animate(head.idle, utterance.phones, p.times, fps, motion=settings["motion"] == "natural",
-                        blinks=settings["blinks"] == "on", seed=settings["seed"])  # fmt: skip
-    frames = np.stack(list(idle.apply(Synthesiser(head, mode=mode).frames(p), anim, head.idle, fps)))
+    frames, anim = idle.living_frames(Synthesiser(head, mode=mode).frames(p), head.idle, utterance.phones,
+                                      p.times, fps, settings)  # fmt: skip
+    frames = np.stack(list(frames))
     return Rendering(frames, utterance, p, fps, anim)

@@ -249,11 +249,8 @@ class Renderer:
             params = self._params[params]
         fps = job["fps"]
         p = plan(utt, head, fps=fps, params=params)
-        frames = self._synths[key].frames(p)
-        motion, blinks = job.get("motion", "natural"), job.get("blinks", "on")
-        anim = idle.animate(head.idle, utt.phones, p.times, fps, motion=motion == "natural",
-                            blinks=blinks == "on", seed=job.get("seed", 0))  # fmt: skip
-        frames = idle.apply(frames, anim, head.idle, fps)
+        synthesised = self._synths[key].frames(p)
+        frames, anim = idle.living_frames(synthesised, head.idle, utt.phones, p.times, fps, job)
         if not quiet and sys.stderr.isatty() and len(p.times) > 2 * fps:
             frames = _progress(frames, len(p.times))
         force = bool(job.get("force"))
