@@ -171,8 +171,12 @@ class Synthesiser:
         a, b, w = self.select(p)
         n = len(p.times)
         pair = (a != b) & (w > 0)
-        for start in range(0, n, window):
-            span = np.arange(start, min(start + window, n))
+        # The first window is one chunk, so that the first frames reach a stream early; the later
+        # ones are larger, so that few chunks are padded. Every frame is computed alone, so the
+        # windows do not change the frames.
+        starts = [0, *range(min(self.chunk, n), n, window)] if n else []
+        for start, end in zip(starts, [*starts[1:], n], strict=True):
+            span = np.arange(start, end)
             out: dict[int, np.ndarray] = {}
             pending = []
             for kind in (span[~pair[span]], span[pair[span]]):
@@ -222,14 +226,17 @@ class Synthesiser:
             out = self._fix(out, v0, v1, weight, target, self._fix_fields(v0, v1, weight, target))
         return out
 
-    def frames(self, p: Plan) -> Iterator[np.ndarray]:
+    def frames(self, p: Plan, *, window: int = 8 * CHUNK) -> Iterator[np.ndarray]:
         """uint8 (H, W, 3) frames of `p`, made `chunk` at a time.
 
         The next chunk is dispatched before this one is handed over, so that synthesis runs while
-        the consumer (the video encoder) works.
+        the consumer (the video encoder) works. The ``samples`` mode makes the frames after the
+        first chunk `window` at a time (the frames that show one sample, and those that cross-fade
+        two, each in chunks of their own): a larger window pads fewer chunks, a smaller one hands
+        frames over sooner (a live stream takes one chunk). The frames are the same either way.
         """
         if self.mode == "samples":
-            yield from self._samples_frames(p)
+            yield from self._samples_frames(p, max(int(window), 1))
             return
         n = len(p.times)
         chosen = self.select(p)
