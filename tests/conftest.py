@@ -44,3 +44,18 @@ def finishes():
         assert proc.returncode == 0 and proc.stdout.strip() == "done", proc.stderr[-2000:]
 
     return run
+
+
+@pytest.fixture(scope="session")
+def server():
+    """A real ``python -m jaxtalk.serve`` on a free loopback port, shared by the server's tests:
+    two render workers and a queue of two (so that a burst meets 429s), 300 characters of text and
+    1 MB of upload at most. Yields (url, pid)."""
+    pytest.importorskip("starlette")
+    pytest.importorskip("uvicorn")
+    pytest.importorskip("httpx")
+    from jaxtalk.serve import load
+
+    args = ["--workers", "2", "--queue", "2", "--max-chars", "300", "--max-upload-mb", "1"]
+    with load.started(args, timeout=300) as running:
+        yield running
