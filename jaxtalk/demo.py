@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -55,6 +56,10 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--size: expected at least 64, got {args.size}")
     if not args.out.lower().endswith(".png"):
         parser.error(f"--out: expected a .png file name, got {args.out!r}")
+    folder = Path(args.out).parent if str(Path(args.out).parent) else Path(".")
+    if not folder.is_dir():  # said before the sheet is computed, not after
+        print(f"error: {args.out}: the folder {folder} does not exist", file=sys.stderr)
+        return 2
     sheet = (np.clip(demo_sheet(args.size), 0.0, 1.0) * 255 + 0.5).astype(np.uint8)
     try:
         _io.write_png(args.out, sheet)
