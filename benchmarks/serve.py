@@ -10,7 +10,9 @@ measures, with the load test's client (`jaxtalk.serve.load`):
    server with N render workers. A stream keeps 25 fps when its first frame arrives within
    `--start` seconds (default 1) and no later frame arrives after a player that started on the
    first frame would have shown it (one frame of slack). The figure is the largest N at which
-   every stream of three rounds does.
+   every stream of three rounds does. Measured for the living head (the default) and for a still
+   one without blinks (``motion: still, blinks: off``), whose frames skip the whole-frame resampling
+   of the head's motion.
 
 Prints figures; asserts nothing. The peers' figures for context are in docs/benchmarks.md.
 """
@@ -29,27 +31,17 @@ from jaxtalk.serve import load
 SENTENCE = "Please put the red box on the table by the window now."  # ten words
 
 
-def _client_results(url: str, texts: list[str]) -> list[load.Result]:
+def _client_results(url: str, texts: list[str], extra: dict | None = None) -> list[load.Result]:
     import httpx
 
     async def go():
         limits = httpx.Limits(max_connections=len(texts), max_keepalive_connections=len(texts))
         async with httpx.AsyncClient(limits=limits, timeout=httpx.Timeout(120.0)) as client:
             return await asyncio.gather(
-                *(load.fetch(client, url, "stream", t, 25.0, i) for i, t in enumerate(texts))
+                *(load.fetch(client, url, "stream", t, 25.0, i, extra) for i, t in enumerate(texts))
             )
 
     return asyncio.run(go())
-
-
-def _headers(url: str) -> float:
-    import httpx
-
-    start = time.perf_counter()
-    with httpx.stream("POST", f"{url}/api/stream", json={"text": SENTENCE}, timeout=60) as r:
-        took = time.perf_counter() - start
-        r.read()
-    return took
 
 
 def first_frame(repeats: int) -> None:
@@ -64,7 +56,7 @@ def first_frame(repeats: int) -> None:
                 continue
             firsts.append(r.first_frame)
             totals.append(r.latency)
-            heads.append(_headers(url))
+            heads.append(r.headers)
         q = statistics.quantiles(firsts, n=20) if len(firsts) > 1 else firsts * 19
         print(f"time to first frame, 10 words ({r.frames} frames), warm, {len(firsts)} requests:")
         print(f"  first frame   median {1e3 * statistics.median(firsts):6.0f} ms, p95 {1e3 * q[18]:6.0f} ms, "
@@ -74,16 +66,17 @@ def first_frame(repeats: int) -> None:
         print(f"  whole stream  median {whole:6.0f} ms  ({r.frames / 25:.2f} s of video)")
 
 
-def simultaneous(counts: list[int], start_limit: float, rounds: int = 3) -> None:
-    print(f"simultaneous 10-word streams (N workers; kept 25 fps: first frame ≤ {start_limit:g} s and never "
-          "behind a player started on it):")  # fmt: skip
+def simultaneous(counts: list[int], start_limit: float, extra: dict, rounds: int = 3) -> None:
+    what = ", ".join(f"{k} {v}" for k, v in extra.items()) or "the head's own blinks and motion"
+    print(f"simultaneous 10-word streams, {what} (N workers; kept 25 fps: first frame ≤ {start_limit:g} s "
+          "and never behind a player started on it):")  # fmt: skip
     best = 0
     for n in counts:
         with load.started(["--workers", str(n), "--queue", "0"]) as (url, _):
             _client_results(url, [SENTENCE] * min(n, 2))  # connections and the client's imports
             results: list[load.Result] = []
             for _ in range(rounds):
-                results += _client_results(url, [SENTENCE] * n)
+                results += _client_results(url, [SENTENCE] * n, extra)
                 time.sleep(0.5)
         ok = [r for r in results if not r.error and r.first_frame is not None]
         kept = [r for r in ok if r.kept_up and r.first_frame <= start_limit]
@@ -107,7 +100,9 @@ def main() -> int:
     args = p.parse_args()
     print(f"python {sys.version.split()[0]}, {os.cpu_count()} cores")
     first_frame(args.repeats)
-    simultaneous([int(x) for x in args.streams.split(",")], args.start)
+    counts = [int(x) for x in args.streams.split(",")]
+    simultaneous(counts, args.start, {})
+    simultaneous(counts, args.start, {"motion": "still", "blinks": "off"})
     return 0
 
 

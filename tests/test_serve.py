@@ -257,14 +257,19 @@ def is_complete_bytes(data: bytes) -> bool:
 
 def test_a_client_that_goes_away_stops_its_render(server):
     url, _ = server
-    text = "They found five small fish in that quiet lake. " * 6
+    before = httpx.get(f"{url}/api/health").json()["served"]
+    text = "They found five small fish in that quiet lake. " * 6  # 15 s of video, 2 s to make
     with httpx.stream("POST", f"{url}/api/stream", json={"text": text}, timeout=60) as r:
         assert r.status_code == 200
         next(r.iter_bytes())  # the init segment; then hang up
     deadline = time.monotonic() + 20
     while httpx.get(f"{url}/api/health").json()["busy"] and time.monotonic() < deadline:
         time.sleep(0.1)
-    assert httpx.get(f"{url}/api/health").json()["busy"] == 0
+    health = httpx.get(f"{url}/api/health").json()
+    assert health["busy"] == 0
+    # stopped before its last frame: counted as cancelled, not as a stream served
+    assert health["served"]["cancelled"] == before["cancelled"] + 1
+    assert health["served"]["stream"] == before["stream"]
 
 
 @pytest.mark.parametrize(

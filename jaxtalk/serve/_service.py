@@ -170,7 +170,7 @@ class Service:
         )
         self._lock = threading.Lock()
         self._admitted = 0
-        self.served = {"render": 0, "stream": 0, "refused": 0, "failed": 0}
+        self.served = {"render": 0, "stream": 0, "cancelled": 0, "refused": 0, "failed": 0}
 
     # ------------------------------------------------------------------ the state
     def health(self) -> dict:
@@ -421,7 +421,7 @@ class Service:
                 _stream.encode(frames, count, u.audio, u.sample_rate, DEFAULT_FPS, prepared.head.size, emit,
                                stop.is_set)  # fmt: skip
             except _stream.Cancelled:
-                pass
+                self._count("cancelled")
             except Exception as err:
                 self._count("failed")
                 loop.call_soon_threadsafe(pieces.put_nowait, err)

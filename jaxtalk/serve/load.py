@@ -39,8 +39,9 @@ def sentence(rng: random.Random, low: int = 5, high: int = 15) -> str:
 
 @dataclasses.dataclass
 class Result:
-    """One request: its kind (``render`` or ``stream``), status, latency (s), time to first frame
-    (s, streams), frames, bytes, the 429s it met first, whether a stream kept up, and the error."""
+    """One request: its kind (``render`` or ``stream``), status, latency (s, to the last byte),
+    time to the response headers (s) and to the first frame (s, streams), frames, bytes, the 429s
+    it met first, whether a stream kept up and by how much it fell behind (s), and the error."""
 
     kind: str
     status: int
@@ -49,6 +50,7 @@ class Result:
     frames: int = 0
     size: int = 0
     refused: int = 0
+    headers: float | None = None
     kept_up: bool | None = None
     lateness: float | None = None
     error: str = ""
@@ -98,12 +100,13 @@ class Report:
         return out
 
 
-async def fetch(client, url: str, kind: str, text: str, fps: float = 25.0, seed: int = 0) -> Result:
-    """One request of `kind` ("render" or "stream") with `text`, through the httpx `client`; a 429
-    waits for Retry-After and tries again."""
+async def fetch(client, url: str, kind: str, text: str, fps: float = 25.0, seed: int = 0,
+                extra: dict | None = None) -> Result:  # fmt: skip
+    """One request of `kind` ("render" or "stream") with `text` (and the fields of `extra`), through
+    the httpx `client`; a 429 waits for Retry-After and tries again."""
     import httpx
 
-    body = {"text": text, "seed": seed}
+    body = {"text": text, "seed": seed, **(extra or {})}
     refused = 0
     reconnected = False
     while True:
@@ -112,6 +115,7 @@ async def fetch(client, url: str, kind: str, text: str, fps: float = 25.0, seed:
         try:
             async with client.stream("POST", f"{url}/api/{kind}", json=body) as response:
                 received = True
+                headers = time.perf_counter() - start
                 if response.status_code == 429:
                     refused += 1
                     await response.aread()
@@ -149,7 +153,7 @@ async def fetch(client, url: str, kind: str, text: str, fps: float = 25.0, seed:
             return Result(
                 kind, 0, time.perf_counter() - start, refused=refused, error=f"{type(err).__name__}: {err}"
             )
-        result = Result(kind, 200, latency, size=size, refused=refused)
+        result = Result(kind, 200, latency, size=size, refused=refused, headers=headers)
         if kind == "stream":
             result.frames = fragments.frames
             result.first_frame = None if first is None else first - start
