@@ -3,7 +3,7 @@ and every option of their long commands (a whole corpus to track, a full fit) is
 accepts.
 
 Code blocks marked ```py (not ```python) are examples that need what no test can make, a SLURM
-cluster: they are shown, not run.
+cluster, or that run until stopped, a server: they are shown, not run.
 
 The user's files they name (`me.wav`, `me.TextGrid`, `jobs.csv`) are made first: espeak-ng speech
 of "what I said", its alignment, and a one-row manifest.
@@ -34,6 +34,8 @@ LONG = ("jaxtalk.capture build", "jaxtalk.capture idle", "fitting", "pytest")
 # Commands that start a Dask cluster: tests/test_batch.py runs them (a cluster costs seconds to
 # start), so here their options are checked against --help.
 CLUSTER = ("--workers", "--scheduler")
+# Servers run until stopped: tests/test_serve.py starts them; here their options are checked.
+SERVERS = ("jaxtalk.serve", "jaxtalk.serve.load")
 # Commands whose engine may be absent (Flite / Festival are system packages).
 NEEDS = {"--engine flite": "flite"}
 
@@ -97,7 +99,7 @@ def test_the_readme_has_commands_to_check():
 def test_command(cmd, inputs):
     mod = module_of(cmd)
     words = shlex.split(cmd)
-    if mod in LONG or mod.split()[0] in LONG or any(opt in words for opt in CLUSTER):
+    if mod in LONG or mod.split()[0] in LONG + SERVERS or any(opt in words for opt in CLUSTER):
         res = subprocess.run([sys.executable, "-m", *mod.split(), "--help"], capture_output=True, text=True)
         assert res.returncode == 0, res.stderr
         for opt in (w for w in words if w.startswith("--")):
