@@ -285,3 +285,19 @@ def test_command_line_errors(args, says):
         [sys.executable, "-m", "jaxtalk.serve", *args], capture_output=True, text=True, timeout=60
     )
     assert out.returncode == 2 and says in out.stderr and "Traceback" not in out.stderr
+
+
+def test_a_voice_of_its_own_rate_refuses_a_rate(server):
+    import shutil
+
+    if shutil.which("flite") is None:
+        pytest.skip("flite is not installed")
+    url, _ = server
+    voices = {v["id"]: v for v in httpx.get(f"{url}/api/voices").json()["voices"]}
+    assert voices["flite"]["rate"] is False and voices["en-us"]["rate"] is True
+    r = httpx.post(f"{url}/api/render", json={"text": "hi", "voice": "flite", "rate": 200})
+    assert r.status_code == 400 and r.json()["field"] == "rate" and "its own rate" in r.json()["error"]
+    r = httpx.post(f"{url}/api/stream", json={"text": "Bob bought a map.", "voice": "flite"}, timeout=60)
+    assert r.status_code == 200 and json.loads(r.headers["x-jaxtalk-timeline"])["metadata"][
+        "source"
+    ].startswith("flite")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from jaxtalk import _io
+from jaxtalk import _checks, _io
 from jaxtalk.render._batch import run_manifest
 from jaxtalk.render._jobs import (
     DEFAULTS,
@@ -32,7 +32,8 @@ def _parser() -> argparse.ArgumentParser:
         "--manifest", help="a .csv or .jsonl of jobs, one output per row (fields as the options)"
     )
     batch = p.add_argument_group("where a manifest runs (default: in this process)")
-    batch.add_argument("--workers", type=_positive, metavar="N",
+    batch.add_argument("--workers", type=_checks.whole_argument(1, None, "a positive number of processes"),
+                       metavar="N",
                        help="on a local Dask cluster of N processes (needs jaxtalk[dask])")  # fmt: skip
     batch.add_argument("--scheduler", metavar="ADDRESS",
                        help="on the running Dask cluster at ADDRESS, e.g. tcp://host:8786")  # fmt: skip
@@ -59,16 +60,6 @@ def _parser() -> argparse.ArgumentParser:
                    help="overwrite existing outputs (a manifest run skips complete ones)")  # fmt: skip
     p.add_argument("-q", "--quiet", action="store_true", help="no progress or summary")
     return p
-
-
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive number of processes, got {text!r}")
-    return value
 
 
 def _settings(args, parser) -> dict:

@@ -5,37 +5,14 @@ from __future__ import annotations
 import argparse
 import sys
 
+from jaxtalk import _checks
+
 DESCRIPTION = "the talking head live in a browser: a page that speaks as you type, and its HTTP API"
 
 
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive whole number, got {text!r}")
-    return value
-
-
-def _count(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a whole number ≥ 0, got {text!r}")
-    return value
-
-
-def _port(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if not 0 < value < 65536:
-        raise argparse.ArgumentTypeError(f"expected a port number 1 … 65535, got {text!r}")
-    return value
+_positive = _checks.whole_argument(1, None, "a positive whole number")
+_count = _checks.whole_argument(0, None, "a whole number ≥ 0")
+_port = _checks.whole_argument(1, 65535, "a port number 1 … 65535")
 
 
 def _parser() -> argparse.ArgumentParser:
