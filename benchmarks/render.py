@@ -6,7 +6,8 @@
    length (what a new text costs once the cache is warm); and the phases of such a process
    (imports, TTS, head load + compile, synthesis + encoding), from timestamps a child prints.
 2. Warm throughput of frame synthesis (frames per second and × real time at 25 fps), per mode,
-   and of the default render's living face (the samples mode with blinks and head motion).
+   and of the default render's living face (the samples mode with blinks and head motion), for
+   the shipped head and each ``--head`` (for example one built with ``capture build --size 512``).
 3. Peak RSS of a full render to mp4 of a 1-minute and a 10-minute utterance, each in a fresh
    process (`resource.getrusage` of the child).
 
@@ -78,9 +79,37 @@ def text_of(seconds: float) -> str:
     return SENTENCE * max(1, round(seconds / 4.4))
 
 
+def warm_synthesis(head, utt) -> None:
+    """Frames per second of every mode, and of the living face, for `head`, warm."""
+    from jaxtalk import idle, render
+
+    p = render.plan(utt, head)
+    print(f"\nwarm synthesis, head {head.name!r} at {head.size[1]}×{head.size[0]}, {len(p.times)} frames, "
+          f"chunks of {render.CHUNK}:")  # fmt: skip
+    for mode in render.MODES:
+        synth = render.Synthesiser(head, mode=mode)
+        next(synth.frames(p))  # compile
+        t = time.perf_counter()
+        n = sum(1 for _ in synth.frames(p))
+        dt = time.perf_counter() - t
+        print(f"  {mode:14s} {n / dt:7.1f} frames/s = {n / dt / 25:5.2f}× real time")
+    # the default render adds the living face: blinks composited, every frame moved by its pose
+    if head.idle is not None:
+        synth = render.Synthesiser(head)
+        anim = idle.animate(head.idle, utt.phones, p.times, 25.0, seed=0)
+        next(idle.apply(synth.frames(p), anim, head.idle, 25.0))  # compile
+        t = time.perf_counter()
+        n = sum(1 for _ in idle.apply(synth.frames(p), anim, head.idle, 25.0))
+        dt = time.perf_counter() - t
+        print(f"  {'samples, living':14s} {n / dt:7.1f} frames/s = {n / dt / 25:5.2f}× real time "
+              f"(motion and {len(anim.blinks)} blinks)")  # fmt: skip
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="skip the 10-minute run")
+    parser.add_argument("--head", action="append", default=[], metavar="FOLDER",
+                        help="another head to time the synthesis of (one built at 512², say)")  # fmt: skip
     args = parser.parse_args()
     tmp = Path(tempfile.mkdtemp())
     env = dict(os.environ, XDG_CACHE_HOME=str(tmp / "cache"))  # a compilation cache of its own
@@ -109,34 +138,12 @@ def main() -> None:
     import warnings
 
     warnings.filterwarnings("ignore")
-    from jaxtalk import render, speech
-    from jaxtalk.head import load_default
+    from jaxtalk import speech
+    from jaxtalk.head import Head, load_default
 
-    head = load_default()
     utt = speech.say_text(text_of(20))
-    p = render.plan(utt, head)
-    print(
-        f"\nwarm synthesis at {head.size[1]}×{head.size[0]}, {len(p.times)} frames, chunks of {render.CHUNK}:"
-    )
-    for mode in render.MODES:
-        synth = render.Synthesiser(head, mode=mode)
-        next(synth.frames(p))  # compile
-        t = time.perf_counter()
-        n = sum(1 for _ in synth.frames(p))
-        dt = time.perf_counter() - t
-        print(f"  {mode:14s} {n / dt:7.1f} frames/s = {n / dt / 25:5.2f}× real time")
-    # the default render adds the living face: blinks composited, every frame moved by its pose
-    from jaxtalk import idle
-
-    if head.idle is not None:
-        synth = render.Synthesiser(head)
-        anim = idle.animate(head.idle, utt.phones, p.times, 25.0, seed=0)
-        next(idle.apply(synth.frames(p), anim, head.idle, 25.0))  # compile
-        t = time.perf_counter()
-        n = sum(1 for _ in idle.apply(synth.frames(p), anim, head.idle, 25.0))
-        dt = time.perf_counter() - t
-        print(f"  {'samples, living':14s} {n / dt:7.1f} frames/s = {n / dt / 25:5.2f}× real time "
-              f"(motion and {len(anim.blinks)} blinks)")  # fmt: skip
+    for head in [load_default(), *(Head.load(folder) for folder in args.head)]:
+        warm_synthesis(head, utt)
 
     durations = (60,) if args.quick else (60, 600)
     print("\npeak RSS of a full render to mp4 (fresh process each):")
