@@ -20,7 +20,7 @@ def pytest_addoption(parser):
         "--fuzz-long",
         action="store_true",
         dest="fuzz_long",
-        help="fuzz every reader with thousands of examples (tests/test_fuzz.py; 200 without it)",
+        help="fuzz every reader with thousands of examples (tests/test_fuzz.py; 200, or 60 for video, without it)",
     )
 
 

@@ -4,8 +4,8 @@ CRLF line ends; arrays of an ``.npz`` replaced), or random bytes. Each reader mu
 `ValueError` naming the file; any other exception, a hang past the deadline, or a file written
 fails the test.
 
-The CI profile tries 200 examples per reader; ``pytest tests/test_fuzz.py --fuzz-long`` tries
-thousands (see `tests/conftest.py`).
+The CI profile tries 200 examples per reader (60 for the video reader, which starts ffmpeg for
+each); ``pytest tests/test_fuzz.py --fuzz-long`` tries thousands (see `tests/conftest.py`).
 """
 
 from __future__ import annotations
@@ -369,7 +369,8 @@ def test_every_seed_is_valid():
 
 @pytest.mark.parametrize("name", sorted(READERS))
 def test_reader_fuzzed(name, request):
-    examples = 3000 if request.config.getoption("fuzz_long") else 200
+    # the video reader starts ffmpeg for every example (0.2 s each): fewer of them in the default run
+    examples = 3000 if request.config.getoption("fuzz_long") else 60 if name == "video" else 200
 
     @settings(
         max_examples=examples,
