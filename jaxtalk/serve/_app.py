@@ -46,6 +46,10 @@ def _error(status: int, message: str, field: str | None = None, headers: dict | 
     return JSONResponse({"error": message, "field": field}, status_code=status, headers=headers)
 
 
+def _too_large(max_upload: int) -> JSONResponse:
+    return _error(413, f"audio: the upload is over the limit of {max_upload / 2**20:g} MB", "audio")
+
+
 def _timeline_header(timeline: dict) -> str:
     return json.dumps(timeline, separators=(",", ":"), ensure_ascii=True)
 
@@ -55,7 +59,6 @@ def create_app(service: Service) -> Starlette:
     from importlib import resources
 
     static = resources.files("jaxtalk.serve") / "static"
-    limit = service.limits.max_upload + FORM_OVERHEAD
 
     def api(handler: Callable[[Request], Awaitable[Response]]):
         async def wrapped(request: Request) -> Response:
@@ -65,8 +68,7 @@ def create_app(service: Service) -> Starlette:
                 status = 415 if err.field == "content-type" else 400
                 return _error(status, str(err), err.field)
             except _TooLarge:
-                mb = service.limits.max_upload / 2**20
-                return _error(413, f"audio: the upload is over the limit of {mb:g} MB", "audio")
+                return _too_large(service.limits.max_upload)
             except Busy as err:
                 return _error(429, str(err), None, {"Retry-After": "1"})
             except Exception as err:  # a bug or a failed engine: logged, and said in one line
@@ -159,21 +161,21 @@ def create_app(service: Service) -> Starlette:
         Mount("/static", StaticFiles(directory=str(static)), name="static"),
     ]
     app = Starlette(routes=routes, exception_handlers={HTTPException: not_found})
-    return _limit_body(app, limit)
+    return _limit_body(app, service.limits.max_upload)
 
 
-def _limit_body(app, limit: int):
-    """ASGI middleware: a body over `limit` bytes is refused with 413, by its Content-Length at once,
-    or while it arrives when it has none."""
+def _limit_body(app, max_upload: int):
+    """ASGI middleware: a body over `max_upload` bytes (and room for a form's headers) is refused
+    with 413, by its Content-Length at once, or while it arrives when it has none."""
+
+    limit = max_upload + FORM_OVERHEAD
 
     async def limited(scope, receive, send):
         if scope["type"] != "http":
             return await app(scope, receive, send)
         length = dict(scope.get("headers", [])).get(b"content-length")
         if length is not None and length.isdigit() and int(length) > limit:
-            mb = (limit - FORM_OVERHEAD) / 2**20
-            response = _error(413, f"audio: the upload is over the limit of {mb:g} MB", "audio")
-            return await response(scope, receive, send)
+            return await _too_large(max_upload)(scope, receive, send)
         seen = 0
 
         async def counted():

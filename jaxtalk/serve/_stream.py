@@ -83,17 +83,15 @@ def encode(frames: Iterable[np.ndarray], count: int, audio: np.ndarray, sample_r
                 proc.stdin.write(np.ascontiguousarray(frame).tobytes())
                 n += 1
             proc.stdin.close()
-        except (Cancelled, BrokenPipeError, OSError) as err:
+        except BaseException as err:
             proc.kill()
             proc.wait()
             reader.join()
-            if isinstance(err, Cancelled) or cancelled():
+            drain.join()
+            if isinstance(err, Cancelled) or (isinstance(err, OSError) and cancelled()):
                 raise Cancelled from None
-            raise RuntimeError(f"ffmpeg stopped: {_last_line(errors)}") from None
-        except BaseException:
-            proc.kill()
-            proc.wait()
-            reader.join()
+            if isinstance(err, OSError):  # a broken pipe: ffmpeg stopped reading its frames
+                raise RuntimeError(f"ffmpeg stopped: {_last_line(errors)}") from None
             raise
         reader.join()
         drain.join()
