@@ -45,6 +45,7 @@ forced alignment), ``words`` / ``word_start`` / ``word_end``, and ``size`` (the 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import sys
 from collections.abc import Iterable
@@ -85,23 +86,82 @@ class Clip:
     fps: float
     landmarks: np.ndarray | None = None  # (T, 68, 2) dlib's, in the frame (NaN where lost)
     descriptor: np.ndarray | None = None  # (128,) dlib's face descriptor of the first tracked frame
+    first_frame: int = 0  # where the clip starts in its video (a `Segment` of a longer take)
 
 
-def read_frames(path: Path) -> tuple[list[np.ndarray], float]:
+def read_frames(path: Path, first: int = 0, count: int | None = None) -> tuple[list[np.ndarray], float]:
+    """The frames of a video (and its frame rate): all of them, or `count` from frame `first` on
+    (ffmpeg seeks there rather than decoding the frames before)."""
     import imageio.v2 as imageio
 
     try:
         reader = imageio.get_reader(str(path), "ffmpeg")
         fps = float(reader.get_meta_data().get("fps", 25.0))
-        frames = [np.asarray(f) for f in reader]
+        if first > 0:
+            reader.close()
+            # a tenth of a frame early, so that rounding cannot skip `first`; half a frame early would
+            # make ffmpeg's constant-rate output repeat it
+            seek = ["-ss", f"{(first - 0.1) / fps:.6f}"]
+            reader = imageio.get_reader(str(path), "ffmpeg", input_params=seek)
+        frames = []
+        for f in reader:
+            frames.append(np.asarray(f))
+            if count is not None and len(frames) == count:
+                break
         reader.close()
     except Exception as err:
         # imageio-ffmpeg appends ffmpeg's whole log; its first line says what is wrong
-        first = str(err).strip().splitlines()[0] if str(err).strip() else ""
-        raise ValueError(f"{path}: unreadable video ({type(err).__name__}: {first})") from None
+        first_line = str(err).strip().splitlines()[0] if str(err).strip() else ""
+        raise ValueError(f"{path}: unreadable video ({type(err).__name__}: {first_line})") from None
     if not frames:
-        raise ValueError(f"{path}: the video has no frames")
+        raise ValueError(f"{path}: the video has no frames" + (f" from frame {first} on" if first else ""))
     return frames, fps
+
+
+@dataclasses.dataclass(frozen=True)
+class Segment:
+    """A stretch of a longer video that says one sentence (one-take capture,
+    `jaxtalk.capture.script`): the builder takes it as a clip of its own.
+
+    `start`, `end`: seconds in the video (the clip starts at the frame nearest `start`, and its
+    audio with it); `name`: the clip's name (the tracks' file name).
+    """
+
+    path: Path
+    transcript: str
+    start: float
+    end: float
+    name: str
+
+
+@functools.lru_cache(maxsize=1)
+def _take_audio(path: str, mtime: float) -> tuple[np.ndarray, int]:
+    """A take's whole audio, read once for all of its segments (`mtime`: a changed file is read again)."""
+    from jaxtalk.speech import read_audio
+
+    return read_audio(path)
+
+
+def clip_frames(clip: Clip) -> list[np.ndarray]:
+    """The frames of a processed clip, read again from its video (its stretch only)."""
+    frames, _ = read_frames(clip.path, clip.first_frame, len(clip.times) if clip.first_frame else None)
+    return frames
+
+
+def clip_audio(clip: Clip) -> tuple[np.ndarray, int]:
+    """The audio of a processed clip, read again from its video (its stretch only)."""
+    from jaxtalk.speech import read_audio
+
+    audio, rate = read_audio(clip.path)
+    if clip.first_frame:
+        audio = _stretch(audio, rate, clip.first_frame, len(clip.times), clip.fps)
+    return audio, rate
+
+
+def _stretch(audio: np.ndarray, rate: int, first: int, count: int, fps: float) -> np.ndarray:
+    """The audio of `count` video frames from frame `first` on."""
+    a = round(first / fps * rate)
+    return audio[a : a + round(count / fps * rate)]
 
 
 #: dlib's outline landmarks by the ears (0–2 and 14–16): the jaw's hinge, which opening the mouth
@@ -114,23 +174,37 @@ CAVITY = (tracking.CAVITY_REDNESS, tracking.CAVITY_DARKNESS)
 
 
 def process_clip(
-    path: Path,
+    path: Path | Segment,
     transcript: str,
     tracker: tracking.Tracker,
     reference,
     size: int,
     lips: tuple[float, float] | None = CAVITY,
 ) -> tuple[Clip, np.ndarray]:
-    """Align, track and stabilise one video; the first clip fixes the `reference` layout.
+    """Align, track and stabilise one video, or a `Segment` of one (`transcript` is then the
+    segment's); the first clip fixes the `reference` layout.
 
     `lips`: the (redness, darkness) thresholds with which closed inner lips are found from the
     pixels (`tracking.refine_inner_lips`), or None to keep dlib's inner-lip landmarks as they are.
     """
     from jaxtalk.speech import aligner, read_audio
 
-    frames, fps = read_frames(path)
-    audio, rate = read_audio(path)
-    utt = aligner.align(audio, rate, transcript, source=path.name)
+    segment = path if isinstance(path, Segment) else None
+    if segment is not None:
+        path = Path(segment.path)
+        _, fps = read_frames(path, 0, 1)
+        first = round(segment.start * fps)
+        frames, fps = read_frames(path, first, max(1, round((segment.end - segment.start) * fps)))
+        audio, rate = _take_audio(str(path), path.stat().st_mtime)
+        piece = _stretch(audio, rate, first, len(frames), fps)
+        utt = aligner.align(piece, rate, segment.transcript, source=segment.name)
+        name = segment.name
+    else:
+        first = 0
+        frames, fps = read_frames(path)
+        audio, rate = read_audio(path)
+        utt = aligner.align(audio, rate, transcript, source=path.name)
+        name = path.stem
     landmarks, found = tracker.track(frames)
     if not found.any():
         raise ValueError(f"{path}: no face found in any of its {len(frames)} frames")
@@ -154,7 +228,7 @@ def process_clip(
     colour = np.mean([f.reshape(-1, 3).mean(0) for f in frames[:: max(1, len(frames) // 8)]], axis=0)
     ear = np.where(found, ear, np.nan)
     clip = Clip(
-        path.stem,
+        name,
         path,
         times,
         pts,
@@ -169,6 +243,7 @@ def process_clip(
         fps,
         landmarks,
         tracker.descriptor(frames[int(np.flatnonzero(found)[0])]),
+        first,
     )
     return clip, reference
 
@@ -548,7 +623,7 @@ def build_head(
             by_clip.setdefault(ci, []).append(((label, k), fi))
     anchors = _anchors(reference, size)
     for ci, items in by_clip.items():
-        frames, _ = read_frames(clips[ci].path)
+        frames = clip_frames(clips[ci])
         for key, fi in items:
             c = clips[ci]
             shapes[key] = tracking.separate_inner_lips(c.points[fi]).astype(np.float32)
@@ -642,11 +717,17 @@ def process_clips(sources: Iterable[tuple[str | Path, str]], reference, size: in
     clips: list[Clip] = []
     failures = []
     sources = list(sources)
-    for k, (path, transcript) in enumerate(sources):
+    for k, item in enumerate(sources):
+        if isinstance(item, Segment):
+            path, transcript, what = Path(item.path), item.transcript, item
+            where = f"{path} ({item.start:.2f}–{item.end:.2f} s)"
+        else:
+            path, transcript = Path(item[0]), item[1]
+            what, where = path, str(path)
         try:
-            clip, reference = process_clip(Path(path), transcript, tracker, reference, size, lips)
+            clip, reference = process_clip(what, transcript, tracker, reference, size, lips)
         except ValueError as err:
-            failures.append(str(err) if str(path) in str(err) else f"{path}: {err}")
+            failures.append(str(err) if str(path) in str(err) else f"{where}: {err}")
             if len(sources) > 1:
                 print(f"warning: skipped {err}", file=sys.stderr)
             continue
@@ -654,7 +735,7 @@ def process_clips(sources: Iterable[tuple[str | Path, str]], reference, size: in
             same_person(clips[0], clip)
         lost = np.flatnonzero(~clip.tracked)
         if lost.size:
-            print(f"warning: {path}: face lost in frames {lost.tolist()} (marked missing)", file=sys.stderr)
+            print(f"warning: {where}: face lost in frames {lost.tolist()} (marked missing)", file=sys.stderr)
         clips.append(clip)
         if progress:
             print(f"\r{k + 1}/{len(sources)} {Path(path).name}", end="", file=sys.stderr, flush=True)

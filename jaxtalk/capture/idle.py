@@ -86,8 +86,7 @@ def measure(clips, size: int, *, progress: bool = False) -> idle.Idle:
     landmarks); the blink frames are read again from the clips' videos."""
     import sys
 
-    from jaxtalk.capture.build import eye_aspect_ratio, read_frames
-    from jaxtalk.speech import read_audio
+    from jaxtalk.capture.build import clip_audio, clip_frames, eye_aspect_ratio
 
     if not clips:
         raise ValueError("idle: no clips to measure")
@@ -125,7 +124,7 @@ def measure(clips, size: int, *, progress: bool = False) -> idle.Idle:
         kept: dict[int, np.ndarray] = {}
         for n, (ci, ks) in enumerate(sorted(by_clip.items())):
             c = clips[ci]
-            frames, _ = read_frames(c.path)
+            frames = clip_frames(c)
             for k in ks:
                 _, on, off = events[k]
                 seq = [tracking.crop(frames[i], c.matrices[i], size)[box[0] : box[1], box[2] : box[3]]
@@ -148,7 +147,7 @@ def measure(clips, size: int, *, progress: bool = False) -> idle.Idle:
         series.append(params)
         speech.append(sp)
         try:
-            audio, rate = read_audio(c.path)
+            audio, rate = clip_audio(c)
         except ValueError:
             continue
         e, v = nodding(params, audio, rate, c.times)

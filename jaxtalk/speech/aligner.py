@@ -94,6 +94,11 @@ def _resample(audio: np.ndarray, rate: int) -> np.ndarray:
     return np.frombuffer(proc.stdout, "<f4")
 
 
+def to_model_rate(audio: np.ndarray, rate: int) -> np.ndarray:
+    """Mono float32 `audio` at `rate` resampled (by ffmpeg) to the recogniser's `MODEL_RATE`."""
+    return _resample(np.asarray(audio, np.float32), rate)
+
+
 def _ensure_words(decoder, added: set, words: list[str]) -> None:
     for w in set(words):
         if decoder.lookup_word(w) is None and w not in added:
@@ -231,6 +236,38 @@ def align(
         tuple(word_iv),
         source or "pocketsphinx",
     )
+
+
+def fit_score(audio: np.ndarray, sample_rate: int, transcript: str) -> float | None:
+    """How well `transcript` fits `audio` (mono, any rate): pocketsphinx's path score of the words
+    forced onto the audio (higher is better; comparable between transcripts of the same audio
+    only), or None where no alignment path exists, as for a text much longer than the speech.
+
+    One decoder pass with pocketsphinx's default beams: it is for telling which of a few candidate
+    sentences a stretch of speech is (`jaxtalk.capture.script`), about 30 ms for a 3-second one.
+    """
+    words = normalise_transcript(transcript)
+    samples = np.clip(_resample(np.asarray(audio, np.float32), sample_rate), -1, 1)
+    if len(samples) < 0.1 * MODEL_RATE:
+        return None
+    pcm = (samples * 32767).astype("<i2").tobytes()
+    with _lock:
+        d, added = _get_decoder(None)
+        _ensure_words(d, added, words)
+        try:
+            d.set_align_text(" ".join(words))
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", DeprecationWarning)
+                d.start_stream()
+            d.start_utt()
+            d.process_raw(pcm, full_utt=True)
+            d.end_utt()
+            hyp = d.hyp()
+            if hyp is None or d.seg() is None:
+                return None
+        except RuntimeError:
+            return None
+    return float(hyp.score)
 
 
 #: Longest and shortest stop (closure + release) after silence; see `_trim_closures`.
