@@ -9,6 +9,9 @@ Examples::
     # your own videos
     python -m jaxtalk.capture build --video me1.mp4 --transcript "what I said first" \\
         --video me2.mp4 --transcript "and then this" --out my-head
+    # a reading script that covers every viseme, then one take of you reading it
+    python -m jaxtalk.capture prompts --minutes 3 --out prompts.txt
+    python -m jaxtalk.capture build --video take.mp4 --script prompts.txt --out my-head
     # the blinks and head motion of an existing head, from the videos it was built from
     python -m jaxtalk.capture idle --head jaxtalk/data/heads/grid-s1 --grid ../shared/data/grid_s1
 """
@@ -46,6 +49,10 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--limit", type=int, help="use only the first N GRID videos")
     b.add_argument("--video", action="append", default=[], help="a video of the person speaking (repeatable)")
     b.add_argument("--transcript", action="append", default=[], help="what the matching --video says")
+    b.add_argument(
+        "--script", type=Path,
+        help="a reading script (from `prompts`) that every --video reads, in one take or several",
+    )  # fmt: skip
     b.add_argument("--out", required=True, type=Path, help="head folder to write")
     b.add_argument("--tracks", type=Path, help="folder for the lip tracks of every video")
     b.add_argument(
@@ -102,9 +109,19 @@ def main(argv: list[str] | None = None) -> int:
     i.add_argument("--allow-mixed", action="store_true", help="accept videos of another person")
     i.add_argument("--force", action="store_true", help="replace the head's idle.npz")
     i.add_argument("-q", "--quiet", action="store_true")
+    pr = sub.add_parser("prompts", help="write a reading script that covers every viseme")
+    pr.add_argument("--out", required=True, type=Path, help="the script file to write")
+    pr.add_argument("--minutes", type=float, help="fill the script up to about this reading time")
+    pr.add_argument("--at-least", type=int, default=5,
+                    help="times each phone is said (default 5; B, P, M, AA, AE at least 8)")  # fmt: skip
+    pr.add_argument("--sentences", type=Path, help="choose from this list (one a line) instead of jaxtalk's")
+    pr.add_argument("--force", action="store_true", help="replace an existing file")
+    pr.add_argument("-q", "--quiet", action="store_true")
     args = parser.parse_args(argv)
     if args.command == "idle":
         return _idle(args, parser)
+    if args.command == "prompts":
+        return _prompts(args, parser)
     if args.samples < 1:
         parser.error(f"--samples: expected at least 1, got {args.samples}")
     if args.size < 64:
@@ -121,8 +138,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.out.exists() and any(args.out.iterdir()) and not args.force:
         print(f"error: {args.out}: exists and is not empty (use --force)", file=sys.stderr)
         return 2
+    found_script = None
     try:
         from jaxtalk.capture.build import build_head
+
+        if args.script is not None:
+            sources, found_script = _find_script(args.script, [p for p, _ in sources], args.quiet)
 
         head, report = build_head(
             sources, size=args.size, name=args.name or args.out.name, tracks=args.tracks,
@@ -136,6 +157,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, RuntimeError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    if found_script is not None:
+        report["script"] = found_script
+        _script_cover(found_script, report)
     (args.out / "build-report.json").write_text(json.dumps(report, indent=1) + "\n")
     if meta["attribution"]:
         (args.out / "README.md").write_text(
@@ -175,7 +199,15 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _sources(args, parser) -> tuple[list[tuple[Path, str]], dict]:
-    """The (video, transcript) pairs of --video/--transcript and --grid, and the head's metadata."""
+    """The (video, transcript) pairs of --video/--transcript and --grid, and the head's metadata
+    (with --script, the transcripts are empty: the script's sentences are found in the videos)."""
+    if getattr(args, "script", None) is not None:
+        if args.transcript or args.grid:
+            parser.error("--script: give the takes as --video only (no --transcript or --grid with it)")
+        if not args.video:
+            parser.error("--script: give the take (or takes) that read it as --video")
+        meta = {"source": "user videos", "licence": "", "attribution": ""}
+        return [(Path(v), "") for v in args.video], meta
     if len(args.video) != len(args.transcript):
         parser.error("each --video needs its --transcript (give them in pairs)")
     sources = [(Path(v), t) for v, t in zip(args.video, args.transcript, strict=True)]
@@ -192,6 +224,119 @@ def _sources(args, parser) -> tuple[list[tuple[Path, str]], dict]:
     if not sources:
         parser.error("nothing to measure: give --grid or --video/--transcript pairs")
     return sources, meta
+
+
+def _prompts(args, parser) -> int:
+    from jaxtalk.capture import prompts
+
+    if args.at_least < 1:
+        parser.error(f"--at-least: expected at least 1, got {args.at_least}")
+    if args.minutes is not None and not args.minutes > 0:
+        parser.error(f"--minutes: expected a positive number of minutes, got {args.minutes}")
+    if args.out.exists() and not args.force:
+        print(f"error: {args.out}: exists already (use --force to replace it)", file=sys.stderr)
+        return 2
+    try:
+        texts = prompts.read_sentences(args.sentences)
+        candidates = []
+        for k, text in enumerate(texts):
+            try:
+                candidates.append(prompts.sentence(text))
+            except ValueError as err:
+                where = args.sentences or "the sentence list"
+                raise ValueError(f"{where}: sentence {k + 1}: {err}") from None
+        more = {p: max(n, args.at_least) for p, n in prompts.MORE.items()}
+        script = prompts.choose(candidates, prompts.needs(args.at_least, more), minutes=args.minutes)
+        text = script.text()
+        if args.sentences is not None:
+            text = text.replace(f"# Sentences: {prompts.LICENCE}.", f"# Sentences: from {args.sentences}.")
+        with _io.atomic_path(args.out) as tmp:
+            tmp.write_text(text)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    for p, n in script.short.items():
+        print(f"warning: the list says {p} only {n} times in all, fewer than the {script.need[p]} asked",
+              file=sys.stderr)  # fmt: skip
+    if not args.quiet:
+        least = min(script.counts[p] for p in script.need)
+        print(f"wrote {args.out}: {len(script.sentences)} sentences, about {script.seconds / 60:.1f} "
+              f"minutes read aloud; every phone at least {least} times")  # fmt: skip
+    return 0
+
+
+def _find_script(path: Path, videos: list[Path], quiet: bool):
+    """The `build.Segment` of each script sentence found in the takes, and what was found (for
+    the build report); warnings name the sentences not found and the speech that fits none."""
+    from jaxtalk.capture import script
+    from jaxtalk.capture.build import Segment
+    from jaxtalk.speech import read_audio
+
+    prompts = script.read_script(path)
+    segments, found, scores, unmatched, reread = {}, {}, {}, [], []
+    start = 0
+    for video in videos:
+        audio, rate = read_audio(video)
+        search = script.find_prompts(audio, rate, prompts, start=start, source=video.name)
+        start = search.next
+        # the readings left out first: of two that fit alike, the one find_prompts kept wins
+        for f in search.replaced + search.found:
+            score = f.score
+            line = f.prompt.line
+            where = {"video": str(video), "start": round(f.speech[0], 2), "end": round(f.speech[1], 2),
+                     "clip": [round(f.clip[0], 3), round(f.clip[1], 3)]}  # fmt: skip
+            if line in scores:
+                reread.append(line)
+                if score < scores[line]:
+                    continue
+            scores[line] = score
+            name = f"{video.stem}-line{line:03d}"
+            segments[line] = Segment(video, f.prompt.text, f.clip[0], f.clip[1], name)
+            found[line] = {"line": line, "text": f.prompt.text} | where
+        for a, b in search.unmatched:
+            unmatched.append({"video": str(video), "start": round(a, 2), "end": round(b, 2)})
+            print(f"warning: {video}: the speech at {a:.1f}–{b:.1f} s fits no sentence of {path} "
+                  "(a false start, or words off the script); left out", file=sys.stderr)  # fmt: skip
+    for line in sorted(set(reread)):
+        f = found[line]
+        print(f"warning: {path}, line {line}: read more than once; the reading that fits best, at "
+              f"{f['start']:.1f} s in {f['video']}, is kept", file=sys.stderr)  # fmt: skip
+    missing = [p for p in prompts if p.line not in found]
+    for p in missing:
+        print(f"warning: {path}, line {p.line}: {p.text!r} not found in the take; skipped", file=sys.stderr)
+    if not found:
+        raise ValueError(f"{path}: none of its {len(prompts)} sentences was found in " +
+                         ", ".join(str(v) for v in videos))  # fmt: skip
+    if not quiet:
+        again = f" ({len(set(reread))} read more than once: the best reading kept)" if reread else ""
+        print(f"found {len(found)} of the {len(prompts)} sentences of {path}{again}")
+    report = {
+        "file": str(path),
+        "sentences": len(prompts),
+        "found": [found[line] for line in sorted(found)],
+        "not_found": [{"line": p.line, "text": p.text} for p in missing],
+        "read_again": sorted(set(reread)),
+        "unmatched_speech": unmatched,
+    }
+    return [segments[line] for line in sorted(segments)], report
+
+
+def _script_cover(found: dict, report: dict) -> None:
+    """For each critical viseme class the head lacks, the script's sentences that were not found and
+    would have covered it (recorded in the report, and said)."""
+    from jaxtalk import phones
+    from jaxtalk.capture import prompts
+
+    suggestions = {}
+    for cls in report["coverage"]["missing_critical"]:
+        members = set(phones.VISEME_CLASSES[cls])
+        lines = [p for p in found["not_found"] if members & set(prompts.sentence(p["text"]).phones)]
+        if lines:
+            suggestions[cls] = [p["line"] for p in lines]
+            said = "; ".join(f"line {p['line']}: {p['text']!r}" for p in lines[:3])
+            print(f"warning: sentences of the script not found that would cover {cls}: {said}",
+                  file=sys.stderr)  # fmt: skip
+    found["would_cover"] = suggestions
 
 
 def _idle(args, parser) -> int:
