@@ -106,6 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     i.add_argument("--limit", type=int, help="use only the first N GRID videos")
     i.add_argument("--video", action="append", default=[], help="a video of the person speaking (repeatable)")
     i.add_argument("--transcript", action="append", default=[], help="what the matching --video says")
+    i.add_argument("--script", type=Path, help="the reading script every --video reads (one take)")
     i.add_argument("--allow-mixed", action="store_true", help="accept videos of another person")
     i.add_argument("--force", action="store_true", help="replace the head's idle.npz")
     i.add_argument("-q", "--quiet", action="store_true")
@@ -355,6 +356,9 @@ def _idle(args, parser) -> int:
     try:
         head = Head.load(args.head, fitted=False)
         from jaxtalk.capture.build import measure_idle
+
+        if args.script is not None:
+            sources, _ = _find_script(args.script, [p for p, _ in sources], args.quiet)
 
         measured = measure_idle(sources, head, progress=not args.quiet and sys.stderr.isatty(),
                                 allow_mixed=args.allow_mixed)  # fmt: skip

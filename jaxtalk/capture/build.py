@@ -152,10 +152,10 @@ def clip_audio(clip: Clip) -> tuple[np.ndarray, int]:
     """The audio of a processed clip, read again from its video (its stretch only)."""
     from jaxtalk.speech import read_audio
 
-    audio, rate = read_audio(clip.path)
-    if clip.first_frame:
-        audio = _stretch(audio, rate, clip.first_frame, len(clip.times), clip.fps)
-    return audio, rate
+    if not clip.first_frame:
+        return read_audio(clip.path)
+    audio, rate = _take_audio(str(clip.path), Path(clip.path).stat().st_mtime)
+    return _stretch(audio, rate, clip.first_frame, len(clip.times), clip.fps), rate
 
 
 def _stretch(audio: np.ndarray, rate: int, first: int, count: int, fps: float) -> np.ndarray:
