@@ -89,10 +89,10 @@ def main() -> None:
         ap.error(f"--head: {args.head} has no fitted parameters (coarticulation.npz), so no held-out list")
     size = head.size[0]
     names = head.fitted.info["held_out"][: args.sentences]
-    videos = sorted((args.grid / "video").glob("*.mpg"))
     tracker = tracking.Tracker()
-    # the head builder's reference layout comes from the first video of the corpus
-    _, reference = build.process_clip(videos[0], grid_transcript(videos[0].stem), tracker, None, size)
+    # the real frames are stabilised onto the head's own layout: its first anchors are the reference
+    # points the builder tracked every video onto (a head from one take has its own)
+    reference = np.asarray(head.anchors[: len(tracking.RIGID)], np.float64)
     stack = head.stack_points()
     rows_y, cols_x = mouth_box(head)
     synths = {mode: render.Synthesiser(head, mode=mode) for mode in {r[1] for r in ROWS}}

@@ -4,7 +4,10 @@ For held-out GRID s1 sentences (tracked and stabilised as `benchmarks/fidelity.p
 speech frame is compared with every sample of the phones around it (those of the phone it falls
 in and its neighbours), each warped onto the frame's *tracked* shape: the best mouth-region SSIM
 over them is what a renderer with perfect lip shapes and a perfect selection would reach with
-this head. It also reports the best sample left unwarped.
+this head. It also reports the best sample left unwarped, and the renderer itself (the samples
+and coarticulated modes: their own selection, warp and blend) given the tracked shapes in place of
+the coarticulated ones, beside the same modes as they render: the split of the renderer's SSIM
+loss between the lip shapes it predicts and the images it makes of them.
 
     python benchmarks/fidelity_ceiling.py --grid ../shared/data/grid_s1 [--sentences 8]
 
@@ -14,6 +17,7 @@ Needs the capture extra (dlib).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import warnings
 from pathlib import Path
 
@@ -21,10 +25,12 @@ import numpy as np
 from fidelity import _speech_frames, mouth_box
 from skimage.metrics import structural_similarity
 
-from jaxtalk import phones, warp
+from jaxtalk import phones, render, warp
 from jaxtalk.capture import build, tracking
 from jaxtalk.head import load_default
-from jaxtalk.speech import grid_transcript
+from jaxtalk.speech import Utterance, grid_transcript, read_audio
+
+MODES = ("samples", "coarticulated")
 
 
 def main() -> None:
@@ -36,18 +42,37 @@ def main() -> None:
     head = load_default()
     size = head.size[0]
     names = head.fitted.info["held_out"][: args.sentences]
-    videos = sorted((args.grid / "video").glob("*.mpg"))
     tracker = tracking.Tracker()
-    _, reference = build.process_clip(videos[0], grid_transcript(videos[0].stem), tracker, None, size)
+    # the real frames are stabilised onto the head's own layout: its first anchors are the reference
+    # points the builder tracked every video onto (a head from one take has its own)
+    reference = np.asarray(head.anchors[: len(tracking.RIGID)], np.float64)
     images, points, _ = head.stack_samples()
     rows = head.sample_rows()
     ys, xs = mouth_box(head)
     warped, unwarped, viseme = [], [], []
+    synths = {mode: render.Synthesiser(head, mode=mode) for mode in MODES}
+    given = {(mode, oracle): [] for mode in MODES for oracle in (False, True)}
     for name in names:
         path = args.grid / "video" / f"{name}.mpg"
         clip, _ = build.process_clip(path, grid_transcript(name), tracker, reference, size)
         frames, _ = build.read_frames(path)
         speech = _speech_frames(clip)
+        audio, rate = read_audio(path)
+        utt = Utterance(audio=audio, sample_rate=rate, phones=clip.phones, words=clip.words, source=name)
+        p = render.plan(utt, head)
+        n = min(len(p.targets), len(frames))
+        targets = p.targets.copy()
+        ok = clip.tracked[:n]
+        targets[:n][ok] = clip.points[:n][ok]
+        for mode in MODES:
+            for oracle in (False, True):
+                plan = dataclasses.replace(p, targets=targets) if oracle else p
+                out = list(synths[mode].frames(plan))
+                for i in np.flatnonzero(speech[:n]):
+                    real = tracking.crop(frames[i], clip.matrices[i], size)
+                    given[mode, oracle].append(
+                        structural_similarity(real[ys, xs], out[i][ys, xs], channel_axis=2, data_range=255)
+                    )
         for i in np.flatnonzero(speech):
             real = tracking.crop(frames[i], clip.matrices[i], size)
             t = clip.times[i]
@@ -73,6 +98,10 @@ def main() -> None:
     print(f"| the frame's own phone's viseme image, unwarped | {np.mean(viseme):.3f} |")
     print(f"| the best sample of the phones around it, unwarped | {np.mean(unwarped):.3f} |")
     print(f"| the best sample, warped onto the tracked shape | {np.mean(warped):.3f} |")
+    for mode in MODES:
+        as_rendered = np.mean(given[mode, False])
+        print(f"| the {mode} mode as it renders (its coarticulated shapes) | {as_rendered:.3f} |")
+        print(f"| the {mode} mode given the tracked shapes | {np.mean(given[mode, True]):.3f} |")
 
 
 if __name__ == "__main__":
