@@ -30,13 +30,29 @@ OFF_SCRIPT = "bwat3s"
 
 def test_a_stretch_of_a_video_is_read_frame_exactly():
     whole, fps = build.read_frames(CLIP)
-    for first in (1, 13, 50):
+    for first in range(1, 26):  # every place in its 12-frame groups of pictures, twice
         part, part_fps = build.read_frames(CLIP, first, 4)
         assert part_fps == fps and len(part) == 4
         for k, frame in enumerate(part):
             assert np.array_equal(frame, whole[first + k])
     tail, _ = build.read_frames(CLIP, len(whole) - 2, 10)
     assert len(tail) == 2
+    # a clip that is a stretch of the video, from its first frame or later, reads only its stretch
+    from jaxtalk.capture import tracking
+    from jaxtalk.speech import read_audio
+
+    audio, rate = read_audio(CLIP)
+    tracker, reference = tracking.Tracker(), None
+    for start in (0.0, 1.2):
+        segment = build.Segment(CLIP, "bin blue at f two now", start, start + 1.0, "part")
+        clip, reference = build.process_clip(segment, segment.transcript, tracker, reference, 128, None)
+        first = round(start * fps)
+        assert clip.first_frame == first and len(clip.times) == 25
+        frames = build.clip_frames(clip)
+        assert len(frames) == 25 and all(np.array_equal(f, whole[first + k]) for k, f in enumerate(frames))
+        sound, sound_rate = build.clip_audio(clip)
+        assert sound_rate == rate and np.array_equal(sound, audio[round(first / fps * rate) :][: len(sound)])
+        assert abs(len(sound) / rate - 1.0) < 1e-3
 
 
 @pytest.fixture(scope="module")

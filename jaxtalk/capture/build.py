@@ -89,6 +89,10 @@ class Clip:
     first_frame: int = 0  # where the clip starts in its video (a `Segment` of a longer take)
 
 
+#: How far before a clip's first frame `read_frames` seeks the file; it decodes the rest.
+SEEK_BEFORE = 2.0
+
+
 def read_frames(path: Path, first: int = 0, count: int | None = None) -> tuple[list[np.ndarray], float]:
     """The frames of a video (and its frame rate): all of them, or `count` from frame `first` on
     (ffmpeg seeks there rather than decoding the frames before)."""
@@ -99,10 +103,15 @@ def read_frames(path: Path, first: int = 0, count: int | None = None) -> tuple[l
         fps = float(reader.get_meta_data().get("fps", 25.0))
         if first > 0:
             reader.close()
-            # a tenth of a frame early, so that rounding cannot skip `first`; half a frame early would
-            # make ffmpeg's constant-rate output repeat it
-            seek = ["-ss", f"{(first - 0.1) / fps:.6f}"]
-            reader = imageio.get_reader(str(path), "ffmpeg", input_params=seek)
+            # a tenth of a frame early, so that rounding cannot skip `first` (half a frame early
+            # would make ffmpeg's constant-rate output repeat it). ffmpeg seeks the file to
+            # SEEK_BEFORE earlier and decodes the rest: seeking the file right to the frame gives
+            # broken frames in MPEG program streams (GRID's .mpg: 8 frames of every 12)
+            t = (first - 0.1) / fps
+            before = max(0.0, t - SEEK_BEFORE)
+            seek = ["-ss", f"{before:.6f}"] if before else []
+            reader = imageio.get_reader(str(path), "ffmpeg", input_params=seek,
+                                        output_params=["-ss", f"{t - before:.6f}"])  # fmt: skip
         frames = []
         for f in reader:
             frames.append(np.asarray(f))
@@ -136,7 +145,7 @@ class Segment:
 
 @functools.lru_cache(maxsize=1)
 def _take_audio(path: str, mtime: float) -> tuple[np.ndarray, int]:
-    """A take's whole audio, read once for all of its segments (`mtime`: a changed file is read again)."""
+    """A video's whole audio, read once for all of its segments (`mtime`: a changed file is read again)."""
     from jaxtalk.speech import read_audio
 
     return read_audio(path)
@@ -144,16 +153,12 @@ def _take_audio(path: str, mtime: float) -> tuple[np.ndarray, int]:
 
 def clip_frames(clip: Clip) -> list[np.ndarray]:
     """The frames of a processed clip, read again from its video (its stretch only)."""
-    frames, _ = read_frames(clip.path, clip.first_frame, len(clip.times) if clip.first_frame else None)
+    frames, _ = read_frames(clip.path, clip.first_frame, len(clip.times))
     return frames
 
 
 def clip_audio(clip: Clip) -> tuple[np.ndarray, int]:
     """The audio of a processed clip, read again from its video (its stretch only)."""
-    from jaxtalk.speech import read_audio
-
-    if not clip.first_frame:
-        return read_audio(clip.path)
     audio, rate = _take_audio(str(clip.path), Path(clip.path).stat().st_mtime)
     return _stretch(audio, rate, clip.first_frame, len(clip.times), clip.fps), rate
 
