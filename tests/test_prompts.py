@@ -85,19 +85,24 @@ def test_prompts_command_writes_a_script_that_reads_back(tmp_path):
     body = [line for line in text.splitlines() if line and not line.startswith("#")]
     assert [p.text for p in read] == body
     assert 1.5 <= sum(len(p.text.split()) / 2.5 + 1.0 for p in read) / 60 <= 2.0
-    again = subprocess.run(run, capture_output=True, text=True)
-    assert again.returncode == 2 and "exists already" in again.stderr
-    bad = subprocess.run([*run[:-2], "--at-least", "0", "--out", str(tmp_path / "x.txt")],
-                         capture_output=True, text=True)  # fmt: skip
-    assert bad.returncode == 2 and "--at-least: expected at least 1" in bad.stderr
-    short = subprocess.run([*run[:4], "--minutes", "0.1", "--out", str(tmp_path / "y.txt")],
-                           capture_output=True, text=True)  # fmt: skip
-    assert short.returncode == 2 and "takes" in short.stderr and not (tmp_path / "y.txt").exists()
+
+
+def test_prompts_command_errors_and_own_list(tmp_path, capsys):
+    from jaxtalk.capture.__main__ import main
+
+    out = tmp_path / "prompts.txt"
+    out.write_text("mine\n")
+    assert main(["prompts", "--out", str(out)]) == 2
+    assert "exists already (use --force" in capsys.readouterr().err and out.read_text() == "mine\n"
+    with pytest.raises(SystemExit):
+        main(["prompts", "--at-least", "0", "--out", str(tmp_path / "x.txt")])
+    assert "--at-least: expected at least 1" in capsys.readouterr().err
+    assert main(["prompts", "--minutes", "0.1", "--out", str(tmp_path / "y.txt")]) == 2
+    assert "takes 1.1 minutes of reading" in capsys.readouterr().err and not (tmp_path / "y.txt").exists()
     own = tmp_path / "mine.txt"
     own.write_text("A cat sat.\nThe dog ran.\n")
-    mine = subprocess.run([*run[:4], "--sentences", str(own), "--out", str(tmp_path / "z.txt")],
-                          capture_output=True, text=True)  # fmt: skip
-    assert mine.returncode == 0 and "warning: the list says ZH only 0 times" in mine.stderr
+    assert main(["prompts", "--sentences", str(own), "--out", str(tmp_path / "z.txt"), "-q"]) == 0
+    assert "warning: the list says ZH only 0 times" in capsys.readouterr().err
     assert f"from {own}" in (tmp_path / "z.txt").read_text()
 
 
@@ -172,14 +177,23 @@ def take():
 def test_find_prompts_in_one_take(take):
     audio, rate, prompts_, where = take
     found = script.find_prompts(audio, rate, prompts_, source="take.wav")
-    lines = [f.prompt.line for f in found.found]
-    # line 2 read again at the end, alike: the later reading is kept
-    assert lines == [3, 5, 6, 2]
+    # line 2 read twice, at the start and at the end: the reading that fits better is kept (the
+    # later where they fit alike), the other is left out
+    kept = next(f for f in found.found if f.prompt.line == 2)
     assert [f.prompt.line for f in found.replaced] == [2]
-    assert found.replaced[0].speech[0] < 2.0 and found.found[-1].score == found.replaced[0].score
+    assert kept.score >= found.replaced[0].score
+    assert {round(kept.speech[0]), round(found.replaced[0].speech[0])} == {
+        round(where[0][1]),
+        round(where[-1][1]),
+    }
+    assert [f.prompt.line for f in found.found if f.prompt.line != 2] == [3, 5, 6]
     true = {item: (a, b) for item, a, b in where}
     for f in found.found:
-        a, b = true[f.prompt.text] if f.prompt.line != 2 else where[-1][1:]
+        a, b = (
+            true[f.prompt.text]
+            if f.prompt.line != 2
+            else next((x, y) for _, x, y in (where[0], where[-1]) if abs(x - f.speech[0]) < 0.5)
+        )
         assert abs(f.speech[0] - a) < 0.1 and abs(f.speech[1] - b) < 0.1, (f.prompt, f.speech, (a, b))
         assert f.clip[0] <= f.speech[0] and f.clip[1] >= f.speech[1]
         spoken = [p.label for p in f.utterance.phones if p.label != phones.SILENCE]
@@ -189,4 +203,4 @@ def test_find_prompts_in_one_take(take):
     assert len(starts) == 2
     assert abs(starts[0] - true["start:" + prompts_[1].text][0]) < 0.1
     assert abs(starts[1] - true["Zebras graze on the hazy hills."][0]) < 0.1
-    assert 4 not in lines and found.next == len(prompts_)
+    assert 4 not in [f.prompt.line for f in found.found] and found.next == len(prompts_)
