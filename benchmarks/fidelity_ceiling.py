@@ -7,7 +7,10 @@ over them is what a renderer with perfect lip shapes and a perfect selection wou
 this head. It also reports the best sample left unwarped, and the renderer itself (the samples
 and coarticulated modes: their own selection, warp and blend) given the tracked shapes in place of
 the coarticulated ones, beside the same modes as they render: the split of the renderer's SSIM
-loss between the lip shapes it predicts and the images it makes of them.
+loss between the lip shapes it predicts and the images it makes of them. Two more rows split the
+shapes' error in two: the renderer's shapes moved by the sentence's mean error (its posture, which
+its text cannot tell), and the converse, the tracked shapes moved to the renderer's mean (the
+speaker's own motion, about the posture the renderer gives every sentence).
 
     python benchmarks/fidelity_ceiling.py --grid ../shared/data/grid_s1 [--sentences 8]
 
@@ -51,7 +54,7 @@ def main() -> None:
     ys, xs = mouth_box(head)
     warped, unwarped, viseme = [], [], []
     synths = {mode: render.Synthesiser(head, mode=mode) for mode in MODES}
-    given = {(mode, oracle): [] for mode in MODES for oracle in (False, True)}
+    given = {(mode, oracle): [] for mode in MODES for oracle in (False, "posture", "motion", True)}
     for name in names:
         path = args.grid / "video" / f"{name}.mpg"
         clip, _ = build.process_clip(path, grid_transcript(name), tracker, reference, size)
@@ -61,14 +64,20 @@ def main() -> None:
         utt = Utterance(audio=audio, sample_rate=rate, phones=clip.phones, words=clip.words, source=name)
         p = render.plan(utt, head)
         n = min(len(p.targets), len(frames))
-        targets = p.targets.copy()
         ok = clip.tracked[:n]
-        targets[:n][ok] = clip.points[:n][ok]
+        tracked = p.targets.copy()
+        tracked[:n][ok] = clip.points[:n][ok]
+        # the sentence's posture, which its text cannot tell: the mean error over its speech frames
+        on = speech[:n]
+        mean_error = (clip.points[:n][on] - p.targets[:n][on]).mean(axis=0)
+        posture = p.targets + mean_error
+        # and the converse: the speaker's own motion about the renderer's posture
+        motion = tracked - mean_error
+        variants = ((False, p.targets), ("posture", posture), ("motion", motion), (True, tracked))
         for mode in MODES:
-            for oracle in (False, True):
-                plan = dataclasses.replace(p, targets=targets) if oracle else p
-                out = list(synths[mode].frames(plan))
-                for i in np.flatnonzero(speech[:n]):
+            for oracle, targets in variants:
+                out = list(synths[mode].frames(dataclasses.replace(p, targets=targets)))
+                for i in np.flatnonzero(on):
                     real = tracking.crop(frames[i], clip.matrices[i], size)
                     given[mode, oracle].append(
                         structural_similarity(real[ys, xs], out[i][ys, xs], channel_axis=2, data_range=255)
@@ -101,6 +110,10 @@ def main() -> None:
     for mode in MODES:
         as_rendered = np.mean(given[mode, False])
         print(f"| the {mode} mode as it renders (its coarticulated shapes) | {as_rendered:.3f} |")
+        posture = np.mean(given[mode, "posture"])
+        print(f"| the {mode} mode, its shapes moved by the sentence's mean error | {posture:.3f} |")
+        motion = np.mean(given[mode, "motion"])
+        print(f"| the {mode} mode given the tracked shapes moved to its own mean | {motion:.3f} |")
         print(f"| the {mode} mode given the tracked shapes | {np.mean(given[mode, True]):.3f} |")
 
 
