@@ -114,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
     pr.add_argument("--out", required=True, type=Path, help="the script file to write")
     pr.add_argument("--minutes", type=float, help="fill the script up to about this reading time")
     pr.add_argument("--at-least", type=int, default=5,
-                    help="times each phone is said (default 5; B, P, M, AA, AE at least 8)")  # fmt: skip
+                    help="times each phone is said (default 5; bilabials, open vowels 8)")  # fmt: skip
     pr.add_argument("--sentences", type=Path, help="choose from this list (one a line) instead of jaxtalk's")
     pr.add_argument("--force", action="store_true", help="replace an existing file")
     pr.add_argument("-q", "--quiet", action="store_true")

@@ -6,7 +6,8 @@ multicover: each step takes the sentence that fills most of what is still missin
 reading, until every phone of the inventory is said at least `need` times — more for the
 bilabials and the open vowels, whose samples the renderer leans on most (a closed or wide mouth
 shows every flaw of a warp). The builder keeps up to 8 samples a phone (``--samples``), so the
-default asks for 5 of each phone and 8 of B, P, M, AA and AE.
+default asks for 5 of each phone and 8 of the bilabials (B, M, P) and the open vowels (AA, AE,
+AH, AW, AY).
 
 Reading time is estimated at `WORDS_PER_SECOND` plus `PAUSE` after each sentence: an even,
 careful reading pace, as a speaker reads prompts for a recording.
@@ -28,7 +29,7 @@ LICENCE = "MIT (the jaxtalk prompt sentences, written for the package)"
 #: Each phone at least this often in a script by default ...
 AT_LEAST = 5
 #: ... and these more often: the bilabial closure and the open vowels.
-MORE = {"B": 8, "P": 8, "M": 8, "AA": 8, "AE": 8}
+MORE = {p: 8 for p in (*_phones.VISEME_CLASSES["bilabial"], *_phones.VISEME_CLASSES["open vowel"])}
 #: Reading pace for the time estimate: words a second, and the pause after each sentence (s).
 WORDS_PER_SECOND = 2.5
 PAUSE = 1.0
