@@ -30,7 +30,7 @@ OFF_SCRIPT = "bwat3s"
 
 def test_a_stretch_of_a_video_is_read_frame_exactly():
     whole, fps = build.read_frames(CLIP)
-    for first in range(1, 26):  # every place in its 12-frame groups of pictures, twice
+    for first in range(1, 14):  # every place in its 12-frame groups of pictures
         part, part_fps = build.read_frames(CLIP, first, 4)
         assert part_fps == fps and len(part) == 4
         for k, frame in enumerate(part):

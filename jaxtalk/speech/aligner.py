@@ -107,19 +107,26 @@ def _ensure_words(decoder, added: set, words: list[str]) -> None:
             added.add(w)
 
 
+def _first_pass(decoder, pcm: bytes):
+    """The words pass on a fresh stream: pocketsphinx's hypothesis, or None where no path was
+    found. Raises pocketsphinx's RuntimeError."""
+    with warnings.catch_warnings():
+        # "deprecated and unnecessary" in pocketsphinx 5.1, yet without it a decoder's result
+        # depends on the utterances before (a test checks that it does not)
+        warnings.simplefilter("ignore", DeprecationWarning)
+        decoder.start_stream()
+    decoder.start_utt()
+    decoder.process_raw(pcm, full_utt=True)
+    decoder.end_utt()
+    hyp = decoder.hyp()
+    return None if hyp is None or decoder.seg() is None else hyp
+
+
 def _passes(decoder, pcm: bytes):
     """Both passes on a fresh stream: (phones, words) as (name, start frame, frames), or None
     where no alignment was found."""
     try:
-        with warnings.catch_warnings():
-            # "deprecated and unnecessary" in pocketsphinx 5.1, yet without it a decoder's result
-            # depends on the utterances before (a test checks that it does not)
-            warnings.simplefilter("ignore", DeprecationWarning)
-            decoder.start_stream()
-        decoder.start_utt()
-        decoder.process_raw(pcm, full_utt=True)
-        decoder.end_utt()
-        if decoder.seg() is None or decoder.hyp() is None:
+        if _first_pass(decoder, pcm) is None:
             return None
         decoder.set_alignment()
         decoder.start_utt()
@@ -256,18 +263,10 @@ def fit_score(audio: np.ndarray, sample_rate: int, transcript: str) -> float | N
         _ensure_words(d, added, words)
         try:
             d.set_align_text(" ".join(words))
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", DeprecationWarning)
-                d.start_stream()
-            d.start_utt()
-            d.process_raw(pcm, full_utt=True)
-            d.end_utt()
-            hyp = d.hyp()
-            if hyp is None or d.seg() is None:
-                return None
+            hyp = _first_pass(d, pcm)
         except RuntimeError:
             return None
-    return float(hyp.score)
+    return None if hyp is None else float(hyp.score)
 
 
 #: Longest and shortest stop (closure + release) after silence; see `_trim_closures`.
