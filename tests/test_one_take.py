@@ -4,6 +4,7 @@ the script and one skipped), read against its script, built into a head whose li
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from collections import Counter
@@ -105,6 +106,10 @@ def test_a_head_from_one_take_of_a_script(take, tmp_path):
     assert [f["line"] for f in said["found"]] == [2 + SCRIPT.index(n) for n in SCRIPT if n != SKIPPED]
     assert said["not_found"] == [{"line": skipped_line, "text": grid_transcript(SKIPPED)}]
     assert said["read_again"] == [7]
+    # the false start (half a second of speech) and any clicks at the joins are counted, not listed
+    short = [u for u in said["unmatched_speech"] if u["end"] - u["start"] < 0.8]
+    assert re.search(rf"warning: {len(short)} short sounds? fits? no sentence \(under 0\.8 s", proc.stderr)
+    assert proc.stderr.count("fits no sentence of") == len(said["unmatched_speech"]) - len(short)
     off = [u["start"] for u in said["unmatched_speech"]]
     assert any(abs(t - (starts["false start"] + 0.6)) < 0.3 for t in off), off
     assert sorted(p.name for p in tracks.glob("*.npz")) == sorted(

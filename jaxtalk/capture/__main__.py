@@ -266,6 +266,10 @@ def _prompts(args, parser) -> int:
     return 0
 
 
+#: Stretches of sound shorter than this (seconds) that fit no sentence are counted, not listed.
+SHORT_NOISE = 0.8
+
+
 def _find_script(path: Path, videos: list[Path], quiet: bool):
     """The `build.Segment` of each script sentence found in the takes, and what was found (for
     the build report); warnings name the sentences not found and the speech that fits none."""
@@ -296,8 +300,14 @@ def _find_script(path: Path, videos: list[Path], quiet: bool):
             found[line] = {"line": line, "text": f.prompt.text} | where
         for a, b in search.unmatched:
             unmatched.append({"video": str(video), "start": round(a, 2), "end": round(b, 2)})
-            print(f"warning: {video}: the speech at {a:.1f}–{b:.1f} s fits no sentence of {path} "
-                  "(a false start, or words off the script); left out", file=sys.stderr)  # fmt: skip
+            if b - a >= SHORT_NOISE:
+                print(f"warning: {video}: the speech at {a:.1f}–{b:.1f} s fits no sentence of {path} "
+                      "(a false start, or words off the script); left out", file=sys.stderr)  # fmt: skip
+    short = [u for u in unmatched if u["end"] - u["start"] < SHORT_NOISE]
+    if short:
+        what = "sound fits" if len(short) == 1 else "sounds fit"
+        print(f"warning: {len(short)} short {what} no sentence (under {SHORT_NOISE} s: breaths, clicks, "
+              "false starts); left out, and listed in build-report.json", file=sys.stderr)  # fmt: skip
     for line in sorted(set(reread)):
         f = found[line]
         print(f"warning: {path}, line {line}: read more than once; the reading that fits best, at "
