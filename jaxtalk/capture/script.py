@@ -22,7 +22,7 @@ the builder treats it as one clip.
 from __future__ import annotations
 
 import dataclasses
-import warnings
+import functools
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -153,15 +153,10 @@ def _aligned(audio, rate, clip, prompt: Prompt, source: str):
     from jaxtalk.speech import aligner
 
     a, b = int(clip[0] * rate), int(clip[1] * rate)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        try:
-            utt = aligner.align(audio[a:b], rate, prompt.text, source=source)
-        except ValueError:
-            return None
-    if any("may not fit" in str(w.message) for w in caught):
+    try:
+        return aligner.align(audio[a:b], rate, prompt.text, source=source, misfit_error=True)
+    except ValueError:
         return None
-    return utt
 
 
 def find_prompts(audio: np.ndarray, rate: int, prompts: Sequence[Prompt], *, start: int = 0,
@@ -187,8 +182,8 @@ def find_prompts(audio: np.ndarray, rate: int, prompts: Sequence[Prompt], *, sta
     i = 0
     n = len(prompts)
 
-    def around(k: int) -> list[int]:
-        return list(range(max(0, k - BACK), min(n, k + AHEAD + 1)))
+    def around(k: int) -> tuple[int, ...]:
+        return tuple(range(max(0, k - BACK), min(n, k + AHEAD + 1)))
 
     def clip_of(first: int, last: int) -> tuple[float, float]:
         lo = spans[first - 1][1] if first > 0 else 0.0
@@ -196,7 +191,8 @@ def find_prompts(audio: np.ndarray, rate: int, prompts: Sequence[Prompt], *, sta
         a, b = spans[first][0], spans[last][1]
         return max(0.0, a - min(MARGIN, (a - lo) / 2)), min(duration, b + min(MARGIN, (hi - b) / 2))
 
-    def attempt(first: int, last: int, candidates: list[int]):
+    @functools.cache
+    def attempt(first: int, last: int, candidates: tuple[int, ...]):
         clip = clip_of(first, last)
         best = _fit(audio, rate, clip, prompts, candidates)
         if best is None:
@@ -206,7 +202,7 @@ def find_prompts(audio: np.ndarray, rate: int, prompts: Sequence[Prompt], *, sta
 
     while i < len(spans):
         hit = None
-        for candidates in (around(expected), list(range(n))):
+        for candidates in (around(expected), tuple(range(n))):
             # the stretch alone; else, when the next stretch alone fits, this one was a false start;
             # else the stretch joined with the next ones (a sentence with long pauses inside)
             hit = attempt(i, i, candidates)

@@ -99,6 +99,12 @@ def to_model_rate(audio: np.ndarray, rate: int) -> np.ndarray:
     return _resample(np.asarray(audio, np.float32), rate)
 
 
+def _pcm(audio: np.ndarray, rate: int) -> tuple[np.ndarray, bytes]:
+    """The audio at `MODEL_RATE` (float32, clipped to ±1) and as the decoder's 16-bit input."""
+    samples = np.clip(_resample(np.asarray(audio, np.float32), rate), -1, 1)
+    return samples, (samples * 32767).astype("<i2").tobytes()
+
+
 def _ensure_words(decoder, added: set, words: list[str]) -> None:
     for w in set(words):
         if decoder.lookup_word(w) is None and w not in added:
@@ -177,6 +183,7 @@ def align(
     source: str = "",
     beams: tuple[float | None, ...] | None = None,
     refine: bool = True,
+    misfit_error: bool = False,
 ) -> Utterance:
     """Align `transcript` to `audio` (mono float32 at `sample_rate`).
 
@@ -187,6 +194,7 @@ def align(
       pocketsphinx's, then `RETRY_BEAMS`.
     - `refine`: move pocketsphinx's boundaries of stops after silence to their closures and
       release bursts (`release_bursts`); False keeps the decoder's own.
+    - `misfit_error`: an alignment that looks forced (below) is a `ValueError`, not a warning.
 
     **Returns:** an `Utterance` with pocketsphinx's phones and words (silence as ``SIL``).
 
@@ -200,8 +208,7 @@ def align(
     duration = len(audio) / sample_rate
     if duration < 0.1:
         raise ValueError(f"audio: {duration:.3f} s is too short to align")
-    samples = np.clip(_resample(np.asarray(audio, np.float32), sample_rate), -1, 1)
-    pcm = (samples * 32767).astype("<i2").tobytes()
+    samples, pcm = _pcm(audio, sample_rate)
     with _lock:
         tried = (None, *RETRY_BEAMS) if beams is None else tuple(beams)
         for beam in tried:
@@ -223,7 +230,10 @@ def align(
     why = misfit([(n, k) for n, _, k in ph])
     if why:
         where = source.removesuffix(" + pocketsphinx") or "audio"
-        warnings.warn(f"{where}: the transcript may not fit the audio ({why})", stacklevel=2)
+        message = f"{where}: the transcript may not fit the audio ({why})"
+        if misfit_error:
+            raise ValueError(message)
+        warnings.warn(message, stacklevel=2)
     phone_iv = []
     for name, start, dur in ph:
         label = _phones.SILENCE if _is_silence(name) else name
@@ -254,10 +264,9 @@ def fit_score(audio: np.ndarray, sample_rate: int, transcript: str) -> float | N
     sentences a stretch of speech is (`jaxtalk.capture.script`), about 30 ms for a 3-second one.
     """
     words = normalise_transcript(transcript)
-    samples = np.clip(_resample(np.asarray(audio, np.float32), sample_rate), -1, 1)
-    if len(samples) < 0.1 * MODEL_RATE:
+    if len(audio) < 0.1 * sample_rate:
         return None
-    pcm = (samples * 32767).astype("<i2").tobytes()
+    _, pcm = _pcm(audio, sample_rate)
     with _lock:
         d, added = _get_decoder(None)
         _ensure_words(d, added, words)
