@@ -33,6 +33,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from fitting import model as M  # noqa: E402
+from fitting.context import apply_context  # noqa: E402
 from fitting.data import load_tracks, make_batch  # noqa: E402
 from fitting.evaluate import speech_mask  # noqa: E402
 from jaxtalk import features  # noqa: E402
@@ -55,7 +56,11 @@ def main() -> None:
     batch = make_batch(test, model, rest=head.shape(P.SILENCE))
     params = jax.tree_util.tree_map(jnp.asarray, head.fitted.params)
     static = np.asarray(model.project(head.stack_points().reshape(len(P.VISEMES), -1)))
-    fitted = np.asarray(M.predict(params, jnp.asarray(head.fitted.targets), batch))
+    blend = np.asarray(M.predict(params, jnp.asarray(head.fitted.targets), batch))
+    # what the renderer shows before it restores the articulation: the blend with its phone-context
+    # correction, where the parameters have one
+    context = head.fitted.context
+    fitted = blend if context is None else apply_context(context, test, blend)
     linear = np.asarray(M.baseline("linear", jnp.asarray(static), batch))
     observed = np.asarray(batch.observed)
     mask = speech_mask(test, batch)
@@ -88,7 +93,9 @@ def main() -> None:
     print("| model | RMSE px | × linear | lip-opening r |")
     print("|---|---|---|---|")
     print(f"| linear interpolation | {base:.2f} | 1.00 | {pooled_r(gaps(linear), real):.3f} |")
-    for name, pred in (("fitted (shipped)", fitted), ("fitted + oracle offset", offset)):
+    models = [("fitted dominance", blend)] if context is not None else []
+    models += [("fitted (shipped)", fitted), ("fitted + oracle offset", offset)]
+    for name, pred in models:
         e = rmse_px(pred)
         print(f"| {name} | {e:.2f} | {e / base:.2f} | {pooled_r(gaps(pred), real):.3f} |")
     print(f"| fitted + oracle offset and gain (gap only) | – | – | {pooled_r(gained, real):.3f} |")

@@ -18,6 +18,7 @@ import warnings
 from pathlib import Path
 
 from fitting import model as _model
+from fitting.context import ContextOptions, fit_context
 from fitting.data import load_tracks, make_batch, split
 from fitting.evaluate import articulation, evaluate
 from fitting.solve import LINEAR_SOLVERS, PRECISIONS, SOLVERS, SolverOptions, fit_coarticulation
@@ -45,6 +46,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--max-steps", type=int, default=None)
     p.add_argument("--precision", choices=PRECISIONS, default=None, help="arithmetic of the solves")
     p.add_argument("--no-targets", action="store_true", help="keep the head's static targets")
+    p.add_argument("--no-context", action="store_true", help="fit no phone-context correction")
     p.add_argument("-q", "--quiet", action="store_true")
     p.add_argument("--force", action="store_true", help="overwrite --out")
     return p
@@ -69,7 +71,7 @@ def read_config(path: str | None) -> dict:
         raise ValueError(f"--config {file}: not a text file in UTF-8 (byte {err.start})") from None
     except tomllib.TOMLDecodeError as err:
         raise ValueError(f"--config {file}: not valid TOML ({err})") from None
-    known = {"held_out", "seed", "rest_offset", "solver", "priors"}
+    known = {"held_out", "seed", "rest_offset", "solver", "priors", "context"}
     unknown = set(cfg) - known
     if unknown:
         raise ValueError(f"--config {file}: unknown keys {', '.join(sorted(unknown))}")
@@ -80,11 +82,12 @@ def read_config(path: str | None) -> dict:
         raise ValueError(f"--config {file}: seed: expected a non-negative integer, got {seed!r}")
     if not isinstance(cfg.get("rest_offset", True), bool):
         raise ValueError(f"--config {file}: rest_offset: expected true or false")
-    for table in ("solver", "priors"):
+    for table in ("solver", "priors", "context"):
         if not isinstance(cfg.get(table, {}), dict):
             raise ValueError(f"--config {file}: {table}: expected a table [{table}]")
     try:
         _options(cfg, _NO_OVERRIDES)
+        context_options(cfg, False)
     except ValueError as err:
         raise ValueError(f"--config {file}: {err}") from None
     return cfg
@@ -112,6 +115,17 @@ def _options(cfg: dict, args) -> tuple[SolverOptions, _model.Priors]:
     return options, pri
 
 
+def context_options(cfg: dict, disabled: bool) -> ContextOptions:
+    """The ``[context]`` table of a config as `ContextOptions` (`disabled`: --no-context)."""
+    table = dict(cfg.get("context", {}))
+    if disabled:
+        table["enabled"] = False
+    try:
+        return ContextOptions(**table)
+    except TypeError as err:
+        raise ValueError(f"context: {err}") from None
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     say = (lambda *_: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
@@ -124,6 +138,7 @@ def main(argv: list[str] | None = None) -> int:
 
         cfg = read_config(args.config)
         options, priors = _options(cfg, args)
+        ctx_options = context_options(cfg, args.no_context)
         out = Path(args.out)
         if out.exists() and not args.force:
             raise ValueError(f"--out {out}: exists already (use --force to overwrite)")
@@ -158,8 +173,13 @@ def main(argv: list[str] | None = None) -> int:
         steps = [r.steps for r in fit.results]
         say(f"solved in {fit.seconds:.1f} s; steps per PC {min(steps)}–{max(steps)}; "
             f"{sum(r.converged for r in fit.results)}/{len(fit.results)} PCs converged")  # fmt: skip
-        restored = articulation(fit, train, head, rest_offset=rest_offset)
-        ev = evaluate(fit, test, head, rest_offset=rest_offset, articulation=restored)
+        plain = articulation(fit, train, head, rest_offset=rest_offset)
+        context, restored = None, plain
+        if ctx_options.enabled:
+            context = fit_context(fit, train, head, options=ctx_options, rest_offset=rest_offset)
+            restored = articulation(fit, train, head, rest_offset=rest_offset, context=context)
+        ev = evaluate(fit, test, head, rest_offset=rest_offset, articulation=restored, context=context,
+                      plain_articulation=plain)  # fmt: skip
         table = ev.table()
         if not args.quiet:
             print(table)
@@ -175,6 +195,7 @@ def main(argv: list[str] | None = None) -> int:
             "steps": steps,
             "rest_offset": rest_offset,
             "priors": {k: getattr(priors, k) for k in priors.__dataclass_fields__},
+            "context": {k: getattr(ctx_options, k) for k in ctx_options.__dataclass_fields__},
             "held_out_figures": {
                 r.name: {
                     "rmse_px": r.rmse_px,
@@ -186,8 +207,9 @@ def main(argv: list[str] | None = None) -> int:
             },
         }
         model = head.shape_model
-        FittedParams(fit.params, model.mean, model.components, head.size,
-                     fit.targets if priors.fit_targets else None, info, restored).save(out)  # fmt: skip
+        targets = fit.targets if priors.fit_targets else None
+        tables = (fit.params, model.mean, model.components, head.size, targets)
+        FittedParams(*tables, info, restored, context).save(out)
         say(f"wrote {out}")
         if args.report:
             Path(args.report).write_text(json.dumps(info, indent=1) + "\n", encoding="utf-8")

@@ -20,6 +20,8 @@ from jaxtalk import coarticulation, features
 from jaxtalk import phones as _phones
 
 ROWS = (
+    "fitted, context, articulation restored",
+    "fitted, context",
     "fitted",
     "fitted, articulation restored",
     "fitted dominance, static targets",
@@ -85,18 +87,31 @@ def speech_mask(sentences: Sequence[Sentence], batch: Batch) -> np.ndarray:
     return mask
 
 
-def predictions(fit, batch: Batch, articulation=None) -> dict[str, np.ndarray]:
-    """(N, T, k) trajectories of every model of `ROWS` (the restored articulation where
-    `articulation`, a `jaxtalk.coarticulation.Articulation`, is given)."""
+def predictions(fit, batch: Batch, articulation=None, *, context=None, sentences=None,
+                plain_articulation=None) -> dict[str, np.ndarray]:  # fmt: skip
+    """(N, T, k) trajectories of the models of `ROWS`: the rows with a context correction where
+    `context` (a `jaxtalk.coarticulation.Context`, with the batch's `sentences`) is given, and
+    those restoring the articulation where `articulation` (a `jaxtalk.coarticulation.Articulation`
+    of the model it follows: the corrected one where there is a context) is given;
+    `plain_articulation`: the one measured on the uncorrected blend, for its own row."""
     static = jnp.asarray(fit.static_targets)
     fitted_t = jnp.asarray(fit.targets)
     k = static.shape[1]
     default = coarticulation.default_params(len(_phones.VISEMES), k, dtype=static.dtype)
     fitted = np.asarray(_model.predict(fit.params, fitted_t, batch))
-    restored = {}
-    if articulation is not None:
-        restored["fitted, articulation restored"] = articulation.apply(fitted, posture=False)
+    extra, restored = {}, {}
+    plain = articulation if context is None else plain_articulation
+    if context is not None:
+        from fitting.context import apply_context
+
+        corrected = apply_context(context, sentences, fitted)
+        if articulation is not None:
+            extra["fitted, context, articulation restored"] = articulation.apply(corrected, posture=False)
+        extra["fitted, context"] = corrected
+    if plain is not None:
+        restored["fitted, articulation restored"] = plain.apply(fitted, posture=False)
     return {
+        **extra,
         "fitted": fitted,
         **restored,
         "fitted dominance, static targets": np.asarray(_model.predict(fit.params, static, batch)),
@@ -107,16 +122,21 @@ def predictions(fit, batch: Batch, articulation=None) -> dict[str, np.ndarray]:
     }
 
 
-def articulation(fit, sentences: Sequence[Sentence], head, *, rest_offset: bool = True):
+def articulation(fit, sentences: Sequence[Sentence], head, *, rest_offset: bool = True, context=None):
     """The `jaxtalk.coarticulation.Articulation` of a fit, measured on the speech frames of
     `sentences` (its training tracks): one gain for the whole movement, the one that gives the
     fitted inner-lip opening the spread of the tracks' (and the tracks' mean), and the mean of the
-    rest offsets the fit removed from those tracks (the speaking posture)."""
+    rest offsets the fit removed from those tracks (the speaking posture). With `context` (a
+    `jaxtalk.coarticulation.Context`), of the blend that it corrects, as the renderer shows it."""
     model = head.shape_model
     batch = make_batch(sentences, model, rest=head.shape(_phones.SILENCE) if rest_offset else None)
     mask = speech_mask(sentences, batch)
     observed = np.asarray(batch.observed)
     fitted = np.asarray(_model.predict(fit.params, jnp.asarray(fit.targets), batch))
+    if context is not None:
+        from fitting.context import apply_context
+
+        fitted = apply_context(context, sentences, fitted)
     comps, mean = np.asarray(model.components), np.asarray(model.mean)
 
     def opening(pcs):
@@ -130,7 +150,7 @@ def articulation(fit, sentences: Sequence[Sentence], head, *, rest_offset: bool 
 
 
 def evaluate(fit, sentences: Sequence[Sentence], head, *, rest_offset: bool = True,
-             articulation=None) -> Evaluation:  # fmt: skip
+             articulation=None, context=None, plain_articulation=None) -> Evaluation:  # fmt: skip
     """Figures of every model of `ROWS` on `sentences` (held out from the fit).
 
     **Arguments:**
@@ -140,6 +160,8 @@ def evaluate(fit, sentences: Sequence[Sentence], head, *, rest_offset: bool = Tr
     - `head`: the head the fit was made for.
     - `rest_offset`: remove each sentence's rest-pose offset as the fit did (`make_batch`).
     - `articulation`: the fit's `Articulation` (`articulation`), for the row that restores it.
+    - `context`: the fit's `Context` correction (`fitting.context.fit_context`), for its rows;
+      `articulation` is then the one measured with it, and `plain_articulation` the one without.
     """
     model = head.shape_model
     batch = make_batch(sentences, model, rest=head.shape(_phones.SILENCE) if rest_offset else None)
@@ -159,7 +181,9 @@ def evaluate(fit, sentences: Sequence[Sentence], head, *, rest_offset: bool = Tr
     floor = float(np.sqrt(np.mean(np.sum((proj - tracked_m) ** 2, axis=-1))))
     gap_real = features.inner_gap(tracked_m)
     rows = []
-    for name, pred in predictions(fit, batch, articulation).items():
+    preds = predictions(fit, batch, articulation, context=context, sentences=sentences,
+                        plain_articulation=plain_articulation)  # fmt: skip
+    for name, pred in preds.items():
         pcs = pred[mask]
         err = pcs - observed[mask]
         pts = (pcs @ comps + mean).reshape(-1, n_points, 2)

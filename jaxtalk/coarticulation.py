@@ -508,6 +508,64 @@ def speech_weight(times, phones, *, fade: float = 0.1) -> np.ndarray:
     return np.clip(1.0 - gap.min(axis=1) / fade, 0.0, 1.0)
 
 
+def viseme_at(times, starts, ends, visemes) -> np.ndarray:
+    """(…) the viseme (`jaxtalk.phones.VISEMES` row) of the phone whose interval holds each of
+    `times`; silence before the first phone and from the end of the last. `starts`, `ends`,
+    `visemes` (M,): the phones in order."""
+    from jaxtalk import phones as _phones
+
+    times = np.asarray(times, np.float64)
+    visemes = np.asarray(visemes)
+    silence = _phones.VISEME_INDEX[_phones.SILENCE]
+    if len(visemes) == 0:
+        return np.full(times.shape, silence, np.int32)
+    i = np.clip(np.searchsorted(np.asarray(ends, np.float64), times, side="right"), 0, len(visemes) - 1)
+    outside = (times < starts[0]) | (times >= ends[-1])
+    return np.where(outside, silence, visemes[i]).astype(np.int32)
+
+
+@dataclasses.dataclass(frozen=True)
+class Context:
+    """A correction of the blend from the phones around each frame: a sliding window over the
+    phone sequence, as in Taylor et al.'s speech animation (SIGGRAPH 2017), here linear.
+
+    The dominance blend gives each viseme one target and one shape of influence, whatever its
+    neighbours; what it misses depends on them (a vowel after a bilabial opens later, a stop
+    before a rounded vowel rounds). The correction of frame t is
+
+        Δ(t) = Σ_d table[d, v(t + offset_d)] + blend(t) · pcs + bias
+
+    with v(τ) the viseme spoken at τ (`viseme_at`): a learnt function of the visemes at the
+    `offsets` around the frame and of the blend there. It is fitted by ridge regression on the
+    blend's residuals over the training tracks (``python -m fitting``) and added during speech,
+    faded out in the silences around it (`speech_weight`), before the articulation is restored.
+
+    **Fields:** `offsets` (W,) seconds; `table` (W, n_visemes, k); `pcs` (k, k); `bias` (k,): PC
+    units of the head the parameters were fitted on (`table` and `bias` scale with the image).
+    """
+
+    offsets: np.ndarray
+    table: np.ndarray
+    pcs: np.ndarray
+    bias: np.ndarray
+
+    def correction(self, pcs, times, starts, ends, visemes, *, scale: float = 1.0) -> np.ndarray:
+        """(T, k) Δ at `times` (T,) for the blend `pcs` (T, k) of the phones `starts`, `ends`,
+        `visemes` (M,); `scale`: the ratio of the head's size to the one it was fitted on."""
+        pcs = np.asarray(pcs, np.float64)
+        times = np.asarray(times, np.float64)
+        v = viseme_at(times[:, None] + self.offsets[None, :], starts, ends, visemes)  # (T, W)
+        rows = self.table[np.arange(len(self.offsets))[None, :], v]  # (T, W, k)
+        return scale * (rows.sum(axis=1) + self.bias) + pcs @ self.pcs
+
+    def apply(self, pcs, times, starts, ends, visemes, weight=1.0, *, scale: float = 1.0) -> np.ndarray:
+        """`pcs` (T, k) corrected, by `weight` (T,) in [0, 1] (1: fully); as `correction`."""
+        delta = self.correction(pcs, times, starts, ends, visemes, scale=scale)
+        w = np.asarray(weight, np.float64)
+        w = w[..., None] if w.ndim else w
+        return (np.asarray(pcs) + w * delta).astype(np.asarray(pcs).dtype)
+
+
 #: Version of the parameter file format written by `FittedParams.save`.
 PARAMS_FORMAT = 1
 
@@ -525,10 +583,13 @@ class FittedParams:
     PCs refer to; ``image_size`` (height, width) of the head they were fitted on; ``info``, a JSON
     string (head, tracks, solver, held-out figures); optionally ``articulation_model_mean``,
     ``articulation_real_mean``, ``articulation_gain`` and ``articulation_posture`` (k,), the
-    `Articulation` the renderer restores (files without them render without it).
+    `Articulation` the renderer restores (files without them render without it); optionally
+    ``context_offsets`` (W,), ``context_table`` (W, n_visemes, n_pcs), ``context_pcs`` (n_pcs, n_pcs)
+    and ``context_bias`` (n_pcs,), the `Context` correction it adds to the blend (files without
+    them render the blend alone).
 
-    **Fields:** as in the file; `targets` is None where only the dominance was fitted, and
-    `articulation` where it was not measured.
+    **Fields:** as in the file; `targets` is None where only the dominance was fitted,
+    `articulation` where it was not measured, and `context` where no correction was fitted.
     """
 
     params: DominanceParams
@@ -538,6 +599,7 @@ class FittedParams:
     targets: np.ndarray | None = None
     info: dict = dataclasses.field(default_factory=dict)
     articulation: Articulation | None = None
+    context: Context | None = None
 
     def save(self, path) -> None:
         """Write the file atomically (a temporary file renamed into place)."""
@@ -554,6 +616,9 @@ class FittedParams:
                 arrays[f"articulation_{name}"] = np.asarray(getattr(self.articulation, name), np.float64)
             if self.articulation.posture is not None:
                 arrays["articulation_posture"] = np.asarray(self.articulation.posture, np.float64)
+        if self.context is not None:
+            for name in _CONTEXT_FIELDS:
+                arrays[f"context_{name}"] = np.asarray(getattr(self.context, name), np.float64)
         with _io.atomic_path(path, overwrite=True) as tmp:
             with open(tmp, "wb") as f:
                 np.savez(
@@ -577,7 +642,8 @@ class FittedParams:
 
         required = (*_PARAM_FIELDS, "visemes", "shape_mean", "shape_components", "image_size")
         numeric = (*_PARAM_FIELDS, "shape_mean", "shape_components", "image_size", "targets",
-                   *(f"articulation_{n}" for n in (*_ARTICULATION_FIELDS, "posture")))  # fmt: skip
+                   *(f"articulation_{n}" for n in (*_ARTICULATION_FIELDS, "posture")),
+                   *(f"context_{n}" for n in _CONTEXT_FIELDS))  # fmt: skip
         data = _io.read_npz(path, "coarticulation parameter file", required, numeric=numeric)
         visemes = tuple(str(v) for v in np.atleast_1d(data["visemes"]))
         if visemes != _phones.VISEMES:
@@ -631,6 +697,9 @@ class FittedParams:
                 if posture.shape != (shape[1],) or not np.all(np.isfinite(posture)):
                     raise ValueError(f"{path}: articulation_posture must be finite, of shape ({shape[1]},)")
             articulation = Articulation(*parts, posture)
+        context = None
+        if any(f"context_{n}" in data for n in _CONTEXT_FIELDS):
+            context = _load_context(path, data, shape)
         return cls(
             DominanceParams(*(jnp.asarray(tables[k]) for k in _PARAM_FIELDS)),
             mean,
@@ -639,6 +708,7 @@ class FittedParams:
             targets,
             info,
             articulation,
+            context,
         )
 
     def for_shape_model(
@@ -666,3 +736,26 @@ class FittedParams:
 
 _PARAM_FIELDS = ("alpha", "theta_anticipation", "theta_carryover", "c")
 _ARTICULATION_FIELDS = ("model_mean", "real_mean", "gain")
+_CONTEXT_FIELDS = ("offsets", "table", "pcs", "bias")
+
+
+def _load_context(path, data, shape: tuple[int, int]) -> Context:
+    """The `Context` of a parameter file's ``context_*`` arrays, checked against its
+    (n_visemes, n_pcs) `shape`; a `ValueError` names the file and the array."""
+    try:
+        parts = {n: np.asarray(data[f"context_{n}"], np.float64) for n in _CONTEXT_FIELDS}
+    except KeyError as err:
+        raise ValueError(f"{path}: incomplete context correction ({err.args[0]} missing)") from None
+    n_vis, k = shape
+    width = parts["offsets"].shape[0] if parts["offsets"].ndim == 1 else -1
+    expected = {"offsets": (width,), "table": (width, n_vis, k), "pcs": (k, k), "bias": (k,)}
+    for name, a in parts.items():
+        if width < 1 or a.shape != expected[name] or not np.all(np.isfinite(a)):
+            raise ValueError(
+                f"{path}: context_{name} must be finite, of shape {expected[name]} "
+                f"(W offsets × visemes × PCs), got {a.shape}"
+            )
+    if np.any(np.abs(parts["offsets"]) > 5.0):
+        got = parts["offsets"].tolist()
+        raise ValueError(f"{path}: context_offsets must be seconds within ±5, got {got}")
+    return Context(**parts)

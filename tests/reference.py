@@ -261,3 +261,24 @@ def step(visemes, starts, ends, targets, times):
                 i = k
         out[ti] = targets[visemes[i]]
     return out
+
+
+def context_correction(offsets, table, pcs_matrix, bias, pcs, times, labels, starts, ends, viseme_index):
+    """The phone-context correction, frame by frame and offset by offset: the table's row for the
+    viseme spoken at each offset (silence outside the phones), plus the blend times the PC matrix,
+    plus the bias. `labels`: the phones' viseme labels, `viseme_index`: label → table row."""
+    out = np.zeros((len(times), table.shape[2]))
+    for ti, t in enumerate(times):
+        total = np.array(bias, np.float64)
+        for d, offset in enumerate(offsets):
+            tau = t + offset
+            label = "SIL"
+            for lab, s, e in zip(labels, starts, ends, strict=True):
+                if s <= tau < e:
+                    label = lab
+            total = total + table[d, viseme_index[label]]
+        for p in range(table.shape[2]):
+            for q in range(table.shape[2]):
+                total[p] += pcs[ti, q] * pcs_matrix[q, p]
+        out[ti] = total
+    return out

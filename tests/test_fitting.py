@@ -525,6 +525,10 @@ def test_command_line_fits_and_the_renderer_reads_the_result(tmp_path, head, rng
     assert (tmp_path / "plots" / "sentence.png").stat().st_size > 10_000
     back = FittedParams.load(out)
     assert back.info["held_out"] == report["held_out"]
+    # with the phone-context correction of configs/fit.toml, and its rows in the table
+    assert "| fitted, context, articulation restored |" in res.stdout
+    assert back.context is not None and back.info["context"]["reach"] == 6
+    assert back.context.table.shape == (13, len(phones.VISEMES), head.shape_model.n_components)
     # the file works with the renderer's --params
     render.plan(fitting_utterance(), head, params=out)
     # refuses to overwrite, and names bad input in one line

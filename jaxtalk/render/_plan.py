@@ -91,12 +91,34 @@ def articulation_for(head: Head, params=None) -> tuple[coarticulation.Articulati
     return None, 1.0
 
 
-def plan(utterance, head: Head, *, fps: float = DEFAULT_FPS, params=None, articulation: bool = True) -> Plan:
+def context_for(head: Head, params=None) -> tuple[coarticulation.Context | None, float]:
+    """The `Context` correction that `params` (as in `coarticulation_for`) add for `head`, and the
+    ratio of the head's size to the one they were fitted on; (None, 1) when they have none."""
+    if params is None:
+        params = head.fitted
+    if isinstance(params, str | Path) and str(params) != "uniform":
+        params = coarticulation.FittedParams.load(params)
+    if isinstance(params, coarticulation.FittedParams) and params.context is not None:
+        return params.context, float(head.size[0]) / float(params.image_size[0])
+    return None, 1.0
+
+
+def plan(
+    utterance,
+    head: Head,
+    *,
+    fps: float = DEFAULT_FPS,
+    params=None,
+    articulation: bool = True,
+    context: bool = True,
+) -> Plan:
     """Which visemes, weights and target shapes every frame of `utterance` uses.
 
     `params`: the coarticulation parameters (see `coarticulation_for`; default the head's fitted
-    ones). `articulation`: restore the articulation strength that they carry
-    (`jaxtalk.coarticulation.Articulation`), during speech; False renders the blend as it is.
+    ones). `context`: add the phone-context correction that they carry
+    (`jaxtalk.coarticulation.Context`), during speech; `articulation`: restore the articulation
+    strength that they carry (`jaxtalk.coarticulation.Articulation`), during speech. With both
+    False the blend is rendered as it is.
     """
     model = head.shape_model
     stack_points = head.stack_points()  # the images are not needed to plan, only to synthesise
@@ -125,10 +147,15 @@ def plan(utterance, head: Head, *, fps: float = DEFAULT_FPS, params=None, articu
     segments = coarticulation.Segments.create(vis, starts, ends, dtype=jnp.float32, pad_to=_bucket(len(vis)))
     padded = np.concatenate([times, np.full(_bucket(len(times)) - len(times), times[-1])])
     pcs = coarticulation.blend(segments, targets_pc, params, padded.astype(np.float32))
+    correct, c_scale = context_for(head, given) if context else (None, 1.0)
     restore, scale = articulation_for(head, given) if articulation else (None, 1.0)
-    if restore is not None:
+    if correct is not None or restore is not None:
         spans = [(p.label, p.start, p.end) for p in utterance.phones]
-        weight = coarticulation.speech_weight(padded, spans)
-        pcs = restore.apply(np.asarray(pcs), weight.astype(np.float32), scale=scale)
+        weight = coarticulation.speech_weight(padded, spans).astype(np.float32)
+        pcs = np.asarray(pcs)
+    if correct is not None:
+        pcs = correct.apply(pcs, padded, starts, ends, vis, weight, scale=c_scale)
+    if restore is not None:
+        pcs = restore.apply(pcs, weight, scale=scale)
     shapes = np.asarray(model.reconstruct(pcs))[: len(times)]
     return Plan(times, vis[i], vis[i1], w.astype(np.float32), vis[inside], shapes.astype(np.float32))
