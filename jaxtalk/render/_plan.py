@@ -79,28 +79,28 @@ def _bucket(n: int, smallest: int = 64) -> int:
     return max(smallest, 1 << (max(n, 1) - 1).bit_length())
 
 
-def articulation_for(head: Head, params=None) -> tuple[coarticulation.Articulation | None, float]:
-    """The `Articulation` that `params` (as in `coarticulation_for`) restore for `head`, and the
-    ratio of the head's size to the one they were fitted on; (None, 1) when they have none."""
+def _fitted_part(head: Head, params, part: str):
+    """`params`' (as in `coarticulation_for`) fitted `part` ("articulation" or "context") for
+    `head`, and the ratio of the head's size to the one they were fitted on; (None, 1) without."""
     if params is None:
         params = head.fitted
     if isinstance(params, str | Path) and str(params) != "uniform":
         params = coarticulation.FittedParams.load(params)
-    if isinstance(params, coarticulation.FittedParams) and params.articulation is not None:
-        return params.articulation, float(head.size[0]) / float(params.image_size[0])
+    if isinstance(params, coarticulation.FittedParams) and getattr(params, part) is not None:
+        return getattr(params, part), float(head.size[0]) / float(params.image_size[0])
     return None, 1.0
+
+
+def articulation_for(head: Head, params=None) -> tuple[coarticulation.Articulation | None, float]:
+    """The `Articulation` that `params` (as in `coarticulation_for`) restore for `head`, and the
+    ratio of the head's size to the one they were fitted on; (None, 1) when they have none."""
+    return _fitted_part(head, params, "articulation")
 
 
 def context_for(head: Head, params=None) -> tuple[coarticulation.Context | None, float]:
     """The `Context` correction that `params` (as in `coarticulation_for`) add for `head`, and the
     ratio of the head's size to the one they were fitted on; (None, 1) when they have none."""
-    if params is None:
-        params = head.fitted
-    if isinstance(params, str | Path) and str(params) != "uniform":
-        params = coarticulation.FittedParams.load(params)
-    if isinstance(params, coarticulation.FittedParams) and params.context is not None:
-        return params.context, float(head.size[0]) / float(params.image_size[0])
-    return None, 1.0
+    return _fitted_part(head, params, "context")
 
 
 def plan(
