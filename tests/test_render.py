@@ -293,7 +293,7 @@ def test_params_option_uniform_versus_the_heads_fitted(tmp_path):
 
 
 def _frames(n, size=(16, 16)):
-    return [np.full((*size, 3), 10 * k, np.uint8) for k in range(n)]
+    return [np.full((*size, 3), 10 * k % 256, np.uint8) for k in range(n)]
 
 
 FRAME_CASES = [
@@ -346,6 +346,31 @@ def test_write_video_writes_what_it_checked(tmp_path):
     render.write_video(tmp_path / "ok.mp4", iter(_frames(5)), np.zeros(3200), 16000, fps=25)
     out = probe(tmp_path / "ok.mp4")
     assert "Video: h264" in out and "Audio: aac" in out
+
+
+def _frames_in(path) -> int:
+    import imageio_ffmpeg
+
+    out = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-v", "error", "-i", str(path), "-map", "0:v:0",
+                          "-fps_mode", "passthrough", "-f", "framemd5", "-"], capture_output=True, text=True)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    return sum(1 for line in out.stdout.splitlines() if line and not line.startswith("#"))
+
+
+@pytest.mark.parametrize("seconds", [1.23, 1.021, 2.57])
+def test_an_mp4_keeps_every_frame_the_renderer_makes(tmp_path, seconds):
+    """round(duration · fps) frames run up to half a frame past the audio: none is dropped."""
+    n = round(seconds * 25)
+    render.write_video(tmp_path / "a.mp4", iter(_frames(n)), np.zeros(round(seconds * 16000)), 16000, fps=25)
+    assert _frames_in(tmp_path / "a.mp4") == n
+
+
+def test_frames_far_past_the_audio_are_an_error_and_leave_no_file(tmp_path):
+    with pytest.raises(
+        ValueError, match=r"frames: frame 26 starts at 1\.040 s, after the audio's end \(1\.000 s\)"
+    ):
+        render.write_video(tmp_path / "a.mp4", iter(_frames(40)), np.zeros(16000), 16000, fps=25)
+    assert list(tmp_path.iterdir()) == []
 
 
 @pytest.mark.parametrize(

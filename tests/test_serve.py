@@ -78,7 +78,7 @@ def test_render_returns_a_whole_mp4_with_its_timeline(server, tmp_path):
     assert labels[1:3] == ["B", "AA"] and "M" in labels  # "Bob … map"
     n = timeline["metadata"]["frames"]
     assert n == round(timeline["metadata"]["duration"] * 25)
-    assert n - 1 <= _decoded_frames(path) <= n  # the file ends with the audio (ffmpeg's -shortest)
+    assert _decoded_frames(path) == n
 
 
 def test_stream_arrives_in_fragments_and_plays_whole(server, tmp_path):

@@ -115,7 +115,13 @@ def _write_mp4(path: Path, frames, audio, sample_rate, fps, overwrite) -> None:
     h, w = first.shape[:2]
     with tempfile.TemporaryDirectory() as tmpdir, _io.atomic_path(path, overwrite=overwrite) as tmp:
         wav = Path(tmpdir) / "audio.wav"
-        write_wav(wav, audio, sample_rate)
+        # one frame of silence after the audio: round(duration · fps) frames can run up to half a
+        # frame past it, and ffmpeg's -shortest would drop the last one; the file then ends with
+        # the last frame
+        audio, sample_rate = _checked_audio(audio, sample_rate)
+        pad = np.zeros((int(np.ceil(sample_rate / fps)), *audio.shape[1:]), audio.dtype)
+        write_wav(wav, np.concatenate([audio, pad]), sample_rate)
+        lasts = (len(audio) + len(pad)) / sample_rate
         # crf 18 is visually lossless; preset veryfast encodes 2.6x faster than medium for files
         # about 8 % larger (204 frames at 256²: 0.28 s against 0.74 s)
         writer = imageio_ffmpeg.write_frames(
@@ -128,7 +134,12 @@ def _write_mp4(path: Path, frames, audio, sample_rate, fps, overwrite) -> None:
         writer.send(None)
         try:
             writer.send(np.ascontiguousarray(first))
-            for f in frames:
+            for k, f in enumerate(frames, start=1):
+                if k / fps >= lasts:
+                    raise ValueError(
+                        f"frames: frame {k} starts at {k / fps:.3f} s, after the audio's end "
+                        f"({len(audio) / sample_rate:.3f} s); expected audio as long as the frames"
+                    )
                 writer.send(np.ascontiguousarray(f))
         finally:
             writer.close()  # also on an error or Ctrl-C: ffmpeg is stopped, the temporary file removed
