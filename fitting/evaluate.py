@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from fitting import model as _model
+from fitting.context import apply_context, fitted_blend
 from fitting.data import Batch, Sentence, make_batch
 from jaxtalk import coarticulation, features
 from jaxtalk import phones as _phones
@@ -102,8 +103,6 @@ def predictions(fit, batch: Batch, articulation=None, *, context=None, sentences
     extra, restored = {}, {}
     plain = articulation if context is None else plain_articulation
     if context is not None:
-        from fitting.context import apply_context
-
         corrected = apply_context(context, sentences, fitted)
         if articulation is not None:
             extra["fitted, context, articulation restored"] = articulation.apply(corrected, posture=False)
@@ -129,13 +128,10 @@ def articulation(fit, sentences: Sequence[Sentence], head, *, rest_offset: bool 
     rest offsets the fit removed from those tracks (the speaking posture). With `context` (a
     `jaxtalk.coarticulation.Context`), of the blend that it corrects, as the renderer shows it."""
     model = head.shape_model
-    batch = make_batch(sentences, model, rest=head.shape(_phones.SILENCE) if rest_offset else None)
+    batch, fitted = fitted_blend(fit, sentences, head, rest_offset=rest_offset)
     mask = speech_mask(sentences, batch)
     observed = np.asarray(batch.observed)
-    fitted = np.asarray(_model.predict(fit.params, jnp.asarray(fit.targets), batch))
     if context is not None:
-        from fitting.context import apply_context
-
         fitted = apply_context(context, sentences, fitted)
     comps, mean = np.asarray(model.components), np.asarray(model.mean)
 
