@@ -101,7 +101,7 @@ def to_model_rate(audio: np.ndarray, rate: int) -> np.ndarray:
 
 def _pcm(audio: np.ndarray, rate: int) -> tuple[np.ndarray, bytes]:
     """The audio at `MODEL_RATE` (float32, clipped to ±1) and as the decoder's 16-bit input."""
-    samples = np.clip(_resample(np.asarray(audio, np.float32), rate), -1, 1)
+    samples = np.clip(to_model_rate(audio, rate), -1, 1)
     return samples, (samples * 32767).astype("<i2").tobytes()
 
 
