@@ -41,6 +41,40 @@ def test_feature_points_sit_on_the_mouth_and_chin(tracked):
     assert np.all(pts[:, 18, 1] > pts[:, 1, 1]) and np.all(pts[:, 19, 1] < pts[:, 18, 1])
 
 
+def test_mirror_map_turns_a_flipped_face_back():
+    """`tracking.MIRROR` is a permutation that undoes itself, and maps the landmarks of a frame
+    flipped left to right onto the frame's own (unmapped, they are 20 px off)."""
+    assert sorted(tracking.MIRROR) == list(range(68))
+    assert [tracking.MIRROR[i] for i in tracking.MIRROR] == list(range(68))
+    frames, _ = build.read_frames(CLIP, 30, 1)
+    tracker = tracking.Tracker(average=False)
+    frame = np.ascontiguousarray(frames[0])
+    right = frame.shape[1] - 1
+    own = tracker.landmarks(frame)
+    flipped = tracker.landmarks(np.ascontiguousarray(frame[:, ::-1]))
+    flipped[:, 0] = right - flipped[:, 0]
+    assert np.abs(flipped[list(tracking.MIRROR)] - own).mean() < 1.0
+    assert np.abs(flipped - own).mean() > 10.0
+
+
+def test_averaged_landmarks_are_steadier_than_one_run(tracked):
+    """The default tracker averages dlib's runs over shifted boxes and the mirrored frame: on the
+    still frames of the leading silence its points move less from frame to frame than one run's
+    whole pixels do, and it stays within a pixel of them."""
+    frames, _, averaged, found = tracked
+    single, found_single = tracking.Tracker(average=False).track(frames)
+    np.testing.assert_array_equal(found, found_single)
+    assert np.all(single[found] == np.round(single[found]))  # dlib's whole pixels
+    assert not np.all(averaged[found] == np.round(averaged[found]))
+
+    def jitter(landmarks):
+        pts = tracking.fdp_points(landmarks[2:20, :])[:, :18]
+        return float(np.sqrt(np.mean(np.sum(np.diff(pts, axis=0) ** 2, axis=-1))))
+
+    assert jitter(averaged) < 0.8 * jitter(single)
+    assert np.median(np.linalg.norm(averaged[found] - single[found], axis=-1)) < 1.0
+
+
 def test_stabilised_rigid_points_stay_put_and_still_frames_are_quiet(tracked, record_property):
     frames, _, landmarks, found = tracked
     ref = tracking.reference_layout(landmarks[0, list(tracking.RIGID)], 256)

@@ -155,10 +155,33 @@ def refine_inner_lips(
 SAME_PERSON = 0.6
 
 
-class Tracker:
-    """dlib's frontal face detector and 68-point shape predictor (model from face-recognition-models)."""
+#: dlib's 68 landmarks of the mirrored face: landmark i of a frame flipped left to right is
+#: landmark MIRROR[i] of the frame (jaw, brows, nose, eyes and lips each reversed about the middle).
+MIRROR = (
+    tuple(range(16, -1, -1)) + tuple(range(26, 16, -1)) + (27, 28, 29, 30) + (35, 34, 33, 32, 31)
+    + (45, 44, 43, 42, 47, 46) + (39, 38, 37, 36, 41, 40)
+    + (54, 53, 52, 51, 50, 49, 48, 59, 58, 57, 56, 55) + (64, 63, 62, 61, 60, 67, 66, 65)
+)  # fmt: skip
 
-    def __init__(self) -> None:
+#: Shifts (px) of the detector's box at which the predictor runs, averaged with its run on the
+#: mirrored frame (`Tracker`).
+BOX_SHIFTS = ((0, 0), (3, 0), (-3, 0), (0, 3), (0, -3))
+
+
+class Tracker:
+    """dlib's frontal face detector and 68-point shape predictor (model from face-recognition-models).
+
+    **Averaged landmarks.** dlib's predictor starts from a mean shape placed in the detector's box
+    and returns whole pixels, so its answer moves with the box: on GRID s1 its inner-lip gap
+    changes by 0.6 px (standard deviation; the gap's own is 2.6 px) when the box moves by 3 px,
+    and by 0.7 px on the mirrored frame. With `average` (the default), each frame's landmarks are
+    the mean of the predictor's runs at the `BOX_SHIFTS` and on the mirrored frame (`MIRROR`),
+    at 1.4× the time of one run (18 against 13 ms a frame of GRID's 360 × 288 video). Fitted to
+    such tracks and measured against them, the lip opening's correlation rises by 0.01 on held-out
+    sentences (docs/benchmarks.md).
+    """
+
+    def __init__(self, *, average: bool = True) -> None:
         try:
             import dlib
             import face_recognition_models
@@ -171,6 +194,7 @@ class Tracker:
         self._predictor = dlib.shape_predictor(face_recognition_models.pose_predictor_model_location())
         self._dlib = dlib
         self._recogniser = None
+        self.average = bool(average)
 
     def landmarks(self, frame: np.ndarray, *, previous=None) -> np.ndarray | None:
         """(68, 2) landmarks of the largest face in `frame`, or None if no face is found.
@@ -178,14 +202,31 @@ class Tracker:
         The detector is tried on the frame; if it finds nothing and a face was found in the
         previous frame, it is tried again with one upsampling (small or blurred faces).
         """
+        frame = np.ascontiguousarray(frame)
         faces = self._detector(frame, 0)
         if not faces and previous is not None:
             faces = self._detector(frame, 1)
         if not faces:
             return None
         box = max(faces, key=lambda r: r.width() * r.height())
-        shape = self._predictor(frame, box)
-        return np.array([[p.x, p.y] for p in shape.parts()], np.float64)
+        if not self.average:
+            return self._shape(frame, box)
+        rect = self._dlib.rectangle
+        runs = [
+            self._shape(frame, rect(box.left() + dx, box.top() + dy, box.right() + dx, box.bottom() + dy))
+            for dx, dy in BOX_SHIFTS
+        ]
+        right = frame.shape[1] - 1
+        mirrored = self._shape(
+            np.ascontiguousarray(frame[:, ::-1]),
+            rect(right - box.right(), box.top(), right - box.left(), box.bottom()),
+        )
+        mirrored[:, 0] = right - mirrored[:, 0]
+        runs.append(mirrored[list(MIRROR)])
+        return np.mean(runs, axis=0)
+
+    def _shape(self, frame: np.ndarray, box) -> np.ndarray:
+        return np.array([[p.x, p.y] for p in self._predictor(frame, box).parts()], np.float64)
 
     def descriptor(self, frame: np.ndarray) -> np.ndarray | None:
         """dlib's 128-number face descriptor of the largest face in `frame` (its ResNet model from
