@@ -300,6 +300,21 @@ def _check_workers(client) -> None:
 def _close(client, *, stop_now: bool = False) -> None:
     """Close `client` and its local cluster; with `stop_now` (Ctrl-C), kill the workers first, so
     that a long row does not run on to its end (what it left is swept away by the caller)."""
+    import logging
+
+    # The scheduler logs each connection that a killed worker drops, traceback included, at INFO,
+    # and the handler levels that `silence_logs` lowered are put back as the cluster closes: the
+    # logger itself stays quiet until the cluster is closed.
+    logger = logging.getLogger("distributed")
+    level = logger.level
+    logger.setLevel(logging.CRITICAL)
+    try:
+        _stop(client, stop_now)
+    finally:
+        logger.setLevel(level)
+
+
+def _stop(client, stop_now: bool) -> None:
     cluster = client.cluster
     if stop_now:
         import signal
