@@ -170,9 +170,16 @@ def load(path: str | Path, size: tuple[int, int]) -> Idle:
             raise bad(f"{key}: expected a number in [{low:g}, {high:g}], got {a.tolist()!r}")
         return float(a)
 
-    if data["format"].shape != () or int(data["format"]) != FORMAT:
+    def whole(a) -> bool:  # finite integers, so that int() of them cannot fail
+        return bool(np.all(np.isfinite(a)) and np.all(a == np.round(a)))
+
+    if data["format"].shape != () or not whole(data["format"]) or int(data["format"]) != FORMAT:
         raise bad(f"format: expected {FORMAT}, got {data['format'].tolist()!r}")
-    if data["size"].shape != (2,) or tuple(int(v) for v in data["size"]) != tuple(size):
+    if (
+        data["size"].shape != (2,)
+        or not whole(data["size"])
+        or tuple(int(v) for v in data["size"]) != tuple(size)
+    ):
         raise bad(
             f"size: made for a head of {data['size'].tolist()} (height, width), this head is {list(size)}"
         )

@@ -215,3 +215,24 @@ def test_a_damaged_idle_file_is_named_by_the_head(tmp_path):
     (tmp_path / "h" / idle.IDLE).write_bytes(b"not a zip")
     with pytest.raises(HeadError, match=r"idle\.npz: not a file of blinks and head motion"):
         Head.load(tmp_path / "h")
+
+
+@pytest.mark.parametrize(
+    "damage, match",
+    [
+        ({"format": np.float64("nan")}, r"idle\.npz: format: expected 1, got nan"),
+        ({"size": np.array([np.inf, 256.0])}, r"idle\.npz: size: made for a head of \[inf, 256\.0\]"),
+    ],
+)
+def test_idle_format_and_size_that_are_not_integers_are_named(tmp_path, damage, match):
+    """A format or size of NaN or infinity is said, with the file, not a conversion error."""
+    import shutil
+
+    shutil.copytree(default_head_path(), tmp_path / "h")
+    path = tmp_path / "h" / idle.IDLE
+    data = dict(np.load(path))
+    data.update(damage)
+    with open(path, "wb") as f:
+        np.savez(f, **data)
+    with pytest.raises(HeadError, match=match):
+        Head.load(tmp_path / "h")
