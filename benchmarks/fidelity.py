@@ -43,18 +43,20 @@ from jaxtalk.capture import build, tracking
 from jaxtalk.head import Head, load_default
 from jaxtalk.speech import Utterance, grid_transcript, read_audio
 
-ROWS = (  # (name, mode, params, context correction, articulation restored)
-    ("samples, fitted, context, articulation restored", "samples", None, True, True),
-    ("samples, fitted, articulation restored", "samples", None, False, True),
-    ("samples, fitted", "samples", None, False, False),
-    ("coarticulated, fitted, context, articulation restored", "coarticulated", None, True, True),
-    ("coarticulated, fitted, articulation restored", "coarticulated", None, False, True),
-    ("coarticulated, fitted", "coarticulated", None, False, False),
-    ("coarticulated, default parameters", "coarticulated", "uniform", False, False),
-    ("paper (§6.1), fitted", "paper", None, False, False),
-    ("linear", "linear", None, False, False),
-    ("crossfade", "crossfade", None, False, False),
-    ("nearest", "nearest", None, False, False),
+ROWS = (  # (name, mode, params, context correction, triphone units, articulation restored)
+    ("samples, fitted, context, units, articulation restored", "samples", None, True, True, True),
+    ("samples, fitted, context, articulation restored", "samples", None, True, False, True),
+    ("samples, fitted, articulation restored", "samples", None, False, False, True),
+    ("samples, fitted", "samples", None, False, False, False),
+    ("coarticulated, fitted, context, units, articulation restored", "coarticulated", None, True, True, True),
+    ("coarticulated, fitted, context, articulation restored", "coarticulated", None, True, False, True),
+    ("coarticulated, fitted, articulation restored", "coarticulated", None, False, False, True),
+    ("coarticulated, fitted", "coarticulated", None, False, False, False),
+    ("coarticulated, default parameters", "coarticulated", "uniform", False, False, False),
+    ("paper (§6.1), fitted", "paper", None, False, False, False),
+    ("linear", "linear", None, False, False, False),
+    ("crossfade", "crossfade", None, False, False, False),
+    ("nearest", "nearest", None, False, False, False),
 )
 
 
@@ -126,8 +128,8 @@ def main() -> None:
                 steady["real"].append(_change(real[i - 1], real[i], away))
         _flicker(flicker["real"], [r for r in real if r is not None], upper, (rows_y, cols_x))
         real_sharp += [_sharpness(real[i][rows_y, cols_x]) for i in range(len(real)) if speech[i]]
-        for row, mode, params, context, restore in ROWS:
-            p = render.plan(utt, head, params=params, context=context, articulation=restore)
+        for row, mode, params, context, units, restore in ROWS:
+            p = render.plan(utt, head, params=params, context=context, units=units, articulation=restore)
             synth = np.stack(list(synths[mode].frames(p)))
             shown = shapes_of(mode, p, stack)
             n = min(len(synth), len(real))

@@ -36,6 +36,7 @@ from fitting import model as M  # noqa: E402
 from fitting.context import apply_context  # noqa: E402
 from fitting.data import load_tracks, make_batch  # noqa: E402
 from fitting.evaluate import speech_mask  # noqa: E402
+from fitting.units import apply_units  # noqa: E402
 from jaxtalk import features  # noqa: E402
 from jaxtalk import phones as P  # noqa: E402
 from jaxtalk.head import Head, load_default  # noqa: E402
@@ -61,6 +62,8 @@ def main() -> None:
     # correction, where the parameters have one
     context = head.fitted.context
     fitted = blend if context is None else apply_context(context, test, blend)
+    if head.fitted.units is not None:  # and the triphone units it draws on
+        fitted = apply_units(head.fitted.units, test, fitted)
     linear = np.asarray(M.baseline("linear", jnp.asarray(static), batch))
     observed = np.asarray(batch.observed)
     mask = speech_mask(test, batch)

@@ -22,6 +22,7 @@ from fitting.context import ContextOptions, fit_context
 from fitting.data import load_tracks, make_batch, split
 from fitting.evaluate import articulation, evaluate
 from fitting.solve import LINEAR_SOLVERS, PRECISIONS, SOLVERS, SolverOptions, fit_coarticulation
+from fitting.units import UnitOptions, fit_units
 from jaxtalk import phones as _phones
 from jaxtalk.coarticulation import FittedParams
 
@@ -47,6 +48,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--precision", choices=PRECISIONS, default=None, help="arithmetic of the solves")
     p.add_argument("--no-targets", action="store_true", help="keep the head's static targets")
     p.add_argument("--no-context", action="store_true", help="fit no phone-context correction")
+    p.add_argument("--no-units", action="store_true", help="keep no triphone units (nor with --no-context)")
     p.add_argument("-q", "--quiet", action="store_true")
     p.add_argument("--force", action="store_true", help="overwrite --out")
     return p
@@ -71,7 +73,7 @@ def read_config(path: str | None) -> dict:
         raise ValueError(f"--config {file}: not a text file in UTF-8 (byte {err.start})") from None
     except tomllib.TOMLDecodeError as err:
         raise ValueError(f"--config {file}: not valid TOML ({err})") from None
-    known = {"held_out", "seed", "rest_offset", "solver", "priors", "context"}
+    known = {"held_out", "seed", "rest_offset", "solver", "priors", "context", "units"}
     unknown = set(cfg) - known
     if unknown:
         raise ValueError(f"--config {file}: unknown keys {', '.join(sorted(unknown))}")
@@ -82,18 +84,23 @@ def read_config(path: str | None) -> dict:
         raise ValueError(f"--config {file}: seed: expected a non-negative integer, got {seed!r}")
     if not isinstance(cfg.get("rest_offset", True), bool):
         raise ValueError(f"--config {file}: rest_offset: expected true or false")
-    for table in ("solver", "priors", "context"):
+    for table in ("solver", "priors", "context", "units"):
         if not isinstance(cfg.get(table, {}), dict):
             raise ValueError(f"--config {file}: {table}: expected a table [{table}]")
     try:
-        _options(cfg, _NO_OVERRIDES)
+        solver_options(cfg)
         context_options(cfg, False)
+        unit_options(cfg, False)
     except ValueError as err:
         raise ValueError(f"--config {file}: {err}") from None
     return cfg
 
 
-def _options(cfg: dict, args) -> tuple[SolverOptions, _model.Priors]:
+def solver_options(
+    cfg: dict, args: argparse.Namespace = _NO_OVERRIDES
+) -> tuple[SolverOptions, _model.Priors]:
+    """The solver's options and the priors of the config `cfg` (`read_config`), with the command
+    line's overrides in `args` (none by default)."""
     sol = dict(cfg.get("solver", {}))
     name = args.solver or sol.pop("name", "levenberg-marquardt")
     sol.pop("name", None)
@@ -117,13 +124,22 @@ def _options(cfg: dict, args) -> tuple[SolverOptions, _model.Priors]:
 
 def context_options(cfg: dict, disabled: bool) -> ContextOptions:
     """The ``[context]`` table of a config as `ContextOptions` (`disabled`: --no-context)."""
-    table = dict(cfg.get("context", {}))
+    return _table(cfg, "context", ContextOptions, disabled)
+
+
+def unit_options(cfg: dict, disabled: bool) -> UnitOptions:
+    """The ``[units]`` table of a config as `UnitOptions` (`disabled`: --no-units)."""
+    return _table(cfg, "units", UnitOptions, disabled)
+
+
+def _table(cfg: dict, name: str, options, disabled: bool):
+    table = dict(cfg.get(name, {}))
     if disabled:
         table["enabled"] = False
     try:
-        return ContextOptions(**table)
+        return options(**table)
     except TypeError as err:
-        raise ValueError(f"context: {err}") from None
+        raise ValueError(f"{name}: {err}") from None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -137,8 +153,9 @@ def main(argv: list[str] | None = None) -> int:
         from jaxtalk.head import Head, load_default
 
         cfg = read_config(args.config)
-        options, priors = _options(cfg, args)
+        options, priors = solver_options(cfg, args)
         ctx_options = context_options(cfg, args.no_context)
+        u_options = unit_options(cfg, args.no_units)
         out = Path(args.out)
         if out.exists() and not args.force:
             raise ValueError(f"--out {out}: exists already (use --force to overwrite)")
@@ -178,8 +195,12 @@ def main(argv: list[str] | None = None) -> int:
         if ctx_options.enabled:
             context = fit_context(fit, train, head, options=ctx_options, rest_offset=rest_offset)
             restored = articulation(fit, train, head, rest_offset=rest_offset, context=context)
+        units, final = None, restored
+        if u_options.enabled and context is not None:  # the units draw the corrected blend
+            units = fit_units(train, head, options=u_options, rest_offset=rest_offset)
+            final = articulation(fit, train, head, rest_offset=rest_offset, context=context, units=units)
         ev = evaluate(fit, test, head, rest_offset=rest_offset, articulation=restored, context=context,
-                      plain_articulation=plain)  # fmt: skip
+                      plain_articulation=plain, units=units, units_articulation=final)  # fmt: skip
         table = ev.table()
         if not args.quiet:
             print(table)
@@ -196,6 +217,7 @@ def main(argv: list[str] | None = None) -> int:
             "rest_offset": rest_offset,
             "priors": {k: getattr(priors, k) for k in priors.__dataclass_fields__},
             "context": {k: getattr(ctx_options, k) for k in ctx_options.__dataclass_fields__},
+            "units": {k: getattr(u_options, k) for k in u_options.__dataclass_fields__},
             "held_out_figures": {
                 r.name: {
                     "rmse_px": r.rmse_px,
@@ -209,7 +231,7 @@ def main(argv: list[str] | None = None) -> int:
         model = head.shape_model
         targets = fit.targets if priors.fit_targets else None
         tables = (fit.params, model.mean, model.components, head.size, targets)
-        FittedParams(*tables, info, restored, context).save(out)
+        FittedParams(*tables, info, final, context, units).save(out)
         say(f"wrote {out}")
         if args.report:
             Path(args.report).write_text(json.dumps(info, indent=1) + "\n", encoding="utf-8")

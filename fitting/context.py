@@ -70,7 +70,7 @@ def fitted_blend(fit, sentences: Sequence[Sentence], head, *, rest_offset: bool 
     return batch, np.asarray(_model.predict(fit.params, jnp.asarray(fit.targets), batch))
 
 
-def _speech_weight(s: Sentence) -> np.ndarray:
+def speech_weight_of(s: Sentence) -> np.ndarray:
     """(T,) the weight the renderer gives the correction at each frame of `s`."""
     return coarticulation.speech_weight(s.times, list(zip(s.phones, s.start, s.end, strict=True)))
 
@@ -80,7 +80,7 @@ def apply_context(context, sentences: Sequence[Sentence], blend: np.ndarray) -> 
     out = np.array(blend, np.float64)
     for i, s in enumerate(sentences):
         n = len(s.times)
-        out[i, :n] = context.apply(out[i, :n], s.times, s.start, s.end, s.visemes, _speech_weight(s))
+        out[i, :n] = context.apply(out[i, :n], s.times, s.start, s.end, s.visemes, speech_weight_of(s))
     return out
 
 
@@ -104,7 +104,7 @@ def fit_context(
     cross = np.zeros((n_cols, k))
     for i, s in enumerate(sentences):
         n = len(s.times)
-        weight = _speech_weight(s)
+        weight = speech_weight_of(s)
         use = s.tracked & (weight > 0)
         if not np.any(use):
             continue

@@ -17,10 +17,13 @@ import numpy as np
 from fitting import model as _model
 from fitting.context import apply_context, fitted_blend
 from fitting.data import Batch, Sentence, make_batch
+from fitting.units import apply_units, occurrences
 from jaxtalk import coarticulation, features
 from jaxtalk import phones as _phones
 
 ROWS = (
+    "fitted, context, units, articulation restored",
+    "fitted, context, units",
     "fitted, context, articulation restored",
     "fitted, context",
     "fitted",
@@ -89,12 +92,15 @@ def speech_mask(sentences: Sequence[Sentence], batch: Batch) -> np.ndarray:
 
 
 def predictions(fit, batch: Batch, articulation=None, *, context=None, sentences=None,
-                plain_articulation=None) -> dict[str, np.ndarray]:  # fmt: skip
+                plain_articulation=None, units=None,
+                units_articulation=None) -> dict[str, np.ndarray]:  # fmt: skip
     """(N, T, k) trajectories of the models of `ROWS`: the rows with a context correction where
     `context` (a `jaxtalk.coarticulation.Context`, with the batch's `sentences`) is given, and
     those restoring the articulation where `articulation` (a `jaxtalk.coarticulation.Articulation`
     of the model it follows: the corrected one where there is a context) is given;
-    `plain_articulation`: the one measured on the uncorrected blend, for its own row."""
+    `plain_articulation`: the one measured on the uncorrected blend, for its own row; `units` (a
+    `jaxtalk.coarticulation.Units`, with a `context`): the rows of the corrected blend drawn
+    toward them, restored with `units_articulation`."""
     static = jnp.asarray(fit.static_targets)
     fitted_t = jnp.asarray(fit.targets)
     k = static.shape[1]
@@ -104,6 +110,13 @@ def predictions(fit, batch: Batch, articulation=None, *, context=None, sentences
     plain = articulation if context is None else plain_articulation
     if context is not None:
         corrected = apply_context(context, sentences, fitted)
+        if units is not None:
+            drawn = apply_units(units, sentences, corrected)
+            if units_articulation is not None:
+                extra["fitted, context, units, articulation restored"] = units_articulation.apply(
+                    drawn, posture=False
+                )
+            extra["fitted, context, units"] = drawn
         if articulation is not None:
             extra["fitted, context, articulation restored"] = articulation.apply(corrected, posture=False)
         extra["fitted, context"] = corrected
@@ -121,18 +134,25 @@ def predictions(fit, batch: Batch, articulation=None, *, context=None, sentences
     }
 
 
-def articulation(fit, sentences: Sequence[Sentence], head, *, rest_offset: bool = True, context=None):
+def articulation(fit, sentences: Sequence[Sentence], head, *, rest_offset: bool = True, context=None,
+                 units=None):  # fmt: skip
     """The `jaxtalk.coarticulation.Articulation` of a fit, measured on the speech frames of
     `sentences` (its training tracks): one gain for the whole movement, the one that gives the
     fitted inner-lip opening the spread of the tracks' (and the tracks' mean), and the mean of the
     rest offsets the fit removed from those tracks (the speaking posture). With `context` (a
-    `jaxtalk.coarticulation.Context`), of the blend that it corrects, as the renderer shows it."""
+    `jaxtalk.coarticulation.Context`), of the blend that it corrects, as the renderer shows it;
+    with `units` too (`jaxtalk.coarticulation.Units` made of these `sentences`, `fitting.units`),
+    of the blend drawn toward them, each sentence toward units without its own occurrences (as
+    the units draw a sentence they were not made from)."""
     model = head.shape_model
     batch, fitted = fitted_blend(fit, sentences, head, rest_offset=rest_offset)
     mask = speech_mask(sentences, batch)
     observed = np.asarray(batch.observed)
     if context is not None:
         fitted = apply_context(context, sentences, fitted)
+    if units is not None:
+        occ = occurrences(sentences, observed, units.means.shape[1])
+        fitted = apply_units(units, sentences, fitted, occ=occ)
     comps, mean = np.asarray(model.components), np.asarray(model.mean)
 
     def opening(pcs):
@@ -146,7 +166,8 @@ def articulation(fit, sentences: Sequence[Sentence], head, *, rest_offset: bool 
 
 
 def evaluate(fit, sentences: Sequence[Sentence], head, *, rest_offset: bool = True,
-             articulation=None, context=None, plain_articulation=None) -> Evaluation:  # fmt: skip
+             articulation=None, context=None, plain_articulation=None, units=None,
+             units_articulation=None) -> Evaluation:  # fmt: skip
     """Figures of every model of `ROWS` on `sentences` (held out from the fit).
 
     **Arguments:**
@@ -158,6 +179,8 @@ def evaluate(fit, sentences: Sequence[Sentence], head, *, rest_offset: bool = Tr
     - `articulation`: the fit's `Articulation` (`articulation`), for the row that restores it.
     - `context`: the fit's `Context` correction (`fitting.context.fit_context`), for its rows;
       `articulation` is then the one measured with it, and `plain_articulation` the one without.
+    - `units`: the fit's `Units` (`fitting.units.fit_units`), for the rows that add them to the
+      corrected blend, `units_articulation` the articulation measured with them.
     """
     model = head.shape_model
     batch = make_batch(sentences, model, rest=head.shape(_phones.SILENCE) if rest_offset else None)
@@ -178,7 +201,8 @@ def evaluate(fit, sentences: Sequence[Sentence], head, *, rest_offset: bool = Tr
     gap_real = features.inner_gap(tracked_m)
     rows = []
     preds = predictions(fit, batch, articulation, context=context, sentences=sentences,
-                        plain_articulation=plain_articulation)  # fmt: skip
+                        plain_articulation=plain_articulation, units=units,
+                        units_articulation=units_articulation)  # fmt: skip
     for name, pred in preds.items():
         pcs = pred[mask]
         err = pcs - observed[mask]

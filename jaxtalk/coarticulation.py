@@ -566,6 +566,82 @@ class Context:
         return (np.asarray(pcs) + w * delta).astype(np.asarray(pcs).dtype)
 
 
+@dataclasses.dataclass(frozen=True)
+class Units:
+    """Real lip trajectories of each phone in its context, drawn on by the blend: the triphone
+    units of Video Rewrite (Bregler, Covell & Slaney, SIGGRAPH 1997), averaged.
+
+    A unit is every tracked occurrence of a phone between the same two neighbours, its PC
+    trajectory resampled at `positions` evenly spaced points from the phone's start to its end
+    and averaged. A frame at the fraction u of phone j's interval, where (phone j − 1, phone j,
+    phone j + 1) has a unit of `counts` N occurrences, moves toward the unit's trajectory at u:
+
+        pcs(t) ← pcs(t) + weight · N / (N + kappa) · (unit(u) − pcs(t))
+
+    so that a context seen once pulls less than one seen often. Silence has no units (the rest
+    pose stays the head's); a phone at either end of the utterance has silence for its neighbour.
+    What the dominance blend and the phone-context correction cannot say, how this speaker
+    moves through a particular sequence of phones, the units carry from the recordings. Applied
+    during speech, faded out into the silences (`speech_weight`), after the context correction
+    and before the articulation is restored.
+
+    **Fields:** `keys` (K, 3) viseme rows (previous, phone, next); `counts` (K,) occurrences;
+    `means` (K, positions, k) PC trajectories of the head the parameters were fitted on (they
+    scale with the image); `weight` in [0, 1] and `kappa` ≥ 0.
+    """
+
+    keys: np.ndarray
+    counts: np.ndarray
+    means: np.ndarray
+    weight: float
+    kappa: float
+
+    def pull(self, times, starts, ends, visemes, *, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+        """The unit trajectory (T, k) at `times` (T,) of the phones `starts`, `ends`, `visemes`
+        (M,), and its strength (T,) in [0, 1] (0 where no unit applies); `scale`: the ratio of the
+        head's size to the one it was fitted on."""
+        from jaxtalk import phones as _phones
+
+        times = np.asarray(times, np.float64)
+        starts, ends = np.asarray(starts, np.float64), np.asarray(ends, np.float64)
+        visemes = np.asarray(visemes, np.int64)
+        n_pos, k = self.means.shape[1:]
+        target = np.zeros((len(times), k))
+        strength = np.zeros(len(times))
+        if len(visemes) == 0 or len(self.keys) == 0:
+            return target, strength
+        silence = _phones.VISEME_INDEX[_phones.SILENCE]
+        index = {tuple(int(v) for v in key): row for row, key in enumerate(self.keys)}
+        padded = np.concatenate([[silence], visemes, [silence]])
+        # each phone's unit row: its (previous, phone, next), silence beyond the ends; −1 for none
+        context = [tuple(int(v) for v in padded[m : m + 3]) for m in range(len(visemes))]
+        unit = np.array([-1 if key[1] == silence else index.get(key, -1) for key in context])
+        j = np.searchsorted(ends, times, side="right")
+        inside = (times >= starts[0]) & (j < len(visemes))
+        j = np.clip(j, 0, len(visemes) - 1)
+        row = np.where(inside, unit[j], -1)
+        use = row >= 0
+        if not np.any(use):
+            return target, strength
+        r, m = row[use], j[use]
+        u = np.clip((times[use] - starts[m]) / np.maximum(ends[m] - starts[m], 1e-9), 0.0, 1.0)
+        x = u * (n_pos - 1)
+        i0 = np.minimum(np.floor(x).astype(np.int64), n_pos - 2) if n_pos > 1 else np.zeros(len(x), np.int64)
+        frac = (x - i0)[:, None] if n_pos > 1 else np.zeros((len(x), 1))
+        i1 = np.minimum(i0 + 1, n_pos - 1)
+        target[use] = scale * ((1.0 - frac) * self.means[r, i0] + frac * self.means[r, i1])
+        n = np.asarray(self.counts, np.float64)[r]
+        strength[use] = self.weight * n / (n + self.kappa)
+        return target, strength
+
+    def apply(self, pcs, times, starts, ends, visemes, weight=1.0, *, scale: float = 1.0) -> np.ndarray:
+        """`pcs` (T, k) drawn toward the units, by `weight` (T,) in [0, 1] (1: fully); as `pull`."""
+        pcs = np.asarray(pcs)
+        target, strength = self.pull(times, starts, ends, visemes, scale=scale)
+        w = (np.asarray(weight, np.float64) * strength)[:, None]
+        return (pcs + w * (target - pcs)).astype(pcs.dtype)
+
+
 #: Version of the parameter file format written by `FittedParams.save`.
 PARAMS_FORMAT = 1
 
@@ -586,10 +662,13 @@ class FittedParams:
     `Articulation` the renderer restores (files without them render without it); optionally
     ``context_offsets`` (W,), ``context_table`` (W, n_visemes, n_pcs), ``context_pcs`` (n_pcs, n_pcs)
     and ``context_bias`` (n_pcs,), the `Context` correction it adds to the blend (files without
-    them render the blend alone).
+    them render the blend alone); optionally ``units_keys`` (K, 3), ``units_counts`` (K,),
+    ``units_means`` (K, positions, n_pcs) and ``units_settings`` (weight, kappa), the `Units` the
+    blend draws on (files without them render without).
 
     **Fields:** as in the file; `targets` is None where only the dominance was fitted,
-    `articulation` where it was not measured, and `context` where no correction was fitted.
+    `articulation` where it was not measured, `context` where no correction was fitted and
+    `units` where no units were kept.
     """
 
     params: DominanceParams
@@ -600,6 +679,7 @@ class FittedParams:
     info: dict = dataclasses.field(default_factory=dict)
     articulation: Articulation | None = None
     context: Context | None = None
+    units: Units | None = None
 
     def save(self, path) -> None:
         """Write the file atomically (a temporary file renamed into place)."""
@@ -619,6 +699,12 @@ class FittedParams:
         if self.context is not None:
             for name in _CONTEXT_FIELDS:
                 arrays[f"context_{name}"] = np.asarray(getattr(self.context, name), np.float64)
+        if self.units is not None:
+            arrays["units_keys"] = np.asarray(self.units.keys, np.int64).reshape(-1, 3)
+            arrays["units_counts"] = np.asarray(self.units.counts, np.float64)
+            # float32 is ample for PC coordinates in pixels, and halves the largest array of the file
+            arrays["units_means"] = np.asarray(self.units.means, np.float32)
+            arrays["units_settings"] = np.array([self.units.weight, self.units.kappa], np.float64)
         with _io.atomic_path(path, overwrite=True) as tmp:
             with open(tmp, "wb") as f:
                 np.savez(
@@ -643,7 +729,8 @@ class FittedParams:
         required = (*_PARAM_FIELDS, "visemes", "shape_mean", "shape_components", "image_size")
         numeric = (*_PARAM_FIELDS, "shape_mean", "shape_components", "image_size", "targets",
                    *(f"articulation_{n}" for n in (*_ARTICULATION_FIELDS, "posture")),
-                   *(f"context_{n}" for n in _CONTEXT_FIELDS))  # fmt: skip
+                   *(f"context_{n}" for n in _CONTEXT_FIELDS),
+                   *(f"units_{n}" for n in _UNIT_FIELDS))  # fmt: skip
         data = _io.read_npz(path, "coarticulation parameter file", required, numeric=numeric)
         visemes = tuple(str(v) for v in np.atleast_1d(data["visemes"]))
         if visemes != _phones.VISEMES:
@@ -700,6 +787,9 @@ class FittedParams:
         context = None
         if any(f"context_{n}" in data for n in _CONTEXT_FIELDS):
             context = _load_context(path, data, shape)
+        units = None
+        if any(f"units_{n}" in data for n in _UNIT_FIELDS):
+            units = _load_units(path, data, shape)
         return cls(
             DominanceParams(*(jnp.asarray(tables[k]) for k in _PARAM_FIELDS)),
             mean,
@@ -709,6 +799,7 @@ class FittedParams:
             info,
             articulation,
             context,
+            units,
         )
 
     def for_shape_model(
@@ -737,6 +828,33 @@ class FittedParams:
 _PARAM_FIELDS = ("alpha", "theta_anticipation", "theta_carryover", "c")
 _ARTICULATION_FIELDS = ("model_mean", "real_mean", "gain")
 _CONTEXT_FIELDS = ("offsets", "table", "pcs", "bias")
+_UNIT_FIELDS = ("keys", "counts", "means", "settings")
+
+
+def _load_units(path, data, shape: tuple[int, int]) -> Units:
+    """The `Units` of a parameter file's ``units_*`` arrays, checked against its (n_visemes,
+    n_pcs) `shape`; a `ValueError` names the file and the array."""
+    try:
+        parts = {n: np.asarray(data[f"units_{n}"], np.float64) for n in _UNIT_FIELDS}
+    except KeyError as err:
+        raise ValueError(f"{path}: incomplete units ({err.args[0]} missing)") from None
+    n_vis, k = shape
+    keys, counts, means, settings = (parts[n] for n in _UNIT_FIELDS)
+    n = keys.shape[0] if keys.ndim == 2 else -1
+    if n < 0 or keys.shape != (n, 3) or not np.all((keys == np.round(keys)) & (keys >= 0) & (keys < n_vis)):
+        raise ValueError(
+            f"{path}: units_keys must be (K, 3) viseme rows in 0…{n_vis - 1}, got shape {keys.shape}"
+        )
+    if counts.shape != (n,) or not np.all(np.isfinite(counts) & (counts >= 1)):
+        raise ValueError(f"{path}: units_counts must be ({n},) occurrences, each at least 1")
+    if means.ndim != 3 or means.shape[0] != n or means.shape[1] < 1 or means.shape[2] != k:
+        raise ValueError(f"{path}: units_means must be of shape ({n}, positions, {k}), got {means.shape}")
+    if not np.all(np.isfinite(means)):
+        raise ValueError(f"{path}: units_means must be finite")
+    if settings.shape != (2,) or not (0.0 <= settings[0] <= 1.0 and 0.0 <= settings[1] < np.inf):
+        got = settings.tolist()
+        raise ValueError(f"{path}: units_settings must be [weight in 0…1, kappa ≥ 0], got {got}")
+    return Units(keys.astype(np.int64), counts, means, float(settings[0]), float(settings[1]))
 
 
 def _load_context(path, data, shape: tuple[int, int]) -> Context:

@@ -282,3 +282,31 @@ def context_correction(offsets, table, pcs_matrix, bias, pcs, times, labels, sta
                 total[p] += pcs[ti, q] * pcs_matrix[q, p]
         out[ti] = total
     return out
+
+
+def units_pull(keys, counts, means, weight, kappa, times, labels, starts, ends, viseme_index, scale=1.0):
+    """The triphone units' target and strength, frame by frame: the phone holding each time, its
+    neighbours (silence beyond the ends), the matching unit's trajectory interpolated at the time's
+    fraction of the phone, and weight · N / (N + kappa); zero strength in silence, outside the
+    phones and where no unit matches."""
+    n_pos, k = means.shape[1], means.shape[2]
+    target = np.zeros((len(times), k))
+    strength = np.zeros(len(times))
+    for ti, t in enumerate(times):
+        held = None
+        for m, (s, e) in enumerate(zip(starts, ends, strict=True)):
+            if s <= t < e:
+                held = m
+        if held is None or labels[held] == "SIL":
+            continue
+        prev = labels[held - 1] if held > 0 else "SIL"
+        nxt = labels[held + 1] if held + 1 < len(labels) else "SIL"
+        want = (viseme_index[prev], viseme_index[labels[held]], viseme_index[nxt])
+        for row in range(len(keys)):
+            if tuple(int(v) for v in keys[row]) == want:
+                u = (t - starts[held]) / (ends[held] - starts[held])
+                grid = [i / (n_pos - 1) for i in range(n_pos)]
+                for c in range(k):
+                    target[ti, c] = scale * float(np.interp(u, grid, means[row, :, c]))
+                strength[ti] = weight * counts[row] / (counts[row] + kappa)
+    return target, strength

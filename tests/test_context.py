@@ -139,6 +139,12 @@ def test_bad_context_in_a_parameter_file_names_it(tmp_path, head, rng, damage, m
     k = model.n_components
     fp = FittedParams(true_params(k), model.mean, model.components, head.size, None, {}, None,
                       random_context(rng, k))  # fmt: skip
+    load_damaged(fp, tmp_path, damage, match)
+
+
+def load_damaged(fp: FittedParams, tmp_path, damage, match: str) -> None:
+    """`fp` saved as p.npz, its arrays changed by `damage` into p2.npz: loading that is a
+    `ValueError` matching `match`."""
     fp.save(tmp_path / "p.npz")
     data = dict(np.load(tmp_path / "p.npz"))
     damage(data)
@@ -157,8 +163,13 @@ def test_bad_context_in_a_parameter_file_names_it(tmp_path, head, rng, damage, m
     ],
 )
 def test_bad_context_config_names_the_file(tmp_path, table, match):
+    config_refused(tmp_path, table, match)
+
+
+def config_refused(tmp_path, text: str, match: str) -> None:
+    """A fit config of `text` is refused with an error naming the file, then matching `match`."""
     from fitting.__main__ import read_config
 
-    (tmp_path / "fit.toml").write_text(table)
+    (tmp_path / "fit.toml").write_text(text)
     with pytest.raises(ValueError, match=rf"fit\.toml: {match}"):
         read_config(str(tmp_path / "fit.toml"))

@@ -529,6 +529,10 @@ def test_command_line_fits_and_the_renderer_reads_the_result(tmp_path, head, rng
     assert "| fitted, context, articulation restored |" in res.stdout
     assert back.context is not None and back.info["context"]["reach"] == 6
     assert back.context.table.shape == (13, len(phones.VISEMES), head.shape_model.n_components)
+    # and the triphone units of [units], with theirs
+    assert "| fitted, context, units, articulation restored |" in res.stdout
+    assert back.units is not None and back.info["units"]["weight"] == 0.5
+    assert back.units.means.shape[1:] == (9, head.shape_model.n_components) and back.units.counts.min() >= 1
     # the file works with the renderer's --params
     render.plan(fitting_utterance(), head, params=out)
     # refuses to overwrite, and names bad input in one line

@@ -80,7 +80,7 @@ def _bucket(n: int, smallest: int = 64) -> int:
 
 
 def _fitted_part(head: Head, params, part: str):
-    """`params`' (as in `coarticulation_for`) fitted `part` ("articulation" or "context") for
+    """`params`' (as in `coarticulation_for`) fitted `part` ("articulation", "context", "units") for
     `head`, and the ratio of the head's size to the one they were fitted on; (None, 1) without."""
     if params is None:
         params = head.fitted
@@ -103,6 +103,12 @@ def context_for(head: Head, params=None) -> tuple[coarticulation.Context | None,
     return _fitted_part(head, params, "context")
 
 
+def units_for(head: Head, params=None) -> tuple[coarticulation.Units | None, float]:
+    """The `Units` that `params` (as in `coarticulation_for`) draw the blend toward for `head`, and
+    the ratio of the head's size to the one they were fitted on; (None, 1) when they have none."""
+    return _fitted_part(head, params, "units")
+
+
 def plan(
     utterance,
     head: Head,
@@ -111,14 +117,16 @@ def plan(
     params=None,
     articulation: bool = True,
     context: bool = True,
+    units: bool = True,
 ) -> Plan:
     """Which visemes, weights and target shapes every frame of `utterance` uses.
 
     `params`: the coarticulation parameters (see `coarticulation_for`; default the head's fitted
     ones). `context`: add the phone-context correction that they carry
-    (`jaxtalk.coarticulation.Context`), during speech; `articulation`: restore the articulation
-    strength that they carry (`jaxtalk.coarticulation.Articulation`), during speech. With both
-    False the blend is rendered as it is.
+    (`jaxtalk.coarticulation.Context`), during speech; `units`: then draw it toward the triphone
+    units that they carry (`jaxtalk.coarticulation.Units`), during speech; `articulation`: restore
+    the articulation strength that they carry (`jaxtalk.coarticulation.Articulation`), during
+    speech. With all three False the blend is rendered as it is.
     """
     model = head.shape_model
     stack_points = head.stack_points()  # the images are not needed to plan, only to synthesise
@@ -148,13 +156,16 @@ def plan(
     padded = np.concatenate([times, np.full(_bucket(len(times)) - len(times), times[-1])])
     pcs = coarticulation.blend(segments, targets_pc, params, padded.astype(np.float32))
     correct, c_scale = context_for(head, given) if context else (None, 1.0)
+    draw, u_scale = units_for(head, given) if units else (None, 1.0)
     restore, scale = articulation_for(head, given) if articulation else (None, 1.0)
-    if correct is not None or restore is not None:
+    if correct is not None or draw is not None or restore is not None:
         spans = [(p.label, p.start, p.end) for p in utterance.phones]
         weight = coarticulation.speech_weight(padded, spans).astype(np.float32)
         pcs = np.asarray(pcs)
     if correct is not None:
         pcs = correct.apply(pcs, padded, starts, ends, vis, weight, scale=c_scale)
+    if draw is not None:
+        pcs = draw.apply(pcs, padded, starts, ends, vis, weight, scale=u_scale)
     if restore is not None:
         pcs = restore.apply(pcs, weight, scale=scale)
     shapes = np.asarray(model.reconstruct(pcs))[: len(times)]

@@ -1,0 +1,160 @@
+"""How much does a held-out figure depend on which sentences are held out? Cross-validation.
+
+`python -m fitting` and `benchmarks/fidelity.py` measure on one split: the 32 sentences of GRID
+s1 that the shipped parameters were not fitted on. This script splits the tracks into `--folds`
+disjoint folds (by sentence, shuffled with `--seed` as `fitting.split` shuffles), fits the whole
+pipeline on all folds but one (the dominance functions and targets, the phone-context correction,
+the triphone units, the restored articulation: what `python -m fitting` fits, with the settings
+of `configs/fit.toml`) and renders the held-out fold with `jaxtalk.render.plan`, as the renderer
+shows it. Each sentence is held out once. On the speech frames (the tracked frames from the first
+spoken phone's start to the last's end, as `benchmarks/fidelity.py` counts them) and against the
+tracked points as they are (no offset removed), it prints for each fold and for all sentences
+pooled: the RMS distance of the 22 points in pixels (per frame, averaged over frames), the
+inner-lip opening's correlation, the articulation gain (the standard deviation of the rendered
+opening over the speaker's) and the mean-opening ratio.
+
+    python benchmarks/fit_folds.py --tracks TRACKS/ [--folds 5] [--seed 0] [--head HEAD] [--config FILE]
+
+TRACKS from ``python -m jaxtalk.capture build --grid ../shared/data/grid_s1 --out H --tracks TRACKS``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+import warnings
+from pathlib import Path
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import numpy as np  # noqa: E402
+
+from fitting.__main__ import context_options, read_config, solver_options, unit_options  # noqa: E402
+from fitting.context import fit_context  # noqa: E402
+from fitting.data import load_tracks, make_batch  # noqa: E402
+from fitting.evaluate import articulation  # noqa: E402
+from fitting.solve import fit_coarticulation  # noqa: E402
+from fitting.units import fit_units  # noqa: E402
+from jaxtalk import features, render  # noqa: E402
+from jaxtalk import phones as P  # noqa: E402
+from jaxtalk.coarticulation import FittedParams  # noqa: E402
+from jaxtalk.head import Head, load_default  # noqa: E402
+from jaxtalk.speech import Interval, Utterance  # noqa: E402
+
+
+def folds_of(sentences, n_folds: int, seed: int) -> list[list]:
+    """`n_folds` disjoint lists of `sentences`, shuffled reproducibly for `seed`."""
+    order = sorted(range(len(sentences)), key=lambda i: sentences[i].name)
+    order = [order[i] for i in np.random.default_rng(seed).permutation(len(order))]
+    return [[sentences[i] for i in sorted(order[k::n_folds])] for k in range(n_folds)]
+
+
+def fit_pipeline(train, head, config: str | None = None) -> FittedParams:
+    """What `python -m fitting` fits on `train`, with the settings of `config` (configs/fit.toml
+    by default)."""
+    cfg = read_config(config)
+    options, priors = solver_options(cfg)
+    rest_offset = bool(cfg.get("rest_offset", True))
+    rest = head.shape(P.SILENCE) if rest_offset else None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        fit = fit_coarticulation(
+            make_batch(train, head.shape_model, rest=rest), head, priors=priors, options=options
+        )
+    ctx_options = context_options(cfg, False)
+    context = (
+        fit_context(fit, train, head, options=ctx_options, rest_offset=rest_offset)
+        if ctx_options.enabled
+        else None
+    )
+    u_options = unit_options(cfg, False)
+    units = None
+    if u_options.enabled and context is not None:
+        units = fit_units(train, head, options=u_options, rest_offset=rest_offset)
+    restored = articulation(fit, train, head, rest_offset=rest_offset, context=context, units=units)
+    model = head.shape_model
+    info = {"fitted_on": [s.name for s in train]}
+    return FittedParams(
+        fit.params, model.mean, model.components, head.size, fit.targets, info, restored, context, units
+    )
+
+
+def rendered_points(sentence, head, fps: float) -> np.ndarray:
+    """(T, 22, 2) the lip points the renderer shows for `sentence`'s phones (its own timing)."""
+    phones = tuple(
+        Interval(p, float(a), float(b))
+        for p, a, b in zip(sentence.phones, sentence.start, sentence.end, strict=True)
+    )
+    rate = 16000
+    # silent audio as long as the phones (the plan needs only the timing)
+    utt = Utterance(np.zeros(round(phones[-1].end * rate), np.float32), rate, phones)
+    return render.plan(utt, head, fps=fps).targets
+
+
+def speech_frames(sentence) -> np.ndarray:
+    spoken = [i for i, p in enumerate(sentence.phones) if p != P.SILENCE]
+    t = sentence.times
+    return (t >= sentence.start[spoken[0]]) & (t <= sentence.end[spoken[-1]]) & sentence.tracked
+
+
+def scores(pairs) -> dict:
+    shown = np.concatenate([s for s, _ in pairs])
+    real = np.concatenate([r for _, r in pairs])
+    gap, gap_real = features.inner_gap(shown), features.inner_gap(real)
+    return {
+        "frames": len(shown),
+        # each frame's RMS distance over its 22 points, averaged over frames (as fidelity.py)
+        "rmse": float(np.mean(np.sqrt(np.mean(np.sum((shown - real) ** 2, axis=-1), axis=-1)))),
+        "r": float(np.corrcoef(gap, gap_real)[0, 1]),
+        "gain": float(gap.std() / gap_real.std()),
+        "mean": float(gap.mean() / gap_real.mean()),
+    }
+
+
+def row(name: str, n: int, f: dict) -> str:
+    return (f"| {name} | {n} | {f['frames']} | {f['rmse']:.2f} | {f['r']:.3f} | {f['gain']:.2f} "
+            f"| {f['mean']:.2f} |")  # fmt: skip
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--tracks", type=Path, required=True)
+    ap.add_argument("--folds", type=int, default=5)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--head", type=Path, help="a head folder (default: the shipped head)")
+    ap.add_argument("--config", help="the fit's settings (default: configs/fit.toml)")
+    args = ap.parse_args()
+    if args.folds < 2:
+        ap.error(f"--folds: expected at least 2, got {args.folds}")
+    head = Head.load(args.head, fitted=False) if args.head else load_default(fitted=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sentences = load_tracks(args.tracks, n_points=head.shape_model.n_points)
+    fps = 1.0 / float(np.median(np.diff(sentences[0].times)))
+    folds = folds_of(sentences, args.folds, args.seed)
+    t0 = time.perf_counter()
+    print(
+        f"{len(sentences)} sentences in {args.folds} folds (seed {args.seed}); held out one fold at a time\n"
+    )
+    print("| held out | sentences | speech frames | RMSE px | opening r | gain | mean opening |")
+    print("|---|---|---|---|---|---|---|")
+    every = []
+    for k, test in enumerate(folds):
+        train = [s for j, f in enumerate(folds) if j != k for s in f]
+        fitted = dataclasses.replace(head, fitted=fit_pipeline(train, head, args.config))
+        pairs = []
+        for s in test:
+            use = speech_frames(s)
+            shown = rendered_points(s, fitted, fps)[: len(s.times)]
+            pairs.append((shown[use[: len(shown)]], s.points[: len(shown)][use[: len(shown)]]))
+        every += pairs
+        print(row(f"fold {k + 1}", len(test), scores(pairs)))
+    print(row("**all, pooled**", len(sentences), scores(every)))
+    print(f"\n{time.perf_counter() - t0:.0f} s")
+
+
+if __name__ == "__main__":
+    main()
