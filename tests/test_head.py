@@ -114,5 +114,6 @@ def test_default_head_ships_and_loads():
         assert head.viseme_for(p) in head.images
     gap = lambda pts: np.linalg.norm(pts[11] - pts[10]) / np.linalg.norm(pts[2] - pts[3])  # noqa: E731
     assert gap(head.points["M"]) < 0.1 and gap(head.points["AA"]) > 0.15
-    size = sum(f.stat().st_size for f in default_head_path().iterdir())
-    assert size < 5 * 2**20
+    # the whole folder, samples included, within the 15 MB that issue 21 set for the default head
+    size = sum(f.stat().st_size for f in default_head_path().rglob("*") if f.is_file())
+    assert size < 15e6, size
