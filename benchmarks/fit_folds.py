@@ -32,12 +32,16 @@ jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
 
-from fitting.__main__ import context_options, read_config, solver_options, unit_options  # noqa: E402
-from fitting.context import fit_context  # noqa: E402
+from fitting.__main__ import (  # noqa: E402
+    context_options,
+    fit_corrections,
+    params_file,
+    read_config,
+    solver_options,
+    unit_options,
+)
 from fitting.data import load_tracks, make_batch  # noqa: E402
-from fitting.evaluate import articulation  # noqa: E402
 from fitting.solve import fit_coarticulation  # noqa: E402
-from fitting.units import fit_units  # noqa: E402
 from jaxtalk import features, render  # noqa: E402
 from jaxtalk import phones as P  # noqa: E402
 from jaxtalk.coarticulation import FittedParams  # noqa: E402
@@ -64,22 +68,9 @@ def fit_pipeline(train, head, config: str | None = None) -> FittedParams:
         fit = fit_coarticulation(
             make_batch(train, head.shape_model, rest=rest), head, priors=priors, options=options
         )
-    ctx_options = context_options(cfg, False)
-    context = (
-        fit_context(fit, train, head, options=ctx_options, rest_offset=rest_offset)
-        if ctx_options.enabled
-        else None
-    )
-    u_options = unit_options(cfg, False)
-    units = None
-    if u_options.enabled and context is not None:
-        units = fit_units(train, head, options=u_options, rest_offset=rest_offset)
-    restored = articulation(fit, train, head, rest_offset=rest_offset, context=context, units=units)
-    model = head.shape_model
-    info = {"fitted_on": [s.name for s in train]}
-    return FittedParams(
-        fit.params, model.mean, model.components, head.size, fit.targets, info, restored, context, units
-    )
+    corrections = fit_corrections(fit, train, head, context_options(cfg, False), unit_options(cfg, False),
+                                  rest_offset=rest_offset)  # fmt: skip
+    return params_file(fit, head, priors, {"fitted_on": [s.name for s in train]}, corrections)
 
 
 def rendered_points(sentence, head, fps: float) -> np.ndarray:

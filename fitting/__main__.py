@@ -11,6 +11,7 @@ reads (with the table in its ``info``).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import tomllib
@@ -24,7 +25,7 @@ from fitting.evaluate import articulation, evaluate
 from fitting.solve import LINEAR_SOLVERS, PRECISIONS, SOLVERS, SolverOptions, fit_coarticulation
 from fitting.units import UnitOptions, fit_units
 from jaxtalk import phones as _phones
-from jaxtalk.coarticulation import FittedParams
+from jaxtalk.coarticulation import Articulation, Context, FittedParams, Units
 
 DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "fit.toml"
 
@@ -142,6 +143,45 @@ def _table(cfg: dict, name: str, options, disabled: bool):
         raise ValueError(f"{name}: {err}") from None
 
 
+@dataclasses.dataclass(frozen=True)
+class Corrections:
+    """What is fitted after the dominance, in the order the renderer applies it: the phone-context
+    `context`, the triphone `units` (None where not fitted) and the articulation, measured on the
+    blend alone (`plain`), with the context (`restored`) and with both (`final`, the file's)."""
+
+    plain: Articulation
+    context: Context | None
+    restored: Articulation
+    units: Units | None
+    final: Articulation
+
+
+def fit_corrections(fit, train, head, ctx_options: ContextOptions, u_options: UnitOptions, *,
+                    rest_offset: bool = True) -> Corrections:  # fmt: skip
+    """The `Corrections` of `fit` on its training tracks `train`; the units draw the corrected
+    blend, so there are none without the context."""
+    plain = articulation(fit, train, head, rest_offset=rest_offset)
+    context, restored = None, plain
+    if ctx_options.enabled:
+        context = fit_context(fit, train, head, options=ctx_options, rest_offset=rest_offset)
+        restored = articulation(fit, train, head, rest_offset=rest_offset, context=context)
+    units, final = None, restored
+    if u_options.enabled and context is not None:
+        units = fit_units(train, head, options=u_options, rest_offset=rest_offset)
+        final = articulation(fit, train, head, rest_offset=rest_offset, context=context, units=units)
+    return Corrections(plain, context, restored, units, final)
+
+
+def params_file(fit, head, priors: _model.Priors, info: dict, corrections: Corrections) -> FittedParams:
+    """The parameter file of `fit` and its `corrections` for `head` (the targets where they were
+    fitted)."""
+    model = head.shape_model
+    targets = fit.targets if priors.fit_targets else None
+    c = corrections
+    return FittedParams(fit.params, model.mean, model.components, head.size, targets, info, c.final,
+                        c.context, c.units)  # fmt: skip
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     say = (lambda *_: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
@@ -190,17 +230,9 @@ def main(argv: list[str] | None = None) -> int:
         steps = [r.steps for r in fit.results]
         say(f"solved in {fit.seconds:.1f} s; steps per PC {min(steps)}–{max(steps)}; "
             f"{sum(r.converged for r in fit.results)}/{len(fit.results)} PCs converged")  # fmt: skip
-        plain = articulation(fit, train, head, rest_offset=rest_offset)
-        context, restored = None, plain
-        if ctx_options.enabled:
-            context = fit_context(fit, train, head, options=ctx_options, rest_offset=rest_offset)
-            restored = articulation(fit, train, head, rest_offset=rest_offset, context=context)
-        units, final = None, restored
-        if u_options.enabled and context is not None:  # the units draw the corrected blend
-            units = fit_units(train, head, options=u_options, rest_offset=rest_offset)
-            final = articulation(fit, train, head, rest_offset=rest_offset, context=context, units=units)
-        ev = evaluate(fit, test, head, rest_offset=rest_offset, articulation=restored, context=context,
-                      plain_articulation=plain, units=units, units_articulation=final)  # fmt: skip
+        c = fit_corrections(fit, train, head, ctx_options, u_options, rest_offset=rest_offset)
+        ev = evaluate(fit, test, head, rest_offset=rest_offset, articulation=c.restored, context=c.context,
+                      plain_articulation=c.plain, units=c.units, units_articulation=c.final)  # fmt: skip
         table = ev.table()
         if not args.quiet:
             print(table)
@@ -228,10 +260,7 @@ def main(argv: list[str] | None = None) -> int:
                 for r in ev.rows
             },
         }
-        model = head.shape_model
-        targets = fit.targets if priors.fit_targets else None
-        tables = (fit.params, model.mean, model.components, head.size, targets)
-        FittedParams(*tables, info, final, context, units).save(out)
+        params_file(fit, head, priors, info, c).save(out)
         say(f"wrote {out}")
         if args.report:
             Path(args.report).write_text(json.dumps(info, indent=1) + "\n", encoding="utf-8")
