@@ -1,19 +1,39 @@
-"""The renderer's frames for a fixed utterance, pinned bit for bit.
+"""The renderer's frames for fixed utterances, pinned to within rounding.
 
-The utterance is a hand-made alignment (no TTS, no audio), rendered with two heads and their
+The utterances are hand-made alignments (no TTS, no audio), rendered with two heads and their
 fitted parameters, the head still and without blinks (what perception experiments need: the
-frames of a static face, unchanged by the living face's motion and blinks);
-`tests/data/render/frames.json` holds the SHA-256 of every frame:
+frames of a static face, unchanged by the living face's motion and blinks):
 
-- ``old-format``: `tests/data/heads/grid-s1-96`, a head in the one-image-per-viseme format (uniform parameters),
-  in every mode such a head has. Its pins never change: old heads render as they always did.
-- ``default``: the shipped head, in every mode. A change that is meant to change its frames (a
-  rebuilt head, a new fit) regenerates them with ``python tests/test_frames_pinned.py default``
-  and says so in its commit message; any other change leaves them as they are.
+- ``old-format``: `tests/data/heads/grid-s1-96`, a head in the one-image-per-viseme format (uniform
+  parameters), in every mode such a head has. Its pins never change: old heads render as they
+  always did.
+- ``default``: the shipped head, in every mode.
+- ``selection``: the shipped head in the samples mode, saying a longer utterance (4.7 s, 47
+  phones), whose sample selection makes enough choices to notice a change of its costs.
+
+`tests/data/render/frames/` holds the frames themselves, one lossless video a case (H.264 in RGB
+at qp 0: decoded, it gives back the exact bytes; 116 frames at 256² take about 2 MB).
+
+**The tolerance.** A frame matches its pin when no value is more than 1 grey level off and at most
+`SHARE` (0.5 %) of its values differ at all. Float rounding moves a value across a rounding edge
+of the final uint8 now and then, and never by more than one level: between XLA's AVX2 and SSE4.2
+code (``XLA_FLAGS=--xla_cpu_max_isa=SSE4_2``) the worst frame of any case differs in 0.023 % of
+its values, each by one level, and OpenBLAS's Haswell kernels change nothing. A change of the
+picture is far outside it: one viseme's points moved by 0.5 px change up to 23 % of a frame's
+values, by up to 19 levels; a switch cost of 11 instead of 10 changes the selection's samples;
+samples without their colour matching change every value (`test_a_small_change_is_caught`).
+
+A change that is meant to change the default head's frames (a rebuilt head, a new fit) regenerates
+them with ``python tests/test_frames_pinned.py default selection`` and says so in its commit
+message; any other change leaves them as they are.
 """
 
-import hashlib
+from __future__ import annotations
+
+import dataclasses
 import json
+import platform
+import subprocess
 import sys
 from pathlib import Path
 
@@ -23,19 +43,37 @@ import pytest
 
 from jaxtalk import render
 from jaxtalk.head import Head, default_head_path
+from jaxtalk.render._plan import plan
+from jaxtalk.render._synth import Synthesiser
 from jaxtalk.speech.utterance import Interval, Utterance
 
-PINS = Path(__file__).parent / "data" / "render" / "frames.json"
+PINS = Path(__file__).parent / "data" / "render" / "frames"
 OLD_HEAD = Path(__file__).parent / "data" / "heads" / "grid-s1-96"
 OLD_MODES = ("coarticulated", "paper", "linear", "crossfade", "nearest")
+#: The largest difference of one value from its pin, in grey levels, that rounding may make.
+LEVELS = 1
+#: The largest share of a frame's values that may differ from the pin at all.
+SHARE = 0.005
+
+#: "Bob bought a big map", and its phones' durations (seconds).
 LABELS = "SIL B AA B B AO T AH B IH G M AE P SIL".split()
 DURATIONS = (0.1, 0.07, 0.12, 0.06, 0.07, 0.14, 0.06, 0.05, 0.06, 0.08, 0.07, 0.08, 0.13, 0.09, 0.1)
+#: "Bob bought a big map for his mother; then he played with the green ball"
+LONG_LABELS = (
+    "SIL B AA B B AO T AH B IH G M AE P F AO R HH IH Z M AH DH ER SIL DH EH N HH IY P L EY D W IH DH "
+    "DH AH G R IY N B AO L SIL"
+).split()
+LONG_DURATIONS = (
+    0.12, 0.07, 0.12, 0.1, 0.06, 0.09, 0.09, 0.06, 0.12, 0.06, 0.09, 0.1, 0.09, 0.1, 0.12, 0.14, 0.08,
+    0.11, 0.11, 0.08, 0.05, 0.14, 0.08, 0.08, 0.2, 0.1, 0.09, 0.12, 0.05, 0.11, 0.08, 0.06, 0.11, 0.13,
+    0.07, 0.11, 0.08, 0.12, 0.11, 0.07, 0.12, 0.11, 0.11, 0.12, 0.09, 0.12, 0.12,
+)  # fmt: skip
 
 
-def utterance() -> Utterance:
-    edges = np.concatenate([[0.0], np.cumsum(DURATIONS)])
+def utterance(labels=LABELS, durations=DURATIONS) -> Utterance:
+    edges = np.concatenate([[0.0], np.cumsum(durations)])
     phones = tuple(
-        Interval(p, float(a), float(b)) for p, a, b in zip(LABELS, edges[:-1], edges[1:], strict=True)
+        Interval(p, float(a), float(b)) for p, a, b in zip(labels, edges[:-1], edges[1:], strict=True)
     )
     return Utterance(np.zeros(round(16000 * edges[-1]), np.float32), 16000, phones)
 
@@ -44,27 +82,150 @@ def head_of(which: str) -> Head:
     return Head.load(OLD_HEAD if which == "old-format" else default_head_path())
 
 
-def frame_hashes(head: Head, mode: str) -> list[str]:
-    frames = render.render_utterance(utterance(), head, mode=mode, motion="still", blinks=False).frames
-    return [hashlib.sha256(np.ascontiguousarray(f).tobytes()).hexdigest() for f in frames]
+def frames_of(which: str, mode: str, head: Head | None = None, **selection) -> np.ndarray:
+    """The frames of one case: (T, H, W, 3) uint8. `head` and `selection` (the samples mode's
+    costs) replace the case's own, for the deliberate changes."""
+    head = head_of(which) if head is None else head
+    if which == "selection":
+        synth = Synthesiser(head, mode="samples")
+        synth.selection = {**synth.selection, **selection}
+        return np.stack(list(synth.frames(plan(utterance(LONG_LABELS, LONG_DURATIONS), head, fps=25))))
+    assert not selection, "the selection's costs are changed in the selection case"
+    return render.render_utterance(utterance(), head, mode=mode, motion="still", blinks=False).frames
 
 
-CASES = [("old-format", m) for m in OLD_MODES] + [("default", m) for m in render.MODES]
+CASES = (
+    [("old-format", m) for m in OLD_MODES]
+    + [("default", m) for m in render.MODES]
+    + [("selection", "samples")]
+)
+
+
+def pin_path(which: str, mode: str) -> Path:
+    return PINS / f"{which}-{mode}.mkv"
+
+
+def _ffmpeg() -> str:
+    import imageio_ffmpeg
+
+    return imageio_ffmpeg.get_ffmpeg_exe()
+
+
+def write_pin(path: Path, frames: np.ndarray) -> None:
+    """`frames` as a lossless video: H.264 in RGB at qp 0 (libx264rgb), which decodes exactly."""
+    _, h, w, _ = frames.shape
+    cmd = [_ffmpeg(), "-nostdin", "-y", "-v", "error", "-f", "rawvideo", "-pix_fmt", "rgb24",
+           "-s", f"{w}x{h}", "-r", "25", "-i", "-", "-c:v", "libx264rgb", "-qp", "0", "-preset",
+           "veryslow", "-fflags", "+bitexact", "-flags:v", "+bitexact", str(path)]  # fmt: skip
+    subprocess.run(cmd, input=np.ascontiguousarray(frames).tobytes(), check=True)
+    if not np.array_equal(read_pin(path, frames.shape[1:3]), frames):
+        raise RuntimeError(f"{path}: the lossless video does not decode to the frames")
+
+
+def read_pin(path: Path, size: tuple[int, int]) -> np.ndarray:
+    h, w = size
+    cmd = [_ffmpeg(), "-nostdin", "-v", "error", "-i", str(path), "-f", "rawvideo", "-pix_fmt", "rgb24", "-"]
+    raw = subprocess.run(cmd, capture_output=True, check=True).stdout
+    return np.frombuffer(raw, np.uint8).reshape(-1, h, w, 3)
+
+
+def mismatches(got: np.ndarray, want: np.ndarray) -> list[str]:
+    """What is wrong with `got` against the pinned `want`, a line per frame outside the tolerance
+    (empty when every frame is within it)."""
+    if got.shape != want.shape:
+        return [f"{len(got)} frames of {got.shape[1:]}, pinned {len(want)} of {want.shape[1:]}"]
+    d = np.abs(got.astype(np.int16) - want.astype(np.int16)).reshape(len(got), -1)
+    worst, share = d.max(axis=1), (d > 0).mean(axis=1)
+    return [
+        f"frame {k}: {share[k] * 100:.3f} % of its values differ, by up to {worst[k]} grey levels"
+        for k in np.flatnonzero((worst > LEVELS) | (share > SHARE))
+    ]
+
+
+def _meta() -> dict:
+    return json.loads((PINS / "pins.json").read_text(encoding="utf-8"))
+
+
+def _skip_without_default(which: str) -> None:
+    if which != "old-format" and not (default_head_path() / "head.toml").exists():
+        pytest.skip("default head not built")
 
 
 @pytest.mark.parametrize("which, mode", CASES)
-def test_frames_are_bit_identical_to_the_pinned_ones(which, mode):
-    if which == "default" and not (default_head_path() / "head.toml").exists():
-        pytest.skip("default head not built")
-    pins = json.loads(PINS.read_text(encoding="utf-8"))
-    want = pins["heads"][which][mode]
-    got = frame_hashes(head_of(which), mode)
-    assert len(got) == len(want), f"{which} {mode}: {len(got)} frames, pinned {len(want)}"
-    differ = [k for k, (a, b) in enumerate(zip(got, want, strict=True)) if a != b]
-    assert not differ, (
-        f"{which} head, {mode}: frames {differ} differ from the pinned ones "
-        f"(pinned with jax {pins['jax']}; now {jax.__version__})"
+def test_frames_match_the_pinned_ones(which, mode):
+    _skip_without_default(which)
+    got = frames_of(which, mode)
+    wrong = mismatches(got, read_pin(pin_path(which, mode), got.shape[1:3]))
+    meta = _meta()
+    assert not wrong, (
+        f"{which} head, {mode}: {len(wrong)} frames differ from the pinned ones by more than rounding "
+        f"(≤ {LEVELS} grey level in ≤ {SHARE * 100:g} % of a frame's values); pinned with jax "
+        f"{meta['jax']} on {meta['machine']}, now jax {jax.__version__}:\n  " + "\n  ".join(wrong[:8])
     )
+
+
+def _colour_unmatched(head: Head) -> Head:
+    """The head's samples with the colour shift that the head builder's matching removed put back
+    on (build-report.json records each sample's shift of the skin's mean CIE Lab)."""
+    from skimage.color import lab2rgb, rgb2lab
+
+    report = json.loads((default_head_path() / "build-report.json").read_text(encoding="utf-8"))
+    samples = {}
+    for phone, items in head.samples.items():
+        samples[phone] = []
+        for k, (image, points) in enumerate(items, start=1):
+            shift = report["visemes"][phone][k]["colour_shift"] or [0.0, 0.0, 0.0]
+            lab = rgb2lab(image) + np.asarray(shift)
+            samples[phone].append((np.clip(lab2rgb(lab) * 255 + 0.5, 0, 255).astype(np.uint8), points))
+    return dataclasses.replace(head, samples=samples)
+
+
+def _moved(head: Head, phone: str, by: float) -> Head:
+    """`phone`'s points moved by `by` px right and down: its own image's too, where the head's
+    shape model is not fitted to (a fitted head's parameters hold its shape model fixed)."""
+    samples = {p: [(im, pt + np.float32(by) if p == phone else pt) for im, pt in items]
+               for p, items in head.samples.items()}  # fmt: skip
+    points = dict(head.points)
+    if head.fitted is None:
+        points[phone] = points[phone] + np.float32(by)
+    return dataclasses.replace(head, points=points, samples=samples)
+
+
+@pytest.mark.parametrize(
+    "what, which, mode",
+    [
+        ("AA's points moved by 0.5 px", "old-format", "paper"),
+        ("AA's samples' points moved by 0.5 px", "default", "samples"),
+        ("the switch cost 11 instead of 10", "selection", "samples"),
+        ("the samples without their colour matching", "default", "samples"),
+    ],
+)
+def test_a_small_change_is_caught(what, which, mode):
+    """Each of these small changes of the picture takes frames outside the tolerance."""
+    _skip_without_default(which)
+    if what.startswith("the switch"):
+        got = frames_of(which, mode, switch=11.0)
+    elif "colour" in what:
+        got = frames_of(which, mode, head=_colour_unmatched(head_of(which)))
+    else:
+        got = frames_of(which, mode, head=_moved(head_of(which), "AA", 0.5))
+    pinned = read_pin(pin_path(which, mode), got.shape[1:3])
+    assert mismatches(got, pinned), f"{what}: every frame still within the tolerance of the pins"
+
+
+def test_the_tolerance_takes_one_level_in_few_values_only():
+    """The comparison itself: one level in 0.5 % of a frame's values passes; two levels in one
+    value, or one level in 0.6 %, fails."""
+    want = np.full((2, 100, 100, 3), 128, np.uint8)
+    got = want.copy()
+    got[0].reshape(-1)[:150] += 1  # exactly 0.5 %
+    assert not mismatches(got, want)
+    got[1].reshape(-1)[0] += 2
+    assert mismatches(got, want) == ["frame 1: 0.003 % of its values differ, by up to 2 grey levels"]
+    got[1] = want[1]
+    got[1].reshape(-1)[:180] -= 1
+    assert len(mismatches(got, want)) == 1
+    assert mismatches(got[:1], want) == [f"1 frames of {want.shape[1:]}, pinned 2 of {want.shape[1:]}"]
 
 
 def test_the_old_format_head_has_no_samples():
@@ -72,15 +233,25 @@ def test_the_old_format_head_has_no_samples():
     assert not head.samples and not (OLD_HEAD / "samples.json").exists()
 
 
+def _machine() -> str:
+    """The CPU's architecture and widest vector instructions, where Linux says them."""
+    try:
+        flags = set(Path("/proc/cpuinfo").read_text().split())
+    except OSError:
+        flags = set()
+    isa = next((name for flag, name in (("avx512f", "AVX-512"), ("avx2", "AVX2"), ("sse4_2", "SSE4.2"))
+                if flag in flags), "")  # fmt: skip
+    return f"{platform.machine()} {isa}".strip()
+
+
 if __name__ == "__main__":
     # the tests' settings (tests/conftest.py): x64 on
     jax.config.update("jax_enable_x64", True)
-    which = sys.argv[1:] or ["old-format", "default"]
-    pins = json.loads(PINS.read_text(encoding="utf-8")) if PINS.exists() else {"heads": {}}
-    pins["jax"] = jax.__version__
-    pins.setdefault("heads", {})
-    for w in which:
-        modes = OLD_MODES if w == "old-format" else render.MODES
-        pins["heads"][w] = {m: frame_hashes(head_of(w), m) for m in modes if m in render.MODES}
-    PINS.write_text(json.dumps(pins, indent=1) + "\n", encoding="utf-8")
-    print(f"wrote {PINS}: {', '.join(which)}")
+    which = sys.argv[1:] or ["old-format", "default", "selection"]
+    PINS.mkdir(parents=True, exist_ok=True)
+    for w, m in CASES:
+        if w in which:
+            write_pin(pin_path(w, m), frames_of(w, m))
+            print(f"wrote {pin_path(w, m)}")
+    meta = {"jax": jax.__version__, "machine": _machine()}
+    (PINS / "pins.json").write_text(json.dumps(meta, indent=1) + "\n", encoding="utf-8")
