@@ -24,6 +24,7 @@ from fitting.data import load_tracks, make_batch, split
 from fitting.evaluate import articulation, evaluate
 from fitting.solve import LINEAR_SOLVERS, PRECISIONS, SOLVERS, SolverOptions, fit_coarticulation
 from fitting.units import UnitOptions, fit_units
+from jaxtalk import _cli, _io
 from jaxtalk import phones as _phones
 from jaxtalk.coarticulation import Articulation, Context, FittedParams, Units
 
@@ -31,7 +32,7 @@ DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "fit.toml"
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m fitting", description=__doc__.split("\n")[0])
+    p = _cli.Parser(prog="python -m fitting", description=__doc__.split("\n")[0])
     p.add_argument(
         "--tracks", required=True, help="folder of lip tracks (python -m jaxtalk.capture build --tracks)"
     )
@@ -196,82 +197,82 @@ def main(argv: list[str] | None = None) -> int:
         options, priors = solver_options(cfg, args)
         ctx_options = context_options(cfg, args.no_context)
         u_options = unit_options(cfg, args.no_units)
-        out = Path(args.out)
-        if out.exists() and not args.force:
-            raise ValueError(f"--out {out}: exists already (use --force to overwrite)")
-        if not out.parent.is_dir():
-            raise ValueError(f"--out {out}: the folder {out.parent} does not exist")
-        # its own parameter file is not needed (and is refused when the head was rebuilt)
-        head = Head.load(args.head, fitted=False) if args.head else load_default(fitted=False)
-        held_out = args.held_out if args.held_out is not None else cfg.get("held_out", 0.2)
-        seed = args.seed if args.seed is not None else cfg.get("seed", 0)
-        rest_offset = bool(cfg.get("rest_offset", True))
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            sentences = load_tracks(args.tracks, n_points=head.shape_model.n_points)
-        for w in caught:
-            print(f"warning: {w.message}", file=sys.stderr)
-        if args.sentences is not None:
-            if args.sentences < 2:
-                raise ValueError("--sentences: expected at least 2 (one to fit, one to hold out)")
-            sentences = sentences[: args.sentences]
-        train, test = split(sentences, held_out, seed=seed)
-        if not test:
-            raise ValueError("--held-out: no sentence held out; the evaluation needs at least one")
-        rest = head.shape(_phones.SILENCE) if rest_offset else None
-        batch = make_batch(train, head.shape_model, rest=rest)
-        say(f"{len(train)} sentences to fit, {len(test)} held out; head {head.name!r} "
-            f"({head.shape_model.n_components} PCs)")  # fmt: skip
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            fit = fit_coarticulation(batch, head, priors=priors, options=options, progress=say)
-        for w in caught:
-            print(f"warning: {w.message}", file=sys.stderr)
-        steps = [r.steps for r in fit.results]
-        say(f"solved in {fit.seconds:.1f} s; steps per PC {min(steps)}–{max(steps)}; "
-            f"{sum(r.converged for r in fit.results)}/{len(fit.results)} PCs converged")  # fmt: skip
-        c = fit_corrections(fit, train, head, ctx_options, u_options, rest_offset=rest_offset)
-        ev = evaluate(fit, test, head, rest_offset=rest_offset, articulation=c.restored, context=c.context,
-                      plain_articulation=c.plain, units=c.units, units_articulation=c.final)  # fmt: skip
-        table = ev.table()
-        if not args.quiet:
-            print(table)
-        info = {
-            "head": head.name,
-            "tracks": str(Path(args.tracks).name),
-            "fitted_on": [s.name for s in train],
-            "held_out": [s.name for s in test],
-            "solver": options.solver,
-            "precision": options.precision,
-            "seconds": round(fit.seconds, 2),
-            "converged": [r.converged for r in fit.results],
-            "steps": steps,
-            "rest_offset": rest_offset,
-            "priors": {k: getattr(priors, k) for k in priors.__dataclass_fields__},
-            "context": {k: getattr(ctx_options, k) for k in ctx_options.__dataclass_fields__},
-            "units": {k: getattr(u_options, k) for k in u_options.__dataclass_fields__},
-            "held_out_figures": {
-                r.name: {
-                    "rmse_px": r.rmse_px,
-                    "gap_correlation": r.gap_correlation,
-                    "gain": r.gain,
-                    "mean_opening": r.mean_opening,
-                }
-                for r in ev.rows
-            },
-        }
-        params_file(fit, head, priors, info, c).save(out)
-        say(f"wrote {out}")
-        if args.report:
-            Path(args.report).write_text(json.dumps(info, indent=1) + "\n", encoding="utf-8")
-        if args.plots:
-            from fitting import plots
+        with _io.Outputs(overwrite=args.force) as outputs:
+            # every output claimed before any work; they appear together when the fit is done
+            out = outputs.file(args.out, "--out")
+            report = outputs.file(args.report, "--report") if args.report else None
+            plots = outputs.folder(args.plots, "--plots", parents=True) if args.plots else None
+            # its own parameter file is not needed (and is refused when the head was rebuilt)
+            head = Head.load(args.head, fitted=False) if args.head else load_default(fitted=False)
+            held_out = args.held_out if args.held_out is not None else cfg.get("held_out", 0.2)
+            seed = args.seed if args.seed is not None else cfg.get("seed", 0)
+            rest_offset = bool(cfg.get("rest_offset", True))
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                sentences = load_tracks(args.tracks, n_points=head.shape_model.n_points)
+            for w in caught:
+                print(f"warning: {w.message}", file=sys.stderr)
+            if args.sentences is not None:
+                if args.sentences < 2:
+                    raise ValueError("--sentences: expected at least 2 (one to fit, one to hold out)")
+                sentences = sentences[: args.sentences]
+            train, test = split(sentences, held_out, seed=seed)
+            if not test:
+                raise ValueError("--held-out: no sentence held out; the evaluation needs at least one")
+            rest = head.shape(_phones.SILENCE) if rest_offset else None
+            batch = make_batch(train, head.shape_model, rest=rest)
+            say(f"{len(train)} sentences to fit, {len(test)} held out; head {head.name!r} "
+                f"({head.shape_model.n_components} PCs)")  # fmt: skip
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                fit = fit_coarticulation(batch, head, priors=priors, options=options, progress=say)
+            for w in caught:
+                print(f"warning: {w.message}", file=sys.stderr)
+            steps = [r.steps for r in fit.results]
+            say(f"solved in {fit.seconds:.1f} s; steps per PC {min(steps)}–{max(steps)}; "
+                f"{sum(r.converged for r in fit.results)}/{len(fit.results)} PCs converged")  # fmt: skip
+            c = fit_corrections(fit, train, head, ctx_options, u_options, rest_offset=rest_offset)
+            ev = evaluate(fit, test, head, rest_offset=rest_offset, articulation=c.restored,
+                          context=c.context, plain_articulation=c.plain, units=c.units,
+                          units_articulation=c.final)  # fmt: skip
+            table = ev.table()
+            if not args.quiet:
+                print(table)
+            info = {
+                "head": head.name,
+                "tracks": str(Path(args.tracks).name),
+                "fitted_on": [s.name for s in train],
+                "held_out": [s.name for s in test],
+                "solver": options.solver,
+                "precision": options.precision,
+                "seconds": round(fit.seconds, 2),
+                "converged": [r.converged for r in fit.results],
+                "steps": steps,
+                "rest_offset": rest_offset,
+                "priors": {k: getattr(priors, k) for k in priors.__dataclass_fields__},
+                "context": {k: getattr(ctx_options, k) for k in ctx_options.__dataclass_fields__},
+                "units": {k: getattr(u_options, k) for k in u_options.__dataclass_fields__},
+                "held_out_figures": {
+                    r.name: {
+                        "rmse_px": r.rmse_px,
+                        "gap_correlation": r.gap_correlation,
+                        "gain": r.gain,
+                        "mean_opening": r.mean_opening,
+                    }
+                    for r in ev.rows
+                },
+            }
+            params_file(fit, head, priors, info, c).save(out)
+            if report is not None:
+                report.write_text(json.dumps(info, indent=1) + "\n", encoding="utf-8")
+            if plots is not None:
+                from fitting import plots as _plots
 
-            folder = Path(args.plots)
-            folder.mkdir(parents=True, exist_ok=True)
-            plots.plot_dominance(fit, folder / "dominance.png")
-            plots.plot_sentence(fit, test[0], head, folder / "sentence.png", rest_offset=rest_offset)
-            say(f"wrote {folder / 'dominance.png'} and {folder / 'sentence.png'}")
+                _plots.plot_dominance(fit, plots / "dominance.png")
+                _plots.plot_sentence(fit, test[0], head, plots / "sentence.png", rest_offset=rest_offset)
+        say(f"wrote {args.out}")
+        if args.plots:
+            say(f"wrote {Path(args.plots) / 'dominance.png'} and {Path(args.plots) / 'sentence.png'}")
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130

@@ -1,42 +1,117 @@
-"""File IO at the edge: atomic writes (a temporary file in the same folder, renamed at the end:
-an interrupted or failed write leaves no partial file and never destroys an existing one) and
-checked reads of ``.npz`` files.
+"""File IO at the edge: atomic writes (temporary files in the same folder, renamed at the end:
+an interrupted or failed command leaves no partial file and never destroys an existing one, and a
+command's outputs appear all together or not at all) and checked reads of ``.npz`` files.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
 
-@contextlib.contextmanager
-def atomic_path(path: str | os.PathLike, *, overwrite: bool = True) -> Iterator[Path]:
-    """Yield a temporary path beside `path`; on success rename it onto `path`, else delete it."""
-    target = Path(path)
-    folder = target.parent if str(target.parent) else Path(".")
-    if not folder.is_dir():
-        raise ValueError(f"{target}: the folder {folder} does not exist")
-    if target.is_dir():
-        raise ValueError(f"{target}: is a folder, not a file")
-    if target.exists() and not overwrite:
-        raise ValueError(f"{target}: exists already (use --force to overwrite)")
-    if not os.access(folder, os.W_OK):
-        raise ValueError(f"{target}: the folder {folder} is not writable")
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=target.suffix, dir=folder)
-    os.close(fd)
-    tmp_path = Path(tmp)
-    try:
-        yield tmp_path
+class Outputs:
+    """The files and folders one command writes, written all or none.
+
+    Each output is checked when it is added, so a command adds them all before any work: its folder
+    must exist and be writable, a file must not be a folder, and without `overwrite` it must not
+    exist (a folder may exist empty). `file` and `folder` return a temporary path beside the target
+    (named ``.{name}.*``) to write to. Leaving the ``with`` block normally renames every one onto its
+    target; an error or Ctrl-C removes them all, so a failed command leaves nothing behind and never
+    destroys an existing output. `where` names each output in the errors (a flag, a field).
+    """
+
+    def __init__(self, *, overwrite: bool = False) -> None:
+        self.overwrite = overwrite
+        self._planned: list[tuple[Path, Path]] = []  # (target, temporary)
+
+    def file(self, path: str | os.PathLike, where: str = "") -> Path:
+        """A temporary file to write `path`'s content to (same suffix)."""
+        target, folder = self._check(path, where, want_folder=False)
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=target.suffix, dir=folder)
+        os.close(fd)
+        return self._plan(target, Path(tmp))
+
+    def folder(self, path: str | os.PathLike, where: str = "", *, parents: bool = False) -> Path:
+        """A temporary folder to fill with what `path` is to hold. With `parents`, `path`'s missing
+        parent folders are made when the outputs are renamed into place (not before)."""
+        target, folder = self._check(path, where, want_folder=True, parents=parents)
+        return self._plan(target, Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=folder)))
+
+    def _check(self, path, where: str, *, want_folder: bool, parents: bool = False) -> tuple[Path, Path]:
+        target = Path(path)
+        said = f"{where} {target}" if where else str(target)
+        folder = target.parent if str(target.parent) else Path(".")
+        while parents and not folder.exists() and folder != folder.parent:
+            folder = folder.parent  # the temporary folder waits in the nearest one there is
+        if not folder.is_dir():
+            raise ValueError(f"{said}: the folder {folder} does not exist")
+        if not os.access(folder, os.W_OK):
+            raise ValueError(f"{said}: the folder {folder} is not writable")
+        if any(target == t for t, _ in self._planned):
+            raise ValueError(f"{said}: named twice as an output")
+        if not want_folder and target.is_dir():
+            raise ValueError(f"{said}: is a folder, not a file")
+        if want_folder and target.exists() and not target.is_dir():
+            raise ValueError(f"{said}: is a file, not a folder")
+        if not self.overwrite:
+            if want_folder and target.is_dir() and any(target.iterdir()):
+                raise ValueError(f"{said}: exists and is not empty (use --force to overwrite)")
+            if not want_folder and target.exists():
+                raise ValueError(f"{said}: exists already (use --force to overwrite)")
+        return target, folder
+
+    def _plan(self, target: Path, tmp: Path) -> Path:
+        self._planned.append((target, tmp))
+        return tmp
+
+    def __enter__(self) -> Outputs:
+        return self
+
+    def __exit__(self, kind, error, traceback) -> None:
+        if kind is None:
+            self.commit()
+        else:
+            self.discard()
+
+    def commit(self) -> None:
+        """Rename every temporary output onto its target (an existing one is replaced)."""
         umask = os.umask(0)
         os.umask(umask)
-        os.chmod(tmp_path, 0o666 & ~umask)  # mkstemp's 0600 is for the temporary file only
-        os.replace(tmp_path, target)
-    finally:
-        if tmp_path.exists():
-            tmp_path.unlink()
+        try:
+            for target, tmp in self._planned:
+                # mkstemp's 0600 and mkdtemp's 0700 are for the temporary paths only
+                os.chmod(tmp, (0o777 if tmp.is_dir() else 0o666) & ~umask)
+                target.parent.mkdir(parents=True, exist_ok=True)
+                if tmp.is_dir() and target.is_dir():
+                    old = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
+                    target.replace(old / target.name)
+                    tmp.replace(target)
+                    shutil.rmtree(old)
+                else:
+                    os.replace(tmp, target)
+        finally:
+            self.discard()
+
+    def discard(self) -> None:
+        """Remove every temporary output not yet renamed."""
+        for _, tmp in self._planned:
+            if tmp.is_dir():
+                shutil.rmtree(tmp, ignore_errors=True)
+            elif tmp.exists():
+                tmp.unlink()
+        self._planned.clear()
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike, *, overwrite: bool = True) -> Iterator[Path]:
+    """Yield a temporary path beside `path`; on success rename it onto `path`, else delete it
+    (`Outputs` with one file)."""
+    with Outputs(overwrite=overwrite) as out:
+        yield out.file(path)
 
 
 def read_text(path: str | os.PathLike, what: str, *, encoding: str = "utf-8") -> str:

@@ -400,6 +400,17 @@ def test_capture_command_errors(tmp_path):
                "--cavity-darkness", "1.5")  # fmt: skip
     assert proc.returncode != 0 and "--cavity-darkness: expected a fraction in (0, 1)" in proc.stderr
     assert not (tmp_path / "h").exists()
+    proc = run(
+        "--video", str(CLIP), "--transcript", TRANSCRIPT, "--out", str(tmp_path / "h"), "--samples", "x"
+    )
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
+    assert proc.stderr.startswith("error: argument --samples: invalid int value") and "--help" in proc.stderr
+    # a failure after the tracking began leaves neither folder, nor a temporary one
+    wrong = " ".join([TRANSCRIPT] * 8)
+    proc = run("--video", str(CLIP), "--transcript", wrong, "--out", str(tmp_path / "h"),
+               "--tracks", str(tmp_path / "t"))  # fmt: skip
+    assert proc.returncode == 2 and "does not fit the audio" in proc.stderr
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_capture_idle_adds_blinks_and_motion_to_a_head(tmp_path):

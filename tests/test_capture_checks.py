@@ -87,15 +87,18 @@ def test_a_build_without_lip_closures_warns_and_strict_fails(tmp_path):
     transcript = speech.grid_transcript(NO_LIPS.stem)
     cmd = [sys.executable, "-m", "jaxtalk.capture", "build", "--video", str(NO_LIPS), "--transcript", transcript,
            "--out", str(tmp_path / "h"), "--size", "128"]  # fmt: skip
-    proc = subprocess.run([*cmd, "--strict"], capture_output=True, text=True, timeout=300)
+    tracks = ["--tracks", str(tmp_path / "tracks" / "s1")]  # its parent is made only on success
+    proc = subprocess.run([*cmd, *tracks, "--strict"], capture_output=True, text=True, timeout=300)
     assert (
         proc.returncode == 2
         and "no bilabial viseme of its own" in proc.stderr
         and "(--strict)" in proc.stderr
     )
-    assert not (tmp_path / "h").exists()
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert list(tmp_path.iterdir()) == []  # neither the head, nor the tracks, nor a temporary folder
+    proc = subprocess.run([*cmd, *tracks], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["h", "tracks"]
+    assert (tmp_path / "tracks" / "s1" / f"{NO_LIPS.stem}.npz").is_file()
     report = json.loads((tmp_path / "h" / "build-report.json").read_text())
     missing = report["coverage"]["missing_critical"]
     assert {"bilabial", "labiodental", "open vowel"} <= set(missing)

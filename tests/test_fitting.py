@@ -542,3 +542,12 @@ def test_command_line_fits_and_the_renderer_reads_the_result(tmp_path, head, rng
         [*cmd[:4], str(tmp_path / "nowhere"), *cmd[5:], "--force"], capture_output=True, text=True
     )
     assert bad.returncode == 2 and "not a track folder" in bad.stderr and "Traceback" not in bad.stderr
+    # a failed fit leaves its outputs as they were, with no temporary file beside them
+    before = sorted(p.name for p in tmp_path.iterdir())
+    bad = subprocess.run([*cmd[:4], str(tmp_path / "nowhere"), *cmd[5:], "--plots", str(tmp_path / "new" / "p"),
+                          "--force"], capture_output=True, text=True)  # fmt: skip
+    assert bad.returncode == 2 and sorted(p.name for p in tmp_path.iterdir()) == before
+    bad = subprocess.run(
+        [*cmd[:8], str(tmp_path / "nodir" / "p.npz"), *cmd[9:]], capture_output=True, text=True
+    )
+    assert bad.returncode == 2 and "--out" in bad.stderr and "nodir does not exist" in bad.stderr

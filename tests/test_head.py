@@ -4,6 +4,7 @@ import json
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -117,3 +118,19 @@ def test_default_head_ships_and_loads():
     # the whole folder, samples included, within the 15 MB that issue 21 set for the default head
     size = sum(f.stat().st_size for f in default_head_path().rglob("*") if f.is_file())
     assert size < 15e6, size
+
+
+@pytest.mark.parametrize("bad, said", [(1e30, "anchors outside the"), (np.nan, "anchors are not finite")])
+def test_a_wild_anchor_is_refused_by_name_without_a_warning(bad, said):
+    """A fuzzed head's anchor of 1e30 overflowed in the distances between points (a RuntimeWarning)
+    before it was said to lie outside the images."""
+    import dataclasses
+    import warnings
+
+    head = Head.load(Path(__file__).parent / "data" / "heads" / "grid-s1-96")
+    anchors = head.anchors.copy()
+    anchors[0, 0] = bad
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(HeadError, match=said):
+            dataclasses.replace(head, anchors=anchors).validate("fuzzed")

@@ -123,3 +123,5 @@ def test_python_example(index, inputs):
         [sys.executable, "-c", code], capture_output=True, text=True, cwd=inputs, timeout=600
     )
     assert res.returncode == 0, f"{code}\n{res.stderr}"
+    # no alarming warnings either (JAX's fork warning once came from write_video's ffmpeg)
+    assert "Warning" not in res.stderr, f"{code}\n{res.stderr}"

@@ -18,12 +18,11 @@ Examples::
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
 
-from jaxtalk import _io
+from jaxtalk import _cli, _io
 
 GRID_ATTRIBUTION = (
     "Built from speaker s1 of the GRID audio-visual sentence corpus: M. Cooke, J. Barker, "
@@ -42,7 +41,7 @@ def main(argv: list[str] | None = None) -> int:
     # forks that keep running Python does not apply
     warnings.filterwarnings("ignore", message="os.fork", category=RuntimeWarning)
 
-    parser = argparse.ArgumentParser(prog="python -m jaxtalk.capture", description=__doc__.split("\n")[0])
+    parser = _cli.Parser(prog="python -m jaxtalk.capture", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     b = sub.add_parser("build", help="build a head folder (and lip tracks) from videos")
     b.add_argument("--grid", type=Path, help="a GRID speaker folder (video/*.mpg; transcripts from the ids)")
@@ -98,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
         "--strict", action="store_true",
         help="fail when the head lacks a bilabial, labiodental, open- or rounded-vowel viseme",
     )  # fmt: skip
-    b.add_argument("--force", action="store_true", help="write into an existing head folder")
+    b.add_argument("--force", action="store_true", help="replace an existing head folder (and --tracks)")
     b.add_argument("-q", "--quiet", action="store_true")
     i = sub.add_parser("idle", help="measure a head's blinks and head motion on its videos (writes idle.npz)")
     i.add_argument("--head", required=True, type=Path, help="the head folder the videos built")
@@ -136,47 +135,33 @@ def main(argv: list[str] | None = None) -> int:
         if not path.is_file():
             print(f"error: {path}: video not found", file=sys.stderr)
             return 2
-    if args.out.exists() and any(args.out.iterdir()) and not args.force:
-        print(f"error: {args.out}: exists and is not empty (use --force)", file=sys.stderr)
-        return 2
     found_script = None
     try:
-        from jaxtalk.capture.build import build_head
+        with _io.Outputs(overwrite=args.force) as out:
+            # the head folder and the tracks appear together, complete, or not at all
+            folder = out.folder(args.out, "--out", parents=True)
+            tracks = out.folder(args.tracks, "--tracks", parents=True) if args.tracks else None
+            from jaxtalk.capture.build import build_head
 
-        if args.script is not None:
-            sources, found_script = _find_script(args.script, [p for p, _ in sources], args.quiet)
+            if args.script is not None:
+                sources, found_script = _find_script(args.script, [p for p, _ in sources], args.quiet)
 
-        head, report = build_head(
-            sources, size=args.size, name=args.name or args.out.name, tracks=args.tracks,
-            progress=not args.quiet and sys.stderr.isatty(), **meta,
-            lips=None if args.dlib_inner_lips else (args.cavity_redness, args.cavity_darkness),
-            normalise_pose=not args.keep_pose, share_background=not args.keep_background,
-            samples=args.samples, match_colour=not args.keep_colour, allow_mixed=args.allow_mixed,
-            strict=args.strict,
-        )  # fmt: skip
-        head.save(args.out)
-    except (ValueError, RuntimeError) as err:
+            head, report = build_head(
+                sources, size=args.size, name=args.name or args.out.name, tracks=tracks,
+                progress=not args.quiet and sys.stderr.isatty(), **meta,
+                lips=None if args.dlib_inner_lips else (args.cavity_redness, args.cavity_darkness),
+                normalise_pose=not args.keep_pose, share_background=not args.keep_background,
+                samples=args.samples, match_colour=not args.keep_colour, allow_mixed=args.allow_mixed,
+                strict=args.strict,
+            )  # fmt: skip
+            head.save(folder)
+            if found_script is not None:
+                report["script"] = found_script
+                _script_cover(found_script, report)
+            _write_notes(folder, args, head, report, meta)
+    except (ValueError, RuntimeError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    if found_script is not None:
-        report["script"] = found_script
-        _script_cover(found_script, report)
-    (args.out / "build-report.json").write_text(json.dumps(report, indent=1) + "\n")
-    if meta["attribution"]:
-        (args.out / "README.md").write_text(
-            f"# Head `{head.name}`\n\n{meta['source']}. Licence: {meta['licence']}.\n\n"
-            f"{meta['attribution']}\n\n"
-            "Rebuilt by `python -m jaxtalk.capture build "
-            + ("--grid <GRID speaker folder>" if args.grid else "...")
-            + f" --out {args.out.name}`; `build-report.json` records which sentence and frame each "
-            "viseme came from and the tracking figures."
-            + (
-                " Every viseme keeps its face from its own frame and takes the hair, background and "
-                "shoulders of `SIL.png`, so that they stay still while the head speaks.\n"
-                if report.get("shared_background")
-                else "\n"
-            )
-        )
     if not args.quiet:
         n_samples = len(head.phones) + sum(len(v) for v in head.samples.values())
         print(f"wrote {args.out}: {len(head.phones)} visemes, {n_samples} samples; "
@@ -197,6 +182,26 @@ def main(argv: list[str] | None = None) -> int:
                 f"AA/AE open in {opened:.1f} % of {report['aa_ae_occurrences']}"
             )
     return 0
+
+
+def _write_notes(folder: Path, args, head, report: dict, meta: dict) -> None:
+    """The build report, and the README of a head with an attribution, in the head folder."""
+    (folder / "build-report.json").write_text(json.dumps(report, indent=1) + "\n")
+    if meta["attribution"]:
+        (folder / "README.md").write_text(
+            f"# Head `{head.name}`\n\n{meta['source']}. Licence: {meta['licence']}.\n\n"
+            f"{meta['attribution']}\n\n"
+            "Rebuilt by `python -m jaxtalk.capture build "
+            + ("--grid <GRID speaker folder>" if args.grid else "...")
+            + f" --out {args.out.name}`; `build-report.json` records which sentence and frame each "
+            "viseme came from and the tracking figures."
+            + (
+                " Every viseme keeps its face from its own frame and takes the hair, background and "
+                "shoulders of `SIL.png`, so that they stay still while the head speaks.\n"
+                if report.get("shared_background")
+                else "\n"
+            )
+        )
 
 
 def _sources(args, parser) -> tuple[list[tuple[Path, str]], dict]:

@@ -23,14 +23,12 @@ import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
-from jaxtalk.render._jobs import Renderer, check_job, read_manifest
+from jaxtalk.render._jobs import OUTPUT_FIELDS, Renderer, check_job, read_manifest
 from jaxtalk.render._video import is_complete
 
 #: The fields of a job that name files: made absolute on the client, so that a worker started in
 #: another folder (or on another machine with the same filesystem) finds them.
 PATH_FIELDS = ("head", "audio", "alignment", "params", "out", "timeline", "wav")
-#: The outputs of a job, each written atomically.
-OUTPUT_FIELDS = ("out", "timeline", "wav")
 
 
 @dataclasses.dataclass(frozen=True)

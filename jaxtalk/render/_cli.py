@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from jaxtalk import _checks, _io
+from jaxtalk import _checks, _cli, _io
 from jaxtalk.render._batch import run_manifest
 from jaxtalk.render._jobs import (
     DEFAULTS,
@@ -22,7 +22,7 @@ DESCRIPTION = "text, recorded audio or an alignment → a talking-head video"
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m jaxtalk.render", description=DESCRIPTION)
+    p = _cli.Parser(prog="python -m jaxtalk.render", description=DESCRIPTION)
     src = p.add_argument_group("what to say (one of)")
     src.add_argument("--text", help="text to speak with the TTS engine")
     src.add_argument("--audio", help="your own recording; with --alignment or --transcript")

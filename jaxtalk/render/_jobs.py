@@ -10,7 +10,7 @@ from jaxtalk import _io, coarticulation, idle, warp
 from jaxtalk.head import Head, load_default
 from jaxtalk.render._plan import DEFAULT_FPS, plan
 from jaxtalk.render._synth import DEFAULT_MODE, MODES, Synthesiser
-from jaxtalk.render._video import write_video, write_wav
+from jaxtalk.render._video import video_output, write_video_to, write_wav
 
 #: The fields of a job: the command line's options, and a manifest's columns.
 JOB_FIELDS = (
@@ -19,6 +19,8 @@ JOB_FIELDS = (
 )  # fmt: skip
 #: What a job's inputs and outputs are; the other fields are settings, defaulted by the command.
 IO_FIELDS = ("text", "audio", "alignment", "transcript", "out")
+#: The outputs of a job, written all or none.
+OUTPUT_FIELDS = ("out", "timeline", "wav")
 #: The settings' defaults (`configs/render.toml` lists them); "" and 0 stand for "not set".
 DEFAULTS = {"head": "", "voice": "", "rate": 0, "fps": DEFAULT_FPS, "size": 0, "mode": DEFAULT_MODE,
             "kernel": "imq", "grid": "auto", "params": "", "motion": "natural", "blinks": "on",
@@ -124,7 +126,11 @@ def check_job(job: dict, *, flag: str = "", check_outputs: bool = True) -> dict:
             f"{name['out']}: cannot write {suffix!r} files; expected .mp4, .gif or a folder name"
         )
     has_text, has_audio = "text" in job, "audio" in job
-    if has_text == has_audio:
+    if has_text and has_audio:
+        raise ValueError(
+            f"{name['text']} and {name['audio']} can't both be given: say a text, or use a recording"
+        )
+    if not has_text and not has_audio:
         raise ValueError(
             f"give {name['text']}, or {name['audio']} with {name['alignment']} or {name['transcript']}"
         )
@@ -141,12 +147,26 @@ def check_job(job: dict, *, flag: str = "", check_outputs: bool = True) -> dict:
                 job[key] = int(job[key])
             except (TypeError, ValueError):
                 raise ValueError(f"{name[key]}: expected an integer, got {job[key]!r}") from None
-    if check_outputs and not job.get("force"):
-        for key in ("out", "timeline", "wav"):
-            out = Path(job[key]) if job.get(key) else None
-            if out is not None and out.exists() and (out.is_file() or any(out.iterdir())):
-                raise ValueError(f"{out}: exists already (use --force to overwrite)")
+    if check_outputs:
+        check_outputs_of(job, flag=flag)
     return job
+
+
+def check_outputs_of(job: dict, *, flag: str = "") -> None:
+    """A `ValueError` for the first output of `job` that cannot be written: its folder missing or
+    not writable, the same path named twice, or an existing output without ``force``."""
+    with _io.Outputs(overwrite=bool(job.get("force"))) as out:
+        claim_outputs(out, job, flag=flag)
+        out.discard()
+
+
+def claim_outputs(out: _io.Outputs, job: dict, *, flag: str = "") -> tuple[Path, Path | None, Path | None]:
+    """The temporary paths of `job`'s video, timeline and WAV among `out` (None where not asked)."""
+    name = {f: f"{flag}{f}" if flag else f for f in OUTPUT_FIELDS}
+    video = video_output(out, job["out"], name["out"])
+    timeline = out.file(job["timeline"], name["timeline"]) if job.get("timeline") else None
+    wav = out.file(job["wav"], name["wav"]) if job.get("wav") else None
+    return video, timeline, wav
 
 
 def read_manifest(path: str | Path) -> list[dict]:
@@ -232,34 +252,37 @@ class Renderer:
         """Render one job; returns its summary line and its number of frames."""
         from jaxtalk import speech
 
-        head = self._head(job.get("head", ""), job.get("size", 0))
-        if "text" in job:
-            utt = speech.say_text(job["text"], voice=job.get("voice"), rate=job.get("rate"))
-        elif "alignment" in job:
-            utt = speech.from_alignment(job["audio"], job["alignment"])
-        else:
-            utt = speech.from_transcript(job["audio"], job["transcript"])
-        key = (job.get("head", ""), job.get("size", 0), job["mode"], job["kernel"], job["grid"])
-        if key not in self._synths:
-            self._synths[key] = Synthesiser(head, mode=job["mode"], kernel=job["kernel"], grid=job["grid"])
-        params = job.get("params")
-        if params is not None and params != "uniform":
-            if params not in self._params:
-                self._params[params] = coarticulation.FittedParams.load(params)
-            params = self._params[params]
-        fps = job["fps"]
-        p = plan(utt, head, fps=fps, params=params)
-        synthesised = self._synths[key].frames(p)
-        frames, anim = idle.living_frames(synthesised, head.idle, utt.phones, p.times, fps, job)
-        if not quiet and sys.stderr.isatty() and len(p.times) > 2 * fps:
-            frames = _progress(frames, len(p.times))
-        force = bool(job.get("force"))
-        write_video(job["out"], frames, utt.audio, utt.sample_rate, fps=fps, overwrite=force)
-        if job.get("timeline"):
-            with _io.atomic_path(job["timeline"], overwrite=force) as tmp:
-                speech.write_timeline(tmp, utt, sound_file=job.get("wav"))
-        if job.get("wav"):
-            write_wav(job["wav"], utt.audio, utt.sample_rate, overwrite=force)
+        with _io.Outputs(overwrite=bool(job.get("force"))) as out:
+            # every output claimed before any work: a path that cannot be written fails at once
+            video, timeline, wav = claim_outputs(out, job)
+            head = self._head(job.get("head", ""), job.get("size", 0))
+            if "text" in job:
+                utt = speech.say_text(job["text"], voice=job.get("voice"), rate=job.get("rate"))
+            elif "alignment" in job:
+                utt = speech.from_alignment(job["audio"], job["alignment"])
+            else:
+                utt = speech.from_transcript(job["audio"], job["transcript"])
+            key = (job.get("head", ""), job.get("size", 0), job["mode"], job["kernel"], job["grid"])
+            if key not in self._synths:
+                self._synths[key] = Synthesiser(
+                    head, mode=job["mode"], kernel=job["kernel"], grid=job["grid"]
+                )
+            params = job.get("params")
+            if params is not None and params != "uniform":
+                if params not in self._params:
+                    self._params[params] = coarticulation.FittedParams.load(params)
+                params = self._params[params]
+            fps = job["fps"]
+            p = plan(utt, head, fps=fps, params=params)
+            synthesised = self._synths[key].frames(p)
+            frames, anim = idle.living_frames(synthesised, head.idle, utt.phones, p.times, fps, job)
+            if not quiet and sys.stderr.isatty() and len(p.times) > 2 * fps:
+                frames = _progress(frames, len(p.times))
+            write_video_to(video, frames, utt.audio, utt.sample_rate, fps=fps)
+            if timeline is not None:
+                speech.write_timeline(timeline, utt, sound_file=job.get("wav"))
+            if wav is not None:
+                write_wav(wav, utt.audio, utt.sample_rate, overwrite=True)
         line = (f"wrote {job['out']}: {len(p.times)} frames at {fps:g} fps, {utt.duration:.2f} s, "
                 f"{len(utt.phones)} phones, head {head.name!r}, mode {job['mode']}"
                 f"{_living(anim)}")  # fmt: skip

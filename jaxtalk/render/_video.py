@@ -3,7 +3,6 @@ atomically (a temporary file beside the target, renamed at the end)."""
 
 from __future__ import annotations
 
-import os
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -22,44 +21,47 @@ def write_video(path: str | Path, frames, audio: np.ndarray, sample_rate: int, *
     only; a path without suffix or ending in ``/``: a folder of PNG frames. A WAV of the audio can be
     written beside with `write_wav`.
     """
+    path = check_video_path(path)
+    fps = check_fps(fps)
+    with _io.Outputs(overwrite=overwrite) as out:
+        write_video_to(video_output(out, path), frames, audio, sample_rate, fps=fps)
+
+
+def check_video_path(path: str | Path, where: str = "") -> Path:
+    """`path` as a `Path`, or a `ValueError` (naming `where`) for a suffix no writer has."""
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in (".mp4", ".gif", ""):
+        said = f"{where} {path}" if where else str(path)
         raise ValueError(
-            f"{path}: cannot write {suffix!r} files; expected .mp4, .gif or a folder for PNG frames"
+            f"{said}: cannot write {suffix!r} files; expected .mp4, .gif or a folder for PNG frames"
         )
-    fps = check_fps(fps)
+    return path
+
+
+def video_output(outputs: _io.Outputs, path: str | Path, where: str = "") -> Path:
+    """The temporary path of the video `path` among a command's `outputs`: a folder for PNG
+    frames, else a file."""
+    path = check_video_path(path, where)
+    return outputs.folder(path, where) if path.suffix == "" else outputs.file(path, where)
+
+
+def write_video_to(tmp: Path, frames, audio: np.ndarray, sample_rate: int, *, fps: float) -> None:
+    """Write the video at `tmp` itself, a temporary path of `video_output` (its suffix says the
+    format; a folder takes PNG frames)."""
     frames = _checked_frames(frames)
+    suffix = tmp.suffix.lower() if not tmp.is_dir() else ""
     if suffix == ".mp4":
-        _write_mp4(path, frames, audio, sample_rate, fps, overwrite)
+        _write_mp4(tmp, frames, audio, sample_rate, fps)
     elif suffix == ".gif":
         import imageio.v3 as iio
 
-        with _io.atomic_path(path, overwrite=overwrite) as tmp:
-            iio.imwrite(tmp, np.stack(list(frames)), extension=".gif", duration=1000 / fps, loop=0)
-    elif suffix == "":
+        iio.imwrite(tmp, np.stack(list(frames)), extension=".gif", duration=1000 / fps, loop=0)
+    else:
         import imageio.v3 as iio
 
-        if path.exists() and any(path.iterdir()) and not overwrite:
-            raise ValueError(f"{path}: exists and is not empty (use --force to overwrite)")
-        parent = path.parent if str(path.parent) else Path(".")
-        tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=parent))
-        try:
-            for k, f in enumerate(frames):
-                iio.imwrite(tmp / f"frame_{k:06d}.png", f)
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(tmp, 0o777 & ~umask)  # mkdtemp's 0700 is for the temporary folder only
-            if path.exists():
-                import shutil
-
-                shutil.rmtree(path)
-            tmp.replace(path)
-        finally:
-            if tmp.exists():
-                import shutil
-
-                shutil.rmtree(tmp)
+        for k, f in enumerate(frames):
+            iio.imwrite(tmp / f"frame_{k:06d}.png", f)
 
 
 def _checked_frames(frames) -> Iterator[np.ndarray]:
@@ -107,42 +109,66 @@ def write_wav(path: str | Path, audio: np.ndarray, sample_rate: int, *, overwrit
         soundfile.write(str(tmp), audio, sample_rate, subtype="PCM_16", format="WAV")
 
 
-def _write_mp4(path: Path, frames, audio, sample_rate, fps, overwrite) -> None:
+def _write_mp4(path: Path, frames, audio, sample_rate, fps) -> None:
+    import subprocess
+    from fractions import Fraction
+
     import imageio_ffmpeg
 
     frames = iter(frames)
     first = next(frames)
     h, w = first.shape[:2]
-    with tempfile.TemporaryDirectory() as tmpdir, _io.atomic_path(path, overwrite=overwrite) as tmp:
+    audio, sample_rate = _checked_audio(audio, sample_rate)
+    with tempfile.TemporaryDirectory() as tmpdir, tempfile.TemporaryFile() as log:
         wav = Path(tmpdir) / "audio.wav"
         # one frame of silence after the audio: round(duration · fps) frames can run up to half a
         # frame past it, and ffmpeg's -shortest would drop the last one; the file then ends with
         # the last frame
-        audio, sample_rate = _checked_audio(audio, sample_rate)
         pad = np.zeros((int(np.ceil(sample_rate / fps)), *audio.shape[1:]), audio.dtype)
         write_wav(wav, np.concatenate([audio, pad]), sample_rate)
         lasts = (len(audio) + len(pad)) / sample_rate
         # crf 18 is visually lossless; preset veryfast encodes 2.6x faster than medium for files
-        # about 8 % larger (204 frames at 256²: 0.28 s against 0.74 s)
-        writer = imageio_ffmpeg.write_frames(
-            str(tmp), (w, h), fps=fps, codec="libx264", pix_fmt_out="yuv420p", quality=None,
-            bitrate=None, macro_block_size=2, audio_path=str(wav), audio_codec="aac",
-            output_params=["-crf", "18", "-preset", "veryfast", "-shortest", "-movflags", "+faststart",
-                           "-fflags", "+bitexact", "-flags:v", "+bitexact", "-flags:a", "+bitexact"],
-            ffmpeg_log_level="error",
-        )  # fmt: skip
-        writer.send(None)
+        # about 8 % larger (204 frames at 256²: 0.28 s against 0.74 s). yuv420p needs an even size.
+        even = ["-vf", f"scale={w + w % 2}:{h + h % 2}"] if w % 2 or h % 2 else []
+        cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-nostdin", "-y", "-v", "error",
+               "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{w}x{h}",
+               "-r", str(Fraction(fps).limit_denominator()), "-i", "-", "-i", str(wav),
+               "-map", "0:v:0", "-map", "1:a:0", *even, "-c:v", "libx264", "-pix_fmt", "yuv420p",
+               "-crf", "18", "-preset", "veryfast", "-c:a", "aac", "-shortest", "-movflags", "+faststart",
+               "-fflags", "+bitexact", "-flags:v", "+bitexact", "-flags:a", "+bitexact", "-f", "mp4",
+               str(path)]  # fmt: skip
+        # process_group=0: ffmpeg in a group of its own, so that Ctrl-C reaches this process only,
+        # which then stops it. (imageio-ffmpeg's preexec_fn=os.setpgrp does the same, but a
+        # preexec_fn makes CPython run its fork hooks, and JAX's hook warns of a deadlock.)
+        proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=log,
+                                process_group=0)  # fmt: skip
         try:
-            writer.send(np.ascontiguousarray(first))
+            proc.stdin.write(np.ascontiguousarray(first).tobytes())
             for k, f in enumerate(frames, start=1):
                 if k / fps >= lasts:
                     raise ValueError(
                         f"frames: frame {k} starts at {k / fps:.3f} s, after the audio's end "
                         f"({len(audio) / sample_rate:.3f} s); expected audio as long as the frames"
                     )
-                writer.send(np.ascontiguousarray(f))
+                proc.stdin.write(np.ascontiguousarray(f).tobytes())
+            proc.stdin.close()
+            code = proc.wait()
+        except BrokenPipeError:
+            code = proc.wait()
+        except BaseException:  # an error or Ctrl-C: ffmpeg is stopped; the caller removes the file
+            proc.kill()
+            proc.wait()
+            raise
         finally:
-            writer.close()  # also on an error or Ctrl-C: ffmpeg is stopped, the temporary file removed
+            if proc.stdin and not proc.stdin.closed:
+                try:
+                    proc.stdin.close()
+                except BrokenPipeError:
+                    pass
+        if code != 0:
+            log.seek(0)
+            said = " ".join(log.read().decode(errors="replace").split())[-500:]
+            raise RuntimeError(f"{path}: ffmpeg failed (exit code {code}): {said or 'no message'}")
 
 
 def is_complete(path: str | Path) -> bool:

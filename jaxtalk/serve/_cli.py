@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from jaxtalk import _checks
+from jaxtalk import _checks, _cli
 
 DESCRIPTION = "the talking head live in a browser: a page that speaks as you type, and its HTTP API"
 
@@ -19,7 +19,7 @@ def _parser() -> argparse.ArgumentParser:
     from jaxtalk.serve._service import Limits
 
     d = Limits()
-    p = argparse.ArgumentParser(prog="python -m jaxtalk.serve", description=DESCRIPTION)
+    p = _cli.Parser(prog="python -m jaxtalk.serve", description=DESCRIPTION)
     p.add_argument("--host", default="127.0.0.1",
                    help="address to listen on (default 127.0.0.1, this machine only; "
                         "0.0.0.0 for every interface)")  # fmt: skip

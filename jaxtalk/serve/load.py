@@ -14,7 +14,6 @@ The run stops by itself: after `requests` requests, or at `deadline` seconds, wh
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 import contextlib
 import dataclasses
@@ -23,6 +22,7 @@ import sys
 import time
 from collections.abc import Iterator
 
+from jaxtalk import _cli
 from jaxtalk.serve._stream import Fragments
 
 WORDS = tuple(
@@ -247,9 +247,7 @@ def started(args: list[str] = (), *, timeout: float = 180.0, log=None) -> Iterat
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(
-        prog="python -m jaxtalk.serve.load", description="a load test of a running server"
-    )
+    p = _cli.Parser(prog="python -m jaxtalk.serve.load", description="a load test of a running server")
     p.add_argument(
         "--url", default="http://127.0.0.1:8000", help="the server (default http://127.0.0.1:8000)"
     )

@@ -19,12 +19,12 @@ import argparse
 import sys
 from pathlib import Path
 
-from jaxtalk import _events, _io, cues
+from jaxtalk import _cli, _events, _io, cues
 from jaxtalk import phones as _phones
 from jaxtalk.speech import alignment, espeak
 
 
-class _Parser(argparse.ArgumentParser):
+class _Parser(_cli.Parser):
     """Usage errors as a failure event when the output is machine-readable."""
 
     events: _events.Events | None = None
@@ -92,7 +92,7 @@ def _parser() -> argparse.ArgumentParser:
 def _utterance(args, parser):
     if args.audio or args.alignment or args.transcript:
         if args.text:
-            parser.error("give either text to speak, or --audio with --alignment or --transcript, not both")
+            parser.error("text and --audio can't both be given: say a text, or use a recording")
         if args.alignment and args.transcript:
             parser.error("give --alignment or --transcript, not both")
         if not args.audio or not (args.alignment or args.transcript):
@@ -109,13 +109,10 @@ def _utterance(args, parser):
     return speech.say_text(args.text, engine=args.engine, voice=args.voice, rate=args.rate, pitch=args.pitch)
 
 
-def _write_wav(path: str, utt, force: bool) -> None:
+def _write_wav(tmp, utt) -> None:
     import soundfile
 
-    if not path.lower().endswith(".wav"):
-        raise ValueError(f"--out: expected a .wav file name, got {path!r}")
-    with _io.atomic_path(path, overwrite=force) as tmp:
-        soundfile.write(str(tmp), utt.audio, utt.sample_rate, subtype="PCM_16", format="WAV")
+    soundfile.write(str(tmp), utt.audio, utt.sample_rate, subtype="PCM_16", format="WAV")
 
 
 def _check_cue_options(args, parser) -> None:
@@ -129,7 +126,7 @@ def _check_cue_options(args, parser) -> None:
         args.quiet = True  # standard output holds the cues, not the phone table
 
 
-def _write_cues(args, utt, events) -> None:
+def _write_cues(args, utt, events, path) -> None:
     table = cues.load_cue_map(args.cue_map)
     if args.cues_from == "lips":
         made = cues.from_lips(utt, args.head, cue_map=table, extended_shapes=args.extended_shapes)
@@ -138,10 +135,10 @@ def _write_cues(args, utt, events) -> None:
     events.progress(0.9)
     sound = args.audio or args.out or ""
     cues.write(
-        args.cues,
+        path,
         made,
         args.cues_format,
-        overwrite=args.force,
+        overwrite=True,
         sound_file=str(Path(sound).absolute()) if sound else "",
         extended_shapes=args.extended_shapes,
         dat_fps=args.dat_fps,
@@ -162,19 +159,26 @@ def main(argv: list[str] | None = None) -> int:
         _check_cue_options(args, parser)
     elif args.cues_format or args.dat_preston_blair or args.cue_map:
         parser.error("--cues-format, --cue-map and --dat-preston-blair go with --cues")
+    if args.out and not args.out.lower().endswith(".wav"):
+        parser.error(f"--out: expected a .wav file name, got {args.out!r}")
     events.start(args.audio, **({"text": args.text} if args.text else {}))
     events.progress(0.0)
     try:
-        utt = _utterance(args, parser)
-        events.progress(0.5)
-        if args.out:
-            _write_wav(args.out, utt, args.force)
-        if args.timeline:
-            with _io.atomic_path(args.timeline, overwrite=args.force) as tmp:
-                alignment.write_timeline(tmp, utt, sound_file=args.out)
-        events.progress(0.7)
-        if args.cues:
-            _write_cues(args, utt, events)
+        with _io.Outputs(overwrite=args.force) as out:
+            # every output claimed before any work: a path that cannot be written fails at once,
+            # and the files appear together or not at all
+            wav = out.file(args.out, "--out") if args.out else None
+            timeline = out.file(args.timeline, "--timeline") if args.timeline else None
+            cue_file = out.file(args.cues, "--cues") if args.cues and args.cues != "-" else args.cues
+            utt = _utterance(args, parser)
+            events.progress(0.5)
+            if wav is not None:
+                _write_wav(wav, utt)
+            if timeline is not None:
+                alignment.write_timeline(timeline, utt, sound_file=args.out)
+            events.progress(0.7)
+            if args.cues:
+                _write_cues(args, utt, events, cue_file)
     except (ValueError, RuntimeError, OSError) as err:
         events.failure(str(err))
         return 2
