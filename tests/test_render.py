@@ -175,12 +175,61 @@ def test_gif_and_png_folder(tmp_path):
             ["--text", "hi", "-o", "x.mp4", "--params", "nothere.npz"],
             "nothere.npz: no such coarticulation parameter file",
         ),
+        (
+            ["--text", "hi", "-o", "x.mp4", "--timeline", "nodir/t.json"],
+            "--timeline nodir/t.json: the folder nodir does not exist",
+        ),
+        (
+            ["--text", "hi", "-o", "x.mp4", "--wav", "nodir/t.wav"],
+            "--wav nodir/t.wav: the folder nodir does not exist",
+        ),
+        (["--text", "hi", "-o", "x.mp4", "--wav", "x.mp4"], "--wav x.mp4: named twice as an output"),
+        (["--text", "hi", "--audio", "a.wav", "-o", "x.mp4"], "--text and --audio can't both be given"),
+        (["--text", "hi", "-o", "x.mp4", "--fps", "fast"], "argument --fps: invalid float value: 'fast'"),
+        (["--text", "hi", "-o", "x.mp4", "--volume", "11"], "unrecognized arguments: --volume 11"),
     ],
 )
 def test_bad_input_is_one_clear_line(tmp_path, args, match):
     proc = run(*args, cwd=tmp_path)
-    assert proc.returncode != 0 and match in proc.stderr and "Traceback" not in proc.stderr
+    assert proc.returncode == 2 and match in proc.stderr and "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr  # no usage block before it
+    assert proc.stderr.startswith("error: ")
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("output", ["--timeline", "--wav", "-o"])
+def test_a_missing_output_folder_is_refused_before_any_work(tmp_path, monkeypatch, capsys, output):
+    """The command refuses the path before the text is spoken, let alone rendered."""
+    from jaxtalk.render._cli import main
+
+    spoken = []
+    monkeypatch.setattr(speech, "say_text", lambda *args, **kwargs: spoken.append(args))
+    monkeypatch.chdir(tmp_path)
+    args = {"-o": "x.mp4", "--timeline": None, "--wav": None, output: f"nodir/x{output[-4:]}"}
+    with pytest.raises(SystemExit) as stop:
+        main(["--text", "hi", *(w for k, v in args.items() if v for w in (k, v))])
+    assert stop.value.code == 2 and spoken == [] and list(tmp_path.iterdir()) == []
+    assert "the folder nodir does not exist" in capsys.readouterr().err
+
+
+def test_a_failure_after_the_video_is_made_leaves_nothing(tmp_path, monkeypatch):
+    """The video is complete when the timeline's writer fails: neither the video nor any temporary
+    file is left, and a corrected run then writes all three (no "exists already")."""
+    from jaxtalk.render._jobs import Renderer, check_job
+
+    job = check_job({"text": "hi", "out": str(tmp_path / "t.mp4"), "timeline": str(tmp_path / "t.json"),
+                     "wav": str(tmp_path / "t.wav")})  # fmt: skip
+
+    def broken(*args, **kwargs):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(speech, "write_timeline", broken)
+    with pytest.raises(OSError, match="disk full"):
+        Renderer().render(job, quiet=True)
+    assert list(tmp_path.iterdir()) == []
+    monkeypatch.undo()
+    Renderer().render(check_job(job), quiet=True)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["t.json", "t.mp4", "t.wav"]
 
 
 def test_never_overwrites_without_force(tmp_path):
@@ -414,3 +463,37 @@ def test_one_synthesiser_shared_by_two_threads(finishes):
     """A server may render two requests at once with one compiled Synthesiser: both finish, with
     the frames of a render alone. (With XLA's CPU LAPACK solve in the warps, paper mode hangs here.)"""
     finishes(SHARED_SYNTHESISER, 240, "two threads sharing one Synthesiser")
+
+
+def test_a_render_of_text_ends_at_rest():
+    """The last frame's shape is the head's rest, the shape a pause shows; the mouth eases onto it
+    over the final silence (a smoothstep), not in a jump."""
+    from jaxtalk.render._plan import plan
+    from jaxtalk.speech.utterance import Interval, Utterance
+
+    head = render.load_head(None)
+    pause = Utterance(np.zeros(16000, np.float32), 16000, (Interval("SIL", 0.0, 1.0),))
+    rest = plan(pause, head).targets[12]
+    for text in ("Stop", "Bob bought purple marbles."):
+        utt = speech.say_text(text)
+        shapes = plan(utt, head).targets
+        step = np.abs(np.diff(shapes, axis=0)).max(axis=(1, 2))
+        assert np.abs(shapes[-1] - rest).max() < 1e-3, text
+        assert np.abs(shapes[-6] - rest).max() > 1.0, f"{text}: at rest before the tail"
+        assert step[-1] < step[-3:].max(), f"{text}: the ease stops gently"
+    cut = plan(
+        utt, head, articulation=False, context=False, units=False
+    ).targets  # the blend alone: 2–4 px off
+    assert np.abs(cut[-1] - rest).max() < 1e-3 and np.abs(cut[-8] - rest).max() > 1.0
+
+
+def test_settle_is_a_smoothstep_onto_rest():
+    from jaxtalk.render._plan import settle
+
+    times = np.linspace(0.0, 1.0, 11)
+    pcs = np.ones((11, 2), np.float32)
+    out = settle(pcs, times, 0.5, 1.0, np.zeros(2, np.float32))
+    np.testing.assert_allclose(out[:6], 1.0)
+    x = (times[6:] - 0.5) / 0.5
+    np.testing.assert_allclose(out[6:, 0], 1 - (3 * x**2 - 2 * x**3), atol=1e-6)
+    assert np.array_equal(settle(pcs, times, 1.0, 1.0, np.zeros(2)), pcs)  # no frame in the silence

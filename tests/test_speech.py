@@ -327,13 +327,48 @@ def test_cli_audio_with_alignment(tmp_path):
         (["--audio", "x.wav"], "--audio goes with --alignment or --transcript"),
         (["--audio", "x.wav", "--alignment", "a.lab", "--transcript", "hi"], "not both"),
         (["hi", "--out", "missing-dir/x.wav"], "does not exist"),
+        (
+            ["hi", "--out", "x.wav", "--cues", "nodir/c.json"],
+            "--cues nodir/c.json: the folder nodir does not exist",
+        ),
+        (["hi", "--out", "x.wav", "--timeline", "nodir/t.json"], "--timeline nodir/t.json: the folder"),
+        (["hi", "--audio", "x.wav", "--transcript", "hi"], "text and --audio can't both be given"),
+        (["hi", "--rate", "quick"], "argument --rate: invalid int value: 'quick'"),
     ],
 )
 def test_cli_bad_input_is_one_clear_line(tmp_path, args, match):
     proc = run_cli(*args, cwd=tmp_path)
-    assert proc.returncode != 0
+    assert proc.returncode == 2
     assert match in proc.stderr and "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def test_cli_writes_all_its_files_or_none(tmp_path):
+    """An existing cue file refuses the whole command: the WAV and timeline are not written
+    either; with --force all three are, and the timeline and cues end where the audio does."""
+    import json
+
+    import soundfile
+
+    (tmp_path / "c.json").write_text("mine")
+    args = ["Bob bought a big map", "--out", "x.wav", "--timeline", "t.json", "--cues", "c.json"]
+    proc = run_cli(*args, cwd=tmp_path)
+    assert proc.returncode == 2 and "c.json: exists already" in proc.stderr
+    assert [p.name for p in tmp_path.iterdir()] == ["c.json"] and (tmp_path / "c.json").read_text() == "mine"
+    assert run_cli(*args, "--force", "-q", cwd=tmp_path).returncode == 0
+    audio = soundfile.info(str(tmp_path / "x.wav")).duration
+    timeline = json.loads((tmp_path / "t.json").read_text())
+    cues = json.loads((tmp_path / "c.json").read_text())
+    assert abs(timeline["phones"][-1]["end"] - audio) < 0.002
+    assert (
+        abs(cues["metadata"]["duration"] - audio) < 0.011
+        and cues["mouthCues"][-1]["end"] == cues["metadata"]["duration"]
+    )
+    assert (
+        timeline["phones"][-1]["phone"] == "SIL"
+        and timeline["phones"][-1]["end"] - timeline["phones"][-1]["start"] >= 0.199
+    )
 
 
 def test_cli_refuses_to_overwrite_without_force(tmp_path):
@@ -589,3 +624,37 @@ def test_system_engine_missing_is_a_clear_error(engine, monkeypatch):
 def test_unknown_engine():
     with pytest.raises(ValueError, match="engine: expected one of espeak, flite, festival"):
         speech.say_text("hi", engine="sam")
+
+
+def test_synthetic_speech_ends_with_a_rest_tail():
+    """TTS stops within a few ms of the last phone; the utterance gets 0.2 s of silence, in the
+    audio and the phones alike."""
+    from jaxtalk.speech.utterance import REST_TAIL
+
+    raw = speech.synthesize("Bob bought a big map")
+    utt = speech.say_text("Bob bought a big map")
+    last = utt.phones[-1]
+    assert last.label == "SIL" and last.duration >= REST_TAIL - 1 / utt.sample_rate
+    assert abs(last.end - utt.duration) < 1e-9 and utt.duration > raw.duration
+    n = len(raw.audio)
+    assert np.array_equal(utt.audio[:n], raw.audio) and not utt.audio[n:].any()
+    assert utt.phones[:-1] == raw.phones[:-1] and utt.words == raw.words
+
+
+def test_ending_at_rest_pads_extends_or_leaves_alone():
+    from jaxtalk.speech.utterance import Interval, Utterance, ending_at_rest
+
+    def utt(labels_ends):
+        phones, t = [], 0.0
+        for label, end in labels_ends:
+            phones.append(Interval(label, t, end))
+            t = end
+        return Utterance(np.ones(round(t * 1000), np.float32), 1000, tuple(phones))
+
+    spoken = ending_at_rest(utt([("SIL", 0.1), ("B", 0.2), ("AA", 0.4)]))  # ends on a vowel
+    assert spoken.labels == ("SIL", "B", "AA", "SIL") and spoken.phones[-1] == Interval("SIL", 0.4, 0.6)
+    assert len(spoken.audio) == 600 and not spoken.audio[400:].any()
+    short = ending_at_rest(utt([("AA", 0.3), ("SIL", 0.35)]))  # 50 ms of silence: lengthened
+    assert short.labels == ("AA", "SIL") and short.phones[-1] == Interval("SIL", 0.3, 0.5)
+    long = utt([("AA", 0.3), ("SIL", 0.6)])  # enough already
+    assert ending_at_rest(long) is long

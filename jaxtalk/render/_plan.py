@@ -109,6 +109,19 @@ def units_for(head: Head, params=None) -> tuple[coarticulation.Units | None, flo
     return _fitted_part(head, params, "units")
 
 
+def settle(pcs, times: np.ndarray, start: float, last: float, rest: np.ndarray) -> np.ndarray:
+    """`pcs` (frames, PCs) eased onto `rest` over the final silence, from its `start` to the `last`
+    frame's time, which shows `rest` exactly: an utterance ends with the mouth at rest, as a pause
+    shows it. The dominance blend alone leaves it 2–4 px short: the last phone's dominance still
+    holds after 0.4 s of silence. The ease is a smoothstep, so the mouth keeps its speed where the
+    ease begins."""
+    if not last > start:
+        return pcs
+    x = np.clip((np.asarray(times) - start) / (last - start), 0.0, 1.0)[:, None]
+    w = x * x * (3.0 - 2.0 * x)
+    return ((1.0 - w) * np.asarray(pcs) + w * np.asarray(rest)[None, :]).astype(np.float32)
+
+
 def plan(
     utterance,
     head: Head,
@@ -126,7 +139,8 @@ def plan(
     (`jaxtalk.coarticulation.Context`), during speech; `units`: then draw it toward the triphone
     units that they carry (`jaxtalk.coarticulation.Units`), during speech; `articulation`: restore
     the articulation strength that they carry (`jaxtalk.coarticulation.Articulation`), during
-    speech. With all three False the blend is rendered as it is.
+    speech. With all three False the blend is rendered as it is. An utterance that ends with a
+    silence ends on the head's rest shape (`settle`).
     """
     model = head.shape_model
     stack_points = head.stack_points()  # the images are not needed to plan, only to synthesise
@@ -168,5 +182,7 @@ def plan(
         pcs = draw.apply(pcs, padded, starts, ends, vis, weight, scale=u_scale)
     if restore is not None:
         pcs = restore.apply(pcs, weight, scale=scale)
+    if vis[-1] == _phones.VISEME_INDEX[_phones.SILENCE]:
+        pcs = settle(pcs, padded, starts[-1], times[-1], targets_pc[vis[-1]])
     shapes = np.asarray(model.reconstruct(pcs))[: len(times)]
     return Plan(times, vis[i], vis[i1], w.astype(np.float32), vis[inside], shapes.astype(np.float32))

@@ -49,18 +49,24 @@ def say_text(text: str, *, engine: str = "espeak", voice: str | None = None, rat
       on the system (`jaxtalk.speech.system`).
     - `voice`, `rate` (words per minute), `pitch` (0 … 100): espeak-ng options (Flite takes
       `voice` only; Festival none).
+
+    The speech ends with at least `utterance.REST_TAIL` (0.2 s) of silence, audio included, so
+    that a video of it ends with the mouth at rest rather than on the last phone.
     """
     from jaxtalk.speech import espeak, system
+    from jaxtalk.speech.utterance import ending_at_rest
 
     if engine == "espeak":
-        return synthesize(
+        utt = synthesize(
             text,
             voice=voice or espeak.DEFAULT_VOICE,
             rate=espeak.DEFAULT_RATE if rate is None else rate,
             pitch=espeak.DEFAULT_PITCH if pitch is None else pitch,
         )
-    if engine == "flite":
-        return system.flite(text, voice=voice)
-    if engine == "festival":
-        return system.festival(text)
-    raise ValueError(f"engine: expected one of {', '.join(ENGINES)}, got {engine!r}")
+    elif engine == "flite":
+        utt = system.flite(text, voice=voice)
+    elif engine == "festival":
+        utt = system.festival(text)
+    else:
+        raise ValueError(f"engine: expected one of {', '.join(ENGINES)}, got {engine!r}")
+    return ending_at_rest(utt)

@@ -15,6 +15,9 @@ from jaxtalk import phones as _phones
 
 #: How far the phones may fall short of (or run past) the end of the audio, in seconds.
 TILING_TOLERANCE = 0.010
+#: The silence that synthetic speech ends with at least, in seconds: time for the mouth to close
+#: to the head's rest shape after the last phone (TTS engines stop within a few ms of it).
+REST_TAIL = 0.2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -87,6 +90,25 @@ class Utterance:
     def visemes(self) -> tuple[int, ...]:
         """Indices of the phones in `jaxtalk.phones.VISEMES`."""
         return tuple(_phones.VISEME_INDEX[p.label] for p in self.phones)
+
+
+def ending_at_rest(utterance: Utterance, tail: float = REST_TAIL) -> Utterance:
+    """`utterance` ending with at least `tail` seconds of silence: the audio padded with zeros and
+    its final silence lengthened, or one added after the last phone. An utterance that ends with
+    that much silence already is returned as it is."""
+    last = utterance.phones[-1]
+    rate = utterance.sample_rate
+    have = utterance.duration - (last.start if last.label == _phones.SILENCE else last.end)
+    missing = round((tail - have) * rate)
+    if missing <= 0:
+        return utterance
+    audio = np.concatenate([utterance.audio, np.zeros(missing, utterance.audio.dtype)])
+    end = len(audio) / rate
+    if last.label == _phones.SILENCE:
+        phones = (*utterance.phones[:-1], Interval(_phones.SILENCE, last.start, end))
+    else:
+        phones = (*utterance.phones, Interval(_phones.SILENCE, last.end, end))
+    return dataclasses.replace(utterance, audio=audio, phones=phones)
 
 
 def tile(intervals: list[Interval], duration: float) -> tuple[Interval, ...]:
