@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxtalk import features
+from jaxtalk import _font, features
 from jaxtalk import idle as _idle
 from jaxtalk import phones as _phones
 from jaxtalk.coarticulation import FittedParams
@@ -312,6 +312,13 @@ class Head:
         if not self.images:
             raise HeadError(f"{where}: no visemes")
         h, w = self.size
+        # the anchors first: the distances below take them in, and a huge one would overflow there
+        if self.anchors.size and not np.all(np.isfinite(self.anchors)):
+            raise HeadError(f"{where}: anchors are not finite numbers")
+        if self.anchors.size and (
+            self.anchors.min() < 0 or self.anchors[:, 0].max() > w - 1 or self.anchors[:, 1].max() > h - 1
+        ):
+            raise HeadError(f"{where}: anchors outside the {w}×{h} images")
         shapes = [(phone, p) for phone, p in self.points.items()]
         shapes += [(f"{phone} sample {k + 1}", pt) for phone, items in self.samples.items()
                    for k, (_, pt) in enumerate(items)]  # fmt: skip
@@ -326,10 +333,6 @@ class Head:
             if d[i, j] < MIN_SEPARATION:
                 names = [*self.point_names, *[f"anchor {k}" for k in range(len(self.anchors))]]
                 raise HeadError(f"{where}: {phone} has coincident points {names[i]} and {names[j]}")
-        if self.anchors.size and (
-            self.anchors.min() < 0 or self.anchors[:, 0].max() > w - 1 or self.anchors[:, 1].max() > h - 1
-        ):
-            raise HeadError(f"{where}: anchors outside the {w}×{h} images")
         for phone in _phones.VISEMES:
             try:
                 _phones.borrow(phone, self.images)
@@ -519,41 +522,17 @@ def contact_sheet(head: Head, *, columns: int = 8, scale: float = 1.0) -> np.nda
         y0, x0 = r * (th + label_h), c * tw
         sheet[y0 + label_h : y0 + label_h + th, x0 : x0 + tw] = tile
         text = phone if own else f"{phone}<{head.viseme_for(phone)}"
-        _draw_text(sheet, text, x0 + 3, y0 + 3, (0, 0, 0) if own else (150, 150, 150))
+        _font.draw_text(sheet, text, x0 + 3, y0 + 3, (0, 0, 0) if own else (150, 150, 150))
     return sheet
-
-
-# A 3×5 pixel font for the labels of the contact sheet (upper case, digits, '<').
-_FONT = {
-    "A": "010101111101101", "B": "110101110101110", "C": "011100100100011", "D": "110101101101110",
-    "E": "111100110100111", "F": "111100110100100", "G": "011100101101011", "H": "101101111101101",
-    "I": "111010010010111", "J": "001001001101010", "K": "101101110101101", "L": "100100100100111",
-    "M": "101111111101101", "N": "110101101101101", "O": "010101101101010", "P": "110101110100100",
-    "Q": "010101101110011", "R": "110101110101101", "S": "011100010001110", "T": "111010010010010",
-    "U": "101101101101111", "V": "101101101101010", "W": "101101111111101", "X": "101101010101101",
-    "Y": "101101010010010", "Z": "111001010100111", "<": "001010100010001",
-}  # fmt: skip
-
-
-def _draw_text(img: np.ndarray, text: str, x: int, y: int, colour, size: int = 2) -> None:
-    for ch in text:
-        bits = _FONT.get(ch.upper())
-        if bits:
-            for k, b in enumerate(bits):
-                if b == "1":
-                    r, c = divmod(k, 3)
-                    img[y + r * size : y + (r + 1) * size, x + c * size : x + (c + 1) * size] = colour
-        x += 4 * size
 
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m jaxtalk.head show PATH --out sheet.png``: a contact sheet of a head's visemes."""
-    import argparse
     import sys
 
-    from jaxtalk import _io
+    from jaxtalk import _cli, _io
 
-    parser = argparse.ArgumentParser(prog="python -m jaxtalk.head", description=main.__doc__)
+    parser = _cli.Parser(prog="python -m jaxtalk.head", description=main.__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     show = sub.add_parser("show", help="draw the visemes of a head with their points, labelled")
     show.add_argument("path", nargs="?", default=None, help="head folder (default: the shipped head)")

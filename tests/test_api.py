@@ -94,7 +94,8 @@ def test_demo_command_writes_a_png(tmp_path):
     import imageio.v3 as iio
 
     img = iio.imread(out)
-    assert img.shape == (3 * 96, 5 * 96, 3)
+    strip = img.shape[0] // 3 - 96  # each row's title and captions
+    assert img.shape == (3 * (96 + strip), 5 * 96, 3) and 10 <= strip <= 40
     assert img.std() > 10  # not blank
     assert list(tmp_path.iterdir()) == [out]  # no temporary file left behind
 
@@ -120,8 +121,13 @@ def test_demo_command_bad_output(tmp_path):
 def test_demo_sheet_morph_row_differs_from_dissolve_row():
     from jaxtalk.demo import demo_sheet
 
-    sheet = demo_sheet(64, columns=3)
-    morph_row, dissolve_row = sheet[:64], sheet[64:128]
+    sheet = demo_sheet(64, columns=3).astype(np.int16)
+    strip = (sheet.shape[0] - 3 * 64) // 3  # each row's title and captions above it
+    assert sheet.shape == (3 * (strip + 64), 3 * 64, 3) and strip > 0
+    morph_row, dissolve_row = sheet[strip : strip + 64], sheet[2 * strip + 64 : 2 * strip + 128]
     middle = slice(64, 128)
-    assert np.abs(morph_row[:, middle] - dissolve_row[:, middle]).max() > 0.1
-    np.testing.assert_allclose(morph_row[:, :64], dissolve_row[:, :64], atol=1e-6)
+    assert np.abs(morph_row[:, middle] - dissolve_row[:, middle]).max() > 25
+    np.testing.assert_array_equal(morph_row[:, :64], dissolve_row[:, :64])  # t = 0: both the closed face
+    for k in range(3):  # every strip is labelled: dark text on white
+        label = sheet[k * (strip + 64) : k * (strip + 64) + strip]
+        assert label.max() == 255 and (label.sum(-1) < 300).sum() > 20, f"row {k} has no label"
