@@ -3,6 +3,7 @@
 import inspect
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -131,3 +132,53 @@ def test_demo_sheet_morph_row_differs_from_dissolve_row():
     for k in range(3):  # every strip is labelled: dark text on white
         label = sheet[k * (strip + 64) : k * (strip + 64) + strip]
         assert label.max() == 255 and (label.sum(-1) < 300).sum() > 20, f"row {k} has no label"
+
+
+def test_a_second_say_compiles_nothing():
+    """The programs are compiled once per process: a second sentence of about the same length
+    (the blend pads to power-of-two lengths) reuses every one of them."""
+    import collections
+
+    import jax
+
+    import jaxtalk
+
+    compiles = collections.Counter()
+    jax.monitoring.register_event_duration_secs_listener(
+        lambda name, secs, **kw: (
+            compiles.update([name]) if name.endswith("backend_compile_duration") else None
+        )
+    )
+    jaxtalk.say("Bob bought purple marbles at the market.")
+    before = sum(compiles.values())
+    again = jaxtalk.say("Sue sold yellow pebbles near the harbour.")
+    assert len(again.frames) > 40 and sum(compiles.values()) == before
+
+
+def test_one_cache_serves_every_way_in(tmp_path):
+    """`say`, `render_utterance`, the jobs' `Renderer` and the server's `Service` get their heads
+    and synthesisers from one cache; a head rebuilt in place is loaded again."""
+    import os
+    import shutil
+
+    from jaxtalk.render import _cache
+    from jaxtalk.render._jobs import Renderer, check_job
+
+    folder = tmp_path / "head"
+    shutil.copytree(Path(__file__).parent / "data" / "heads" / "grid-s1-96", folder)
+    head = _cache.head(folder)
+    assert _cache.head(str(folder)) is head and _cache.head(folder, 64) is _cache.head(folder, 64)
+    synth = _cache.synthesiser(head, "coarticulated")
+    assert _cache.synthesiser(head, "coarticulated") is synth
+    assert _cache.synthesiser(head, "linear") is not synth
+    job = check_job(
+        {"text": "hi", "out": str(tmp_path / "a.gif"), "head": str(folder), "mode": "coarticulated"}
+    )
+    Renderer().render(job, quiet=True)
+    assert _cache.synthesiser(head, "coarticulated") is synth  # the job used the cached one
+    toml = folder / "head.toml"
+    os.utime(toml, ns=(toml.stat().st_atime_ns, toml.stat().st_mtime_ns + 10**9))
+    assert _cache.head(folder) is not head  # rebuilt (a newer head.toml): loaded again
+    for k in range(_cache.MAX_SYNTHESISERS):
+        _cache.synthesiser(head, "coarticulated", grid=k + 1)
+    assert _cache.synthesiser(head, "coarticulated") is not synth  # the least recently used went

@@ -40,6 +40,7 @@ import numpy as np
 
 from jaxtalk import _checks, idle
 from jaxtalk.head import Head
+from jaxtalk.render import _cache
 from jaxtalk.render._batch import Row as Row
 from jaxtalk.render._batch import Summary as Summary
 from jaxtalk.render._batch import connect as connect
@@ -125,8 +126,10 @@ def render_utterance(utterance, head: Head | str | None = None, *, mode: str = D
     """
     settings = check_settings({"motion": motion, "blinks": blinks, "seed": seed})
     head = load_head(head)
+    if isinstance(params, str | os.PathLike) and str(params) != "uniform":
+        params = _cache.params(params)
     p = plan(utterance, head, fps=fps, params=params)
-    frames, anim = idle.living_frames(Synthesiser(head, mode=mode).frames(p), head.idle, utterance.phones,
+    frames, anim = idle.living_frames(_cache.synthesiser(head, mode).frames(p), head.idle, utterance.phones,
                                       p.times, fps, settings)  # fmt: skip
     frames = np.stack(list(frames))
     return Rendering(frames, utterance, p, fps, anim)

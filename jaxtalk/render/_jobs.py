@@ -6,10 +6,11 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from jaxtalk import _io, coarticulation, idle, warp
-from jaxtalk.head import Head, load_default
+from jaxtalk import _io, idle, warp
+from jaxtalk.head import Head
+from jaxtalk.render import _cache
 from jaxtalk.render._plan import DEFAULT_FPS, plan
-from jaxtalk.render._synth import DEFAULT_MODE, MODES, Synthesiser
+from jaxtalk.render._synth import DEFAULT_MODE, MODES
 from jaxtalk.render._video import video_output, write_video_to, write_wav
 
 #: The fields of a job: the command line's options, and a manifest's columns.
@@ -221,28 +222,15 @@ def read_manifest(path: str | Path) -> list[dict]:
     return jobs
 
 
-def load_head(head) -> Head:
-    """`head` as a `Head`: None for the shipped default, a folder, or a `Head` as it is."""
-    if head is None:
-        return load_default()
-    return head if isinstance(head, Head) else Head.load(head)
+def load_head(head=None) -> Head:
+    """`head` as a `Head`: None for the shipped default, a folder (loaded once per process,
+    `jaxtalk.render._cache`), or a `Head` as it is."""
+    return _cache.head(head)
 
 
 class Renderer:
-    """Renders checked jobs (`check_job`) in one process, loading each head and parameter file
-    once and compiling once per head and setting."""
-
-    def __init__(self) -> None:
-        self._heads: dict = {}
-        self._params: dict = {}
-        self._synths: dict = {}
-
-    def _head(self, folder: str, size: int) -> Head:
-        key = (folder, size)
-        if key not in self._heads:
-            loaded = load_head(folder or None)
-            self._heads[key] = loaded.resized(size) if size else loaded
-        return self._heads[key]
+    """Renders checked jobs (`check_job`): heads, parameter files and compiled programs come from
+    the process's one cache (`jaxtalk.render._cache`), so each is loaded and compiled once."""
 
     def render(self, job: dict, *, quiet: bool = False) -> str:
         """Render one job; returns its summary line."""
@@ -255,26 +243,20 @@ class Renderer:
         with _io.Outputs(overwrite=bool(job.get("force"))) as out:
             # every output claimed before any work: a path that cannot be written fails at once
             video, timeline, wav = claim_outputs(out, job)
-            head = self._head(job.get("head", ""), job.get("size", 0))
+            head = _cache.head(job.get("head") or None, job.get("size") or None)
             if "text" in job:
                 utt = speech.say_text(job["text"], voice=job.get("voice"), rate=job.get("rate"))
             elif "alignment" in job:
                 utt = speech.from_alignment(job["audio"], job["alignment"])
             else:
                 utt = speech.from_transcript(job["audio"], job["transcript"])
-            key = (job.get("head", ""), job.get("size", 0), job["mode"], job["kernel"], job["grid"])
-            if key not in self._synths:
-                self._synths[key] = Synthesiser(
-                    head, mode=job["mode"], kernel=job["kernel"], grid=job["grid"]
-                )
+            synth = _cache.synthesiser(head, job["mode"], job["kernel"], job["grid"])
             params = job.get("params")
             if params is not None and params != "uniform":
-                if params not in self._params:
-                    self._params[params] = coarticulation.FittedParams.load(params)
-                params = self._params[params]
+                params = _cache.params(params)
             fps = job["fps"]
             p = plan(utt, head, fps=fps, params=params)
-            synthesised = self._synths[key].frames(p)
+            synthesised = synth.frames(p)
             frames, anim = idle.living_frames(synthesised, head.idle, utt.phones, p.times, fps, job)
             if not quiet and sys.stderr.isatty() and len(p.times) > 2 * fps:
                 frames = _progress(frames, len(p.times))

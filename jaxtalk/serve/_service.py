@@ -25,6 +25,7 @@ from jaxtalk.render import (
     DEFAULT_MODE,
     MODES,
     Synthesiser,
+    _cache,
     check_settings,
     load_head,
     plan,
@@ -163,8 +164,6 @@ class Service:
         self.default_head = next(iter(self.heads))
         self.voices = _voices()
         self._voice = {v["id"]: v for v in self.voices}
-        self._synths: dict[tuple[str, str], Synthesiser] = {}
-        self._synth_lock = threading.Lock()
         self._pool = concurrent.futures.ThreadPoolExecutor(
             self.limits.workers, thread_name_prefix="jaxtalk-render"
         )
@@ -193,11 +192,7 @@ class Service:
 
     def synthesiser(self, head: str, mode: str) -> Synthesiser:
         """The shared `Synthesiser` of a head and mode, made (and compiled) on first use."""
-        key = (head, mode)
-        with self._synth_lock:
-            if key not in self._synths:
-                self._synths[key] = Synthesiser(self.heads[head], mode=mode)
-            return self._synths[key]
+        return _cache.synthesiser(self.heads[head], mode)
 
     def warm(self) -> None:
         """Compile the default head's default mode, and the coarticulation blend for every length
