@@ -8,7 +8,7 @@ Prints, in one run:
    synthesis, the living face): what a caller who manages their own `Synthesiser` pays.
 
 and the ratio of (2) to (3); the medians of `--repeats` runs of each. The process's one cache of
-heads and compiled programs (`jaxtalk.render._cache`) is what makes (2) cost what (3) does.
+heads and compiled programs (`jaxtalk.render.load_head`, `synthesiser`) is what makes (2) cost what (3) does.
 
 Prints figures; asserts nothing.
 """
@@ -33,7 +33,7 @@ def main() -> None:
 
     import jaxtalk
     from jaxtalk import idle, speech
-    from jaxtalk.render import _cache, plan
+    from jaxtalk.render import load_head, plan, synthesiser
 
     imported = time.perf_counter() - started
 
@@ -48,8 +48,8 @@ def main() -> None:
         t, r2 = timed(lambda: jaxtalk.say(SECOND))
         seconds.append(t)
         frames = len(r2.frames)
-    head = _cache.head()
-    synth = _cache.synthesiser(head, "samples")
+    head = load_head()
+    synth = synthesiser(head, "samples")
 
     def reused():
         utt = speech.say_text(SECOND)

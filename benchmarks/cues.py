@@ -3,7 +3,7 @@ labels or the coarticulated lip shapes?
 
 For each sentence held out from the shipped fit (its list is in the fitted parameters' ``info``),
 with its own GRID alignment: make the cues from the phone labels (`jaxtalk.cues.from_phones`) and
-from the coarticulated shapes (`jaxtalk.cues.from_lips`); give every cue the inner-lip opening of
+from the coarticulated shapes (`jaxtalk.render.mouth_cues`); give every cue the inner-lip opening of
 its reference shape (`jaxtalk.cues.references` of the head's samples: the same for both),
 and compare that opening, frame by frame over the speech frames (first spoken phone to last,
 tracked), with the speaker's tracked opening: Pearson's r (pooled over all frames, and the mean
@@ -92,7 +92,9 @@ def main() -> None:
             "cues from the phone labels": cues.from_phones(
                 utt.phones, utt.duration, cue_map=table, extended_shapes=args.shapes
             ),
-            "cues from the lip shapes": cues.from_lips(utt, head, cue_map=table, extended_shapes=args.shapes),
+            "cues from the lip shapes": render.mouth_cues(
+                utt, head, cue_map=table, extended_shapes=args.shapes
+            ),
         }
         rows["coarticulated shapes (continuous)"].append(features.inner_gap(p.targets[k]))
         for row, made_cues in made.items():

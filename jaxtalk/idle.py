@@ -625,11 +625,11 @@ def animate(idle: Idle | None, phones, times: np.ndarray, fps: float, *, motion:
     return Animation(placed, poses)
 
 
-def living_frames(frames, idle: Idle | None, phones, times: np.ndarray, fps: float, settings: dict):
-    """`frames` with the animation of `settings` (checked ``motion``, ``blinks``, ``seed``, as
-    `jaxtalk.render.check_settings` gives them) applied, and the `Animation`."""
-    anim = animate(idle, phones, times, fps, motion=settings.get("motion", "natural") == "natural",
-                   blinks=settings.get("blinks", "on") == "on", seed=settings.get("seed", 0))  # fmt: skip
+def living_frames(frames, idle: Idle | None, phones, times: np.ndarray, fps: float, *, motion: bool = True,
+                  blinks: bool = True, seed: int = 0):  # fmt: skip
+    """`frames` with the head's `motion` and `blinks` (as `animate`, picked by `seed`) applied, and
+    the `Animation`."""
+    anim = animate(idle, phones, times, fps, motion=motion, blinks=blinks, seed=seed)
     return apply(frames, anim, idle, fps), anim
 
 

@@ -148,10 +148,11 @@ def test_a_killed_worker_loses_no_row_and_a_row_that_kills_twice_fails(tmp_path)
 
 
 def cache_sizes() -> tuple[int, int] | None:
-    from jaxtalk.render import _batch
+    """The heads and synthesisers a worker's process holds (`jaxtalk.render._cache`), or None if
+    it rendered nothing."""
+    from jaxtalk.render import _batch, _cache
 
-    renderer = _batch._renderer
-    return None if renderer is None else (len(renderer._heads), len(renderer._synths))
+    return None if _batch._renderer is None else (len(_cache._heads), len(_cache._synths))
 
 
 def test_a_running_cluster_renders_the_rows(tmp_path):

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jaxtalk import cues, speech
+from jaxtalk import cues, render, speech
 from jaxtalk.speech import Interval
 from jaxtalk.speech.__main__ import main
 
@@ -228,7 +228,7 @@ def test_bilabials_close_whatever_the_trajectory(rng):
 
 def test_cues_from_the_default_heads_lips():
     utt = speech.say_text("Bob bought a big map")
-    made = cues.from_lips(utt)
+    made = render.mouth_cues(utt)
     assert_tiles(made, int(utt.duration * 100) / 100)
     for p in utt.phones:
         if p.label in ("B", "M", "P"):

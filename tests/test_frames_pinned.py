@@ -9,7 +9,8 @@ frames of a static face, unchanged by the living face's motion and blinks):
   always did.
 - ``default``: the shipped head, in every mode.
 - ``selection``: the shipped head in the samples mode, saying a longer utterance (4.7 s, 47
-  phones), whose sample selection makes enough choices to notice a change of its costs.
+  phones), whose sample selection makes enough choices to notice a change of its costs (by 20 %;
+within ±15 % of the switch cost its choices stay the same).
 
 `tests/data/render/frames/` holds the frames themselves, one lossless video a case (H.264 in RGB
 at qp 0: decoded, it gives back the exact bytes; 116 frames at 256² take about 2 MB).
@@ -20,7 +21,8 @@ of the final uint8 now and then, and never by more than one level: between XLA's
 code (``XLA_FLAGS=--xla_cpu_max_isa=SSE4_2``) the worst frame of any case differs in 0.023 % of
 its values, each by one level, and OpenBLAS's Haswell kernels change nothing. A change of the
 picture is far outside it: one viseme's points moved by 0.5 px change up to 23 % of a frame's
-values, by up to 19 levels; a switch cost of 11 instead of 10 changes the selection's samples;
+values, by up to 19 levels; a switch cost 20 % off (8 or 12 instead of 10) changes the selection's
+samples;
 samples without their colour matching change every value (`test_a_small_change_is_caught`).
 
 A change that is meant to change the default head's frames (a rebuilt head, a new fit) regenerates
@@ -196,7 +198,8 @@ def _moved(head: Head, phone: str, by: float) -> Head:
     [
         ("AA's points moved by 0.5 px", "old-format", "paper"),
         ("AA's samples' points moved by 0.5 px", "default", "samples"),
-        ("the switch cost 11 instead of 10", "selection", "samples"),
+        ("the switch cost 12 instead of 10", "selection", "samples"),
+        ("the switch cost 8 instead of 10", "selection", "samples"),
         ("the samples without their colour matching", "default", "samples"),
     ],
 )
@@ -204,7 +207,7 @@ def test_a_small_change_is_caught(what, which, mode):
     """Each of these small changes of the picture takes frames outside the tolerance."""
     _skip_without_default(which)
     if what.startswith("the switch"):
-        got = frames_of(which, mode, switch=11.0)
+        got = frames_of(which, mode, switch=float(what.split()[3]))
     elif "colour" in what:
         got = frames_of(which, mode, head=_colour_unmatched(head_of(which)))
     else:

@@ -2,8 +2,8 @@
 
 A module may use its own private names, and a package's private modules may use each other (the
 package is one unit); from anywhere else only public names are used: no ``other._name``, no
-``from other import _name`` and no import of another package's private module. `jaxtalk._checks`
-and `jaxtalk._io` are the shared private helpers every module may use.
+``from other import _name`` and no import of another package's private module. `jaxtalk._checks`,
+`jaxtalk._io` and `jaxtalk._cli` are the shared private helpers every module may use.
 """
 
 import ast
@@ -13,7 +13,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PROJECT = ("jaxtalk", "fitting")
-SHARED = {"jaxtalk._checks", "jaxtalk._io"}
+SHARED = {"jaxtalk._checks", "jaxtalk._io", "jaxtalk._cli"}
 SOURCES = sorted(p for d in ("jaxtalk", "fitting", "benchmarks") for p in (ROOT / d).rglob("*.py"))
 
 
@@ -76,3 +76,107 @@ def test_the_rule_catches_what_it_should():
 @pytest.mark.parametrize("path", SOURCES, ids=lambda p: str(p.relative_to(ROOT)))
 def test_no_private_names_of_other_modules(path):
     assert not violations(path), f"{path.relative_to(ROOT)}: {violations(path)}"
+
+
+# ------------------------------------------------------------------------------ layers and circles
+
+METHOD = ROOT / "docs" / "method.md"
+
+
+def layers() -> dict[str, int]:
+    """docs/method.md's table of layers: module (or package) → its layer number."""
+    import re
+
+    text = METHOD.read_text(encoding="utf-8")
+    table = text[text.index("| layer | modules |") :].split("\n\n")[0]
+    out = {}
+    for row in table.splitlines()[2:]:
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        number = int(cells[0].split()[0])
+        for name in re.findall(r"`([\w.]+)`", cells[1]):
+            out[name] = number
+    return out
+
+
+def layer_unit(path: Path) -> str:
+    """The unit whose layer a file has: its top-level module or package (``jaxtalk.render``),
+    ``fitting``, or ``__main__`` for a command line's entry point (and the package facade)."""
+    parts = path.relative_to(ROOT).with_suffix("").parts
+    if parts[-1] == "__main__" or parts == ("jaxtalk", "__init__"):
+        return "__main__"
+    return "fitting" if parts[0] == "fitting" else ".".join(parts[:2])
+
+
+def module_name(path: Path) -> str:
+    parts = path.relative_to(ROOT).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+MODULES = {module_name(p): p for p in SOURCES if p.parts[len(ROOT.parts)] in PROJECT}
+
+
+def imported(path: Path) -> set[str]:
+    """The project modules `path` imports, anywhere in it: ``from a.b import c`` is ``a.b.c``
+    where that is a module, else ``a.b``."""
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] in PROJECT:
+            for alias in node.names:
+                full = f"{node.module}.{alias.name}"
+                out.add(full if full in MODULES else node.module)
+        elif isinstance(node, ast.Import):
+            out.update(a.name for a in node.names if a.name.split(".")[0] in PROJECT)
+    return {m for m in out if m in MODULES} - {module_name(path)}
+
+
+def test_the_layers_cover_every_module():
+    table = layers()
+    units = {layer_unit(p) for p in MODULES.values()} - {"__main__"}
+    assert not units - set(table), f"modules docs/method.md's layers leave out: {sorted(units - set(table))}"
+    assert table["jaxtalk.warp"] < table["jaxtalk.head"] < table["jaxtalk.render"] < table["jaxtalk.serve"]
+
+
+@pytest.mark.parametrize("name", sorted(MODULES))
+def test_imports_run_downward(name):
+    table = {**layers(), "__main__": 99}
+    own = table[layer_unit(MODULES[name])]
+    # the `jaxtalk` package itself is imported for its `__version__`: its `say` and the rest of
+    # its facade import the renderer lazily, only when called (as a front end, layer 4)
+    targets = sorted(imported(MODULES[name]) - {"jaxtalk"})
+    up = [f"{m} (layer {table[layer_unit(MODULES[m])]})" for m in targets
+          if table[layer_unit(MODULES[m])] > own]  # fmt: skip
+    assert not up, f"{name} (layer {own}) imports a higher layer: {', '.join(up)}"
+
+
+def test_no_two_modules_import_each_other():
+    """No circle in the import graph of the project's modules (a package's ``__init__`` that
+    re-exports its own modules is left out: importing them is what it is for)."""
+    graph = {m: {t for t in imported(p) if not t.startswith(m + ".")} for m, p in MODULES.items()}
+    # Tarjan's strongly connected components
+    index, low, stack, on, circles = {}, {}, [], set(), []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                circles.append(sorted(component))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    assert not circles, f"modules that import each other (round a circle): {circles}"

@@ -351,8 +351,8 @@ FRAME_CASES = [
     ([*_frames(2), np.zeros((8, 8, 3), np.uint8)], 25, r"frames\[2\]: expected the size of frame 0"),
     ([np.zeros((16, 16, 3), np.float32)], 25, r"frames\[0\]: expected a uint8"),
     (np.zeros((16, 16, 3), np.uint8), 25, r"frames: expected \(T, H, W, 3\)"),
-    (_frames(3), 0, "fps: expected a positive number"),
-    (_frames(3), float("inf"), "fps: expected a positive number"),
+    (_frames(3), 0, r"fps: expected a rate in \(0, 240\]"),
+    (_frames(3), float("inf"), r"fps: expected a rate in \(0, 240\]"),
 ]
 
 
@@ -426,7 +426,8 @@ def test_frames_far_past_the_audio_are_an_error_and_leave_no_file(tmp_path):
     "call, match",
     [
         (lambda: render.say(5), "text: expected a string, got int"),
-        (lambda: render.say("hi", fps=0), "fps: expected a positive number"),
+        (lambda: render.say("hi", fps=0), r"fps: expected a rate in \(0, 240\]"),
+        (lambda: render.say("hi", fps=1000), r"fps: expected a rate in \(0, 240\], got 1000"),
         (lambda: render.say("hi", mode="psychedelic"), "mode: expected one of"),
         (lambda: render.say("hi", head="/etc/hostname"), "not a head folder .a file, not a folder"),
         (lambda: render.write_wav("x.wav", np.zeros(10), -1), "sample_rate: expected a positive integer"),

@@ -45,7 +45,6 @@ forced alignment), ``words`` / ``word_start`` / ``word_end``, and ``size`` (the 
 from __future__ import annotations
 
 import dataclasses
-import functools
 import json
 import sys
 from collections.abc import Iterable
@@ -55,6 +54,13 @@ import numpy as np
 
 from jaxtalk import phones as _phones
 from jaxtalk.capture import tracking
+from jaxtalk.capture.clips import SEEK_BEFORE as SEEK_BEFORE
+from jaxtalk.capture.clips import Clip as Clip
+from jaxtalk.capture.clips import audio_stretch, video_audio
+from jaxtalk.capture.clips import clip_audio as clip_audio
+from jaxtalk.capture.clips import clip_frames as clip_frames
+from jaxtalk.capture.clips import eye_aspect_ratio as eye_aspect_ratio
+from jaxtalk.capture.clips import read_frames as read_frames
 from jaxtalk.features import inner_gap_ratio, mouth_width
 from jaxtalk.head import Head
 
@@ -65,66 +71,6 @@ FACE = np.arange(27)
 #: of a 256² crop; scaled with the crop size).
 FACE_MARGIN = 8.0
 FACE_FEATHER = 10.0
-
-
-@dataclasses.dataclass
-class Clip:
-    """One tracked, aligned video."""
-
-    name: str
-    path: Path
-    times: np.ndarray  # (T,)
-    points: np.ndarray  # (T, 22, 2) crop coordinates, NaN where lost
-    tracked: np.ndarray  # (T,) bool
-    eyes_open: np.ndarray  # (T,) bool, False during blinks
-    eye_ratio: np.ndarray  # (T,) eye aspect ratio (NaN where the face was lost)
-    outline: np.ndarray  # (T, 6, 2) the outline by the ears (`OUTLINE`) in the crop, NaN where lost
-    colour: np.ndarray  # (3,) mean RGB of the clip's frames: recording sessions differ in white balance
-    matrices: np.ndarray  # (T, 3, 3) frame → crop
-    phones: tuple  # Interval tuple
-    words: tuple
-    fps: float
-    landmarks: np.ndarray | None = None  # (T, 68, 2) dlib's, in the frame (NaN where lost)
-    descriptor: np.ndarray | None = None  # (128,) dlib's face descriptor of the first tracked frame
-    first_frame: int = 0  # where the clip starts in its video (a `Segment` of a longer take)
-
-
-#: How far before a clip's first frame `read_frames` seeks the file; it decodes the rest.
-SEEK_BEFORE = 2.0
-
-
-def read_frames(path: Path, first: int = 0, count: int | None = None) -> tuple[list[np.ndarray], float]:
-    """The frames of a video (and its frame rate): all of them, or `count` from frame `first` on
-    (ffmpeg seeks there rather than decoding the frames before)."""
-    import imageio.v2 as imageio
-
-    try:
-        reader = imageio.get_reader(str(path), "ffmpeg")
-        fps = float(reader.get_meta_data().get("fps", 25.0))
-        if first > 0:
-            reader.close()
-            # a tenth of a frame early, so that rounding cannot skip `first` (half a frame early
-            # would make ffmpeg's constant-rate output repeat it). ffmpeg seeks the file to
-            # SEEK_BEFORE earlier and decodes the rest: seeking the file right to the frame gives
-            # broken frames in MPEG program streams (GRID's .mpg: 8 frames of every 12)
-            t = (first - 0.1) / fps
-            before = max(0.0, t - SEEK_BEFORE)
-            seek = ["-ss", f"{before:.6f}"] if before else []
-            reader = imageio.get_reader(str(path), "ffmpeg", input_params=seek,
-                                        output_params=["-ss", f"{t - before:.6f}"])  # fmt: skip
-        frames = []
-        for f in reader:
-            frames.append(np.asarray(f))
-            if count is not None and len(frames) == count:
-                break
-        reader.close()
-    except Exception as err:
-        # imageio-ffmpeg appends ffmpeg's whole log; its first line says what is wrong
-        first_line = str(err).strip().splitlines()[0] if str(err).strip() else ""
-        raise ValueError(f"{path}: unreadable video ({type(err).__name__}: {first_line})") from None
-    if not frames:
-        raise ValueError(f"{path}: the video has no frames" + (f" from frame {first} on" if first else ""))
-    return frames, fps
 
 
 @dataclasses.dataclass(frozen=True)
@@ -141,32 +87,6 @@ class Segment:
     start: float
     end: float
     name: str
-
-
-@functools.lru_cache(maxsize=1)
-def _take_audio(path: str, mtime: float) -> tuple[np.ndarray, int]:
-    """A video's whole audio, read once for all of its segments (`mtime`: a changed file is read again)."""
-    from jaxtalk.speech import read_audio
-
-    return read_audio(path)
-
-
-def clip_frames(clip: Clip) -> list[np.ndarray]:
-    """The frames of a processed clip, read again from its video (its stretch only)."""
-    frames, _ = read_frames(clip.path, clip.first_frame, len(clip.times))
-    return frames
-
-
-def clip_audio(clip: Clip) -> tuple[np.ndarray, int]:
-    """The audio of a processed clip, read again from its video (its stretch only)."""
-    audio, rate = _take_audio(str(clip.path), Path(clip.path).stat().st_mtime)
-    return _stretch(audio, rate, clip.first_frame, len(clip.times), clip.fps), rate
-
-
-def _stretch(audio: np.ndarray, rate: int, first: int, count: int, fps: float) -> np.ndarray:
-    """The audio of `count` video frames from frame `first` on."""
-    a = round(first / fps * rate)
-    return audio[a : a + round(count / fps * rate)]
 
 
 #: dlib's outline landmarks by the ears (0–2 and 14–16): the jaw's hinge, which opening the mouth
@@ -200,8 +120,8 @@ def process_clip(
         _, fps = read_frames(path, 0, 1)
         first = round(segment.start * fps)
         frames, fps = read_frames(path, first, max(1, round((segment.end - segment.start) * fps)))
-        audio, rate = _take_audio(str(path), path.stat().st_mtime)
-        piece = _stretch(audio, rate, first, len(frames), fps)
+        audio, rate = video_audio(str(path), path.stat().st_mtime)
+        piece = audio_stretch(audio, rate, first, len(frames), fps)
         utt = aligner.align(piece, rate, segment.transcript, source=segment.name)
         name = segment.name
     else:
@@ -251,16 +171,6 @@ def process_clip(
         first,
     )
     return clip, reference
-
-
-def eye_aspect_ratio(landmarks: np.ndarray) -> np.ndarray:
-    """Mean eye aspect ratio (height / width of both eyes, dlib 36–41 and 42–47); (T, 68, 2) → (T,)."""
-
-    def one(e):
-        h = np.linalg.norm(e[:, 1] - e[:, 5], axis=-1) + np.linalg.norm(e[:, 2] - e[:, 4], axis=-1)
-        return h / (2 * np.linalg.norm(e[:, 0] - e[:, 3], axis=-1))
-
-    return 0.5 * (one(landmarks[:, 36:42]) + one(landmarks[:, 42:48]))
 
 
 _APEX = {

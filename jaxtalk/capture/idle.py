@@ -82,11 +82,11 @@ def speech_energy(audio: np.ndarray, rate: int, times: np.ndarray) -> np.ndarray
 
 
 def measure(clips, size: int, *, progress: bool = False) -> idle.Idle:
-    """The `jaxtalk.idle.Idle` of a speaker from processed clips (`build.Clip`, with their
+    """The `jaxtalk.idle.Idle` of a speaker from processed clips (`clips.Clip`, with their
     landmarks); the blink frames are read again from the clips' videos."""
     import sys
 
-    from jaxtalk.capture.build import clip_audio, clip_frames, eye_aspect_ratio
+    from jaxtalk.capture.clips import clip_audio, clip_frames, eye_aspect_ratio
 
     if not clips:
         raise ValueError("idle: no clips to measure")

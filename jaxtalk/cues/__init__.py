@@ -33,8 +33,8 @@ from jaxtalk.cues._shapes import CueMap as CueMap
 from jaxtalk.cues._shapes import check_extended as check_extended
 from jaxtalk.cues._shapes import cue_map as cue_map
 from jaxtalk.cues._shapes import load_cue_map as load_cue_map
+from jaxtalk.cues._timing import RATE as RATE
 from jaxtalk.cues._timing import Cue as Cue
-from jaxtalk.cues._timing import from_lips as from_lips
 from jaxtalk.cues._timing import from_phones as from_phones
 from jaxtalk.cues._timing import from_shapes as from_shapes
 from jaxtalk.cues._timing import references as references

@@ -229,7 +229,8 @@ def from_shapes(
     **Arguments:**
 
     - `shapes`: (T, n_points, 2), the shape at t = k / 100 s for k = 0 … T − 1, with T at least the
-      number of centiseconds of the recording (`jaxtalk.render.plan(…, fps=100).targets`).
+      number of centiseconds of the recording (`jaxtalk.render.plan(…, fps=100).targets`;
+      `jaxtalk.render.mouth_cues` plans them and calls this).
     - `phones`, `duration`: the timing, as in `from_phones`: pauses are its SIL phones.
     - `refs`: letter → reference shape (`references`).
     - `cue_map`, `extended_shapes`, `smoothing`: as in `from_phones`.
@@ -274,48 +275,16 @@ def from_shapes(
     return _finish(runs, end, extended, smoothing)
 
 
-def from_lips(
-    utterance,
-    head=None,
-    *,
-    params=None,
-    cue_map: CueMap | None = None,
-    extended_shapes: str = "GHX",
-    smoothing: bool = True,
-) -> list[Cue]:
-    """Mouth cues from the coarticulated lip shapes that `head` shows for `utterance`.
-
-    Plans the utterance at 100 frames per second (`jaxtalk.render.plan`, with the head's fitted
-    coarticulation unless `params` says otherwise) and takes the nearest of the head's reference
-    shapes (`references` of `sample_shapes`) at every centisecond (`from_shapes`). `head`: a
-    `Head`, a head folder, or None for the default head.
-    """
-    from jaxtalk import render
-
-    head = render.load_head(head)
-    table = load_cue_map() if cue_map is None else cue_map
-    p = render.plan(utterance, head, fps=RATE, params=params)
-    refs = references(sample_shapes(head), cue_map=table, extended_shapes=extended_shapes)
-    return from_shapes(
-        p.targets,
-        utterance.phones,
-        utterance.duration,
-        refs,
-        cue_map=table,
-        extended_shapes=extended_shapes,
-        smoothing=smoothing,
-    )
-
-
 def sample_shapes(head=None) -> np.ndarray:
     """(n_visemes, n_points, 2) the shape each viseme takes in the recordings: the mean of the
     points of its samples (its image and the head's other samples of it; a borrowed viseme's are
     those of the viseme it borrows). These are the shapes lips reach, and so the references for
-    cues: fitted dominance targets are where the lips aim and may lie beyond it. `head` as in
-    `from_lips`."""
-    from jaxtalk import render
+    cues: fitted dominance targets are where the lips aim and may lie beyond it. `head`: a `Head`,
+    a head folder, or None for the default head."""
+    from jaxtalk.head import Head, load_default
 
-    head = render.load_head(head)
+    if not isinstance(head, Head):
+        head = load_default() if head is None else Head.load(head)
     out = []
     for phone in _phones.VISEMES:
         own = head.viseme_for(phone)

@@ -23,8 +23,10 @@ Frames are made in fixed-size chunks by jitted, vmapped programs (the last chunk
 streamed to ffmpeg as they are made, so memory does not grow with the utterance; the output is
 written to a temporary file beside the target and renamed at the end.
 
-The modules: `_plan` (the plan of an utterance), `_synth` (the `Synthesiser`'s programs), `_video`
-(mp4, gif, PNG and WAV files), `_jobs` (the rules of a job, manifests, the render of a job),
+The modules: `_plan` (the plan of an utterance), `_synth` (the `Synthesiser`'s programs), `_cache`
+(the process's heads and compiled synthesisers), `_settings` (`RenderSettings`, `Source` and `Job`:
+the rules of a render, for every way in), `_video` (mp4, gif, PNG and WAV files), `_jobs` (config
+and manifest files, the render of a job),
 `_batch` (manifest runs, in this process or on a Dask cluster) and `_cli` (the command line).
 """
 
@@ -38,7 +40,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from jaxtalk import _checks, idle
+from jaxtalk import idle
 from jaxtalk.head import Head
 from jaxtalk.render import _cache
 from jaxtalk.render._batch import Row as Row
@@ -46,20 +48,28 @@ from jaxtalk.render._batch import Summary as Summary
 from jaxtalk.render._batch import connect as connect
 from jaxtalk.render._batch import run_manifest as run_manifest
 from jaxtalk.render._batch import start_cluster as start_cluster
+from jaxtalk.render._cache import coarticulation as coarticulation
+from jaxtalk.render._cache import synthesiser as synthesiser
 from jaxtalk.render._cli import main as main
+from jaxtalk.render._cues import mouth_cues as mouth_cues
 from jaxtalk.render._jobs import DEFAULTS as DEFAULTS
 from jaxtalk.render._jobs import JOB_FIELDS as JOB_FIELDS
 from jaxtalk.render._jobs import check_job as check_job
-from jaxtalk.render._jobs import check_settings
 from jaxtalk.render._jobs import load_head as load_head
 from jaxtalk.render._jobs import read_config as read_config
 from jaxtalk.render._jobs import read_manifest as read_manifest
 from jaxtalk.render._plan import DEFAULT_FPS as DEFAULT_FPS
+from jaxtalk.render._plan import Coarticulation as Coarticulation
 from jaxtalk.render._plan import Plan as Plan
-from jaxtalk.render._plan import check_fps
 from jaxtalk.render._plan import coarticulation_for as coarticulation_for
 from jaxtalk.render._plan import frame_times as frame_times
 from jaxtalk.render._plan import plan as plan
+from jaxtalk.render._settings import Aligned as Aligned
+from jaxtalk.render._settings import Job as Job
+from jaxtalk.render._settings import Recording as Recording
+from jaxtalk.render._settings import RenderSettings as RenderSettings
+from jaxtalk.render._settings import Source as Source
+from jaxtalk.render._settings import Text as Text
 from jaxtalk.render._synth import CHUNK as CHUNK
 from jaxtalk.render._synth import DEFAULT_MODE as DEFAULT_MODE
 from jaxtalk.render._synth import MODES as MODES
@@ -103,16 +113,13 @@ def say(text: str, head: Head | str | None = None, *, mode: str = DEFAULT_MODE, 
     """Say `text` with a head (default: the shipped GRID head) and return frames, audio and timeline.
 
     `motion` ("natural" or "still"), `blinks` (True / "on" or False / "off") and `seed` as in
-    `render_utterance`."""
-    from jaxtalk import speech
-
-    check_fps(fps)
-    _checks.choice(mode, "mode", MODES)
-    check_settings({"motion": motion, "blinks": blinks, "seed": seed})
-    utt = speech.say_text(text, voice=voice, rate=rate)
-    return render_utterance(
-        utt, head, mode=mode, fps=fps, params=params, motion=motion, blinks=blinks, seed=seed
+    `render_utterance`. The head and the compiled programs are kept for the process
+    (`jaxtalk.render._cache`): only the first call compiles."""
+    settings = RenderSettings.create(
+        {"mode": mode, "fps": fps, "motion": motion, "blinks": blinks, "seed": seed}
     )
+    utt = Text(text, voice, rate).utterance()
+    return _render(utt, head, params, settings)
 
 
 def render_utterance(utterance, head: Head | str | None = None, *, mode: str = DEFAULT_MODE,
@@ -124,12 +131,20 @@ def render_utterance(utterance, head: Head | str | None = None, *, mode: str = D
     `motion` is "still" and `blinks` False (or "off"); `seed` picks them: the same seed, the same
     frames. A still head without blinks gives the frozen head's frames exactly.
     """
-    settings = check_settings({"motion": motion, "blinks": blinks, "seed": seed})
+    settings = RenderSettings.create(
+        {"mode": mode, "fps": fps, "motion": motion, "blinks": blinks, "seed": seed}
+    )
+    return _render(utterance, head, params, settings)
+
+
+def _render(utterance, head, params, s: RenderSettings) -> Rendering:
     head = load_head(head)
-    if isinstance(params, str | os.PathLike) and str(params) != "uniform":
-        params = _cache.params(params)
-    p = plan(utterance, head, fps=fps, params=params)
-    frames, anim = idle.living_frames(_cache.synthesiser(head, mode).frames(p), head.idle, utterance.phones,
-                                      p.times, fps, settings)  # fmt: skip
-    frames = np.stack(list(frames))
-    return Rendering(frames, utterance, p, fps, anim)
+    if params is None or isinstance(params, str | os.PathLike):
+        co = _cache.coarticulation(head, params)
+    else:
+        co = Coarticulation.resolve(head, params)
+    p = plan(utterance, head, fps=s.fps, params=co)
+    made = _cache.synthesiser(head, s.mode, s.kernel, s.grid).frames(p)
+    frames, anim = idle.living_frames(made, head.idle, utterance.phones, p.times, s.fps, motion=s.moving,
+                                      blinks=s.blinks, seed=s.seed)  # fmt: skip
+    return Rendering(np.stack(list(frames)), utterance, p, s.fps, anim)

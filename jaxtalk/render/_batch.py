@@ -23,7 +23,8 @@ import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
-from jaxtalk.render._jobs import OUTPUT_FIELDS, Renderer, check_job, read_manifest
+from jaxtalk.render._jobs import Renderer, check_job, read_manifest
+from jaxtalk.render._settings import Job
 from jaxtalk.render._video import is_complete
 
 #: The fields of a job that name files: made absolute on the client, so that a worker started in
@@ -133,7 +134,7 @@ def run_manifest(manifest: str | Path, settings: dict | None = None, *, workers:
     started = time.perf_counter()
     where_base = str(manifest)
     results: dict[int, Row] = {}
-    pending: list[tuple[int, dict]] = []
+    pending: list[tuple[int, Job]] = []
     claimed: dict[Path, str] = {}
     for k, row in enumerate(read_manifest(manifest)):
         where = f"{where_base}:{row.pop('_row')}"
@@ -142,22 +143,22 @@ def run_manifest(manifest: str | Path, settings: dict | None = None, *, workers:
             job = check_job({**(settings or {}), **given}, check_outputs=False)
             if client is not None or workers is not None or scheduler is not None:
                 job = _absolute(job)
-            for field in OUTPUT_FIELDS:
-                if job.get(field):
-                    target = Path(job[field])
-                    if target in claimed:
-                        raise ValueError(f"{target}: {claimed[target]} writes it too")
-                    claimed[target] = where
+            for path in job.outputs.values():
+                target = Path(path)
+                if target in claimed:
+                    raise ValueError(f"{target}: {claimed[target]} writes it too")
+                claimed[target] = where
         except ValueError as err:
             results[k] = Row(where, "failed", str(err))
             continue
-        if not job.get("force"):
+        if not job.force:
             if _complete(job):
-                why = f"skipped: {job['out']} is complete (--force renders it again)"
+                why = f"skipped: {job.out} is complete (--force renders it again)"
                 results[k] = Row(where, "skipped", why)
                 continue
-            job["force"] = any(Path(job[f]).exists() for f in OUTPUT_FIELDS if job.get(f))
-        pending.append((k, {**job, "_where": where}))
+            # an incomplete output is rendered again, over what is there
+            job = dataclasses.replace(job, force=any(Path(p).exists() for p in job.outputs.values()))
+        pending.append((k, dataclasses.replace(job, where=where)))
     total = len(results) + len(pending)
     own_client = client is None and (workers is not None or scheduler is not None)
     if own_client and pending:  # first, so that a cluster that cannot start is the one error said
@@ -184,18 +185,24 @@ def run_manifest(manifest: str | Path, settings: dict | None = None, *, workers:
     return Summary(rows, total, time.perf_counter() - started, interrupted)
 
 
-def _absolute(job: dict) -> dict:
-    for field in PATH_FIELDS:
-        value = job.get(field)
-        if value and not (field == "params" and value == "uniform"):
-            job[field] = os.path.abspath(value)
-    return job
+def _absolute(job: Job) -> Job:
+    """`job` with every path it names made absolute (`PATH_FIELDS`)."""
+
+    def absolute(obj):
+        paths = {}
+        for field in PATH_FIELDS:
+            value = getattr(obj, field, None)
+            if value and not (field == "params" and value == "uniform"):
+                paths[field] = os.path.abspath(value)
+        return dataclasses.replace(obj, **paths)
+
+    return dataclasses.replace(absolute(job), source=absolute(job.source), settings=absolute(job.settings))
 
 
-def _complete(job: dict) -> bool:
-    if not is_complete(job["out"]):
+def _complete(job: Job) -> bool:
+    if not is_complete(job.out):
         return False
-    extras = [Path(job[f]) for f in ("timeline", "wav") if job.get(f)]
+    extras = [Path(p) for f, p in job.outputs.items() if f != "out"]
     return all(p.is_file() and p.stat().st_size > 0 for p in extras)
 
 
@@ -204,10 +211,8 @@ def _sweep(job: dict) -> None:
     PNG-frame folders) that `atomic_path` and `write_video` name ``.{name}.*``."""
     import shutil
 
-    for field in OUTPUT_FIELDS:
-        if not job.get(field):
-            continue
-        target = Path(job[field])
+    for path in job.outputs.values():
+        target = Path(path)
         for leftover in target.parent.glob(f".{target.name}.*"):
             if leftover.is_dir():
                 shutil.rmtree(leftover, ignore_errors=True)
@@ -219,7 +224,7 @@ _renderer: Renderer | None = None
 _lock = threading.Lock()
 
 
-def render_row(job: dict) -> Row:
+def render_row(job: Job) -> Row:
     """Render one checked job in this process with its `Renderer` (made on the first call); a
     failure is returned as a failed `Row` with its one-line error, not raised. The function a
     worker runs."""
@@ -229,8 +234,7 @@ def render_row(job: dict) -> Row:
     from jaxtalk.render import enable_compilation_cache
 
     global _renderer
-    job = dict(job)
-    where = job.pop("_where")
+    where = job.where
     with _lock:  # one render at a time in a process: TTS engines are not reentrant, and XLA is busy
         if _renderer is None:
             # imageio-ffmpeg starts ffmpeg with subprocess (fork + exec at once): JAX's warning does not apply
@@ -246,12 +250,12 @@ def render_row(job: dict) -> Row:
     return Row(where, "done", line, frames, time.perf_counter() - start)
 
 
-def _here(pending: list[tuple[int, dict]]) -> Iterator[tuple[int, Row]]:
+def _here(pending: list[tuple[int, Job]]) -> Iterator[tuple[int, Row]]:
     for k, job in pending:
         yield k, render_row(job)
 
 
-def _on_cluster(client, pending: list[tuple[int, dict]]) -> Iterator[tuple[int, Row]]:
+def _on_cluster(client, pending: list[tuple[int, Job]]) -> Iterator[tuple[int, Row]]:
     import uuid
 
     import distributed
@@ -260,8 +264,8 @@ def _on_cluster(client, pending: list[tuple[int, dict]]) -> Iterator[tuple[int, 
     token = uuid.uuid4().hex[:8]
     futures = {}
     for k, job in pending:
-        key = f"jaxtalk-row {job['_where']} {token}"
-        futures[client.submit(render_row, job, key=key, pure=False)] = (k, job["_where"])
+        key = f"jaxtalk-row {job.where} {token}"
+        futures[client.submit(render_row, job, key=key, pure=False)] = (k, job.where)
     try:
         for future in distributed.as_completed(futures):
             k, where = futures[future]

@@ -12,7 +12,8 @@ costs.
 - A synthesiser is keyed by its head object (the cache holds the head, so the key stays its own),
   mode, kernel and grid. The least recently used beyond `MAX_SYNTHESISERS` are dropped, with the
   device memory of their images.
-- A parameter file is read once (with its write time in the key).
+- A parameter file is read once (with its write time in the key), and resolved for a head
+  (`Coarticulation.resolve`) once.
 
 The functions are safe to call from several threads: each entry is made once, under a lock.
 """
@@ -26,6 +27,7 @@ from pathlib import Path
 
 from jaxtalk.coarticulation import FittedParams
 from jaxtalk.head import Head, default_head_path, load_default
+from jaxtalk.render._plan import Coarticulation
 from jaxtalk.render._synth import Synthesiser
 
 #: The synthesisers kept at most (each holds its head's images on the device).
@@ -37,6 +39,7 @@ _lock = threading.RLock()
 _heads: dict[tuple, Head] = {}
 _params: dict[tuple, FittedParams] = {}
 _synths: collections.OrderedDict[tuple, Synthesiser] = collections.OrderedDict()
+_coarticulations: dict[tuple, tuple] = {}
 
 
 def _stamp(folder: Path) -> tuple:
@@ -77,6 +80,21 @@ def params(path: str | os.PathLike) -> FittedParams:
         return _params[key]
 
 
+def coarticulation(head: Head, file: str | os.PathLike | None = None) -> Coarticulation:
+    """`Coarticulation.resolve` of `head` with the parameter file `file` (None: the head's own;
+    "uniform": the uniform defaults), resolved once per head and file."""
+    given = file if file is None or str(file) == "uniform" else params(file)
+    key = (id(head), given if given is None or isinstance(given, str) else id(given))
+    with _lock:
+        entry = _coarticulations.get(key)
+        if entry is None or entry[0] is not head or entry[1] is not given:
+            entry = (head, given, Coarticulation.resolve(head, given))
+            _coarticulations[key] = entry
+            while len(_coarticulations) > 4 * MAX_SYNTHESISERS:
+                _coarticulations.pop(next(iter(_coarticulations)))
+        return entry[2]
+
+
 def synthesiser(head: Head, mode: str, kernel: str = "imq", grid: int | str = "auto") -> Synthesiser:
     """The `Synthesiser` of `head`, `mode`, `kernel` and `grid`, made (and so compiled) once."""
     key = (id(head), mode, kernel, grid)
@@ -97,3 +115,4 @@ def clear() -> None:
         _heads.clear()
         _params.clear()
         _synths.clear()
+        _coarticulations.clear()

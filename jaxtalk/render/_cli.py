@@ -13,9 +13,9 @@ from jaxtalk.render._jobs import (
     JOB_FIELDS,
     Renderer,
     check_job,
-    check_settings,
     read_config,
 )
+from jaxtalk.render._settings import RenderSettings
 from jaxtalk.render._synth import DEFAULT_MODE, MODES
 
 DESCRIPTION = "text, recorded audio or an alignment → a talking-head video"
@@ -95,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
                 "--manifest gives the inputs and outputs itself: no --text, --audio or --out with it"
             )
         try:
-            check_settings(settings, flag="--")
+            RenderSettings.create(settings, prefix="--")
         except ValueError as err:
             parser.error(str(err))
         if args.workers is not None and args.scheduler is not None:
@@ -110,7 +110,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(err))
     enable_compilation_cache()
     try:
-        line = Renderer().render(job, quiet=args.quiet)
+        with _cli.interruptible():
+            line = Renderer().render(job, quiet=args.quiet)
     except KeyboardInterrupt:
         print("error: interrupted; no output written", file=sys.stderr)
         return 130

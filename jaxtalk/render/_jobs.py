@@ -1,16 +1,18 @@
-"""Render jobs: the rules of one job (the command line's and every manifest row's alike), manifest
-files, and the render of a job from its fields."""
+"""Render jobs: a job from its fields (the command line's and every manifest row's alike, through
+`jaxtalk.render._settings`), config and manifest files, and the render of a job."""
 
 from __future__ import annotations
 
 import sys
+from collections.abc import Mapping
 from pathlib import Path
 
-from jaxtalk import _io, idle, warp
+from jaxtalk import _cli, _io, idle, speech
 from jaxtalk.head import Head
 from jaxtalk.render import _cache
-from jaxtalk.render._plan import DEFAULT_FPS, plan
-from jaxtalk.render._synth import DEFAULT_MODE, MODES
+from jaxtalk.render._plan import plan
+from jaxtalk.render._settings import DEFAULT_FPS, Job, RenderSettings
+from jaxtalk.render._synth import DEFAULT_MODE
 from jaxtalk.render._video import video_output, write_video_to, write_wav
 
 #: The fields of a job: the command line's options, and a manifest's columns.
@@ -20,61 +22,10 @@ JOB_FIELDS = (
 )  # fmt: skip
 #: What a job's inputs and outputs are; the other fields are settings, defaulted by the command.
 IO_FIELDS = ("text", "audio", "alignment", "transcript", "out")
-#: The outputs of a job, written all or none.
-OUTPUT_FIELDS = ("out", "timeline", "wav")
 #: The settings' defaults (`configs/render.toml` lists them); "" and 0 stand for "not set".
 DEFAULTS = {"head": "", "voice": "", "rate": 0, "fps": DEFAULT_FPS, "size": 0, "mode": DEFAULT_MODE,
             "kernel": "imq", "grid": "auto", "params": "", "motion": "natural", "blinks": "on",
             "seed": 0}  # fmt: skip
-#: The head's motion: the speaker's own (`jaxtalk.idle`), or none at all.
-MOTIONS = ("natural", "still")
-#: Blinks on or off (a manifest's and the command line's spelling; the API also takes True, False).
-BLINKS = ("on", "off")
-
-
-def check_settings(job: dict, *, flag: str = "") -> dict:
-    """The frame rate, mode, kernel and grid of `job` (its own, else `DEFAULTS`), checked and
-    normalised; a `ValueError` names the field otherwise (see `check_job`)."""
-    name = {f: f"{flag}{f}" for f in JOB_FIELDS}
-    keys = ("fps", "mode", "kernel", "grid", "motion", "blinks", "seed")
-    settings = {key: DEFAULTS[key] if job.get(key) is None else job[key] for key in keys}
-    try:
-        fps = float(settings["fps"])
-    except (TypeError, ValueError):
-        fps = float("nan")
-    if not 0 < fps <= 240:
-        raise ValueError(f"{name['fps']}: expected a rate in (0, 240], got {settings['fps']!r}")
-    if settings["mode"] not in MODES:
-        raise ValueError(f"{name['mode']}: expected one of {', '.join(MODES)}, got {settings['mode']!r}")
-    if settings["kernel"] not in warp.KERNELS:
-        raise ValueError(
-            f"{name['kernel']}: expected one of {', '.join(warp.KERNELS)}, got {settings['kernel']!r}"
-        )
-    grid = str(settings["grid"])
-    if grid != "auto":
-        try:
-            grid = int(grid)
-        except ValueError:
-            grid = 0
-        if grid < 1:
-            raise ValueError(f"{name['grid']}: expected a positive integer or auto, got {settings['grid']!r}")
-    if settings["motion"] not in MOTIONS:
-        raise ValueError(
-            f"{name['motion']}: expected one of {', '.join(MOTIONS)}, got {settings['motion']!r}"
-        )
-    blinks = {True: "on", False: "off"}.get(settings["blinks"], settings["blinks"])
-    if blinks not in BLINKS:
-        raise ValueError(f"{name['blinks']}: expected on or off, got {settings['blinks']!r}")
-    seed = settings["seed"]
-    try:
-        seed = int(seed) if not isinstance(seed, bool | float) else None
-    except (TypeError, ValueError):
-        seed = None
-    if seed is None or not 0 <= seed < 2**63:
-        raise ValueError(f"{name['seed']}: expected a whole number ≥ 0, got {settings['seed']!r}")
-    return {**settings, "fps": fps, "grid": grid, "blinks": blinks, "seed": seed}
-
-
 _CONFIG_TYPES = {"head": str, "voice": str, "params": str, "mode": str, "kernel": str,
                  "rate": int, "size": int, "fps": (int, float), "grid": (str, int), "motion": str,
                  "blinks": str, "seed": int}  # fmt: skip
@@ -102,71 +53,34 @@ def read_config(path: str | Path) -> dict:
     for key in ("rate", "size"):
         if key in loaded and not 0 <= loaded[key] <= 100_000:
             raise ValueError(f"{p}: {key}: expected 0 (the default) or a positive integer, got {loaded[key]}")
-    check_settings(loaded, flag=f"{p}: ")
+    RenderSettings.create(loaded, prefix=f"{p}: ")
     return loaded
 
 
-def check_job(job: dict, *, flag: str = "", check_outputs: bool = True) -> dict:
-    """The job `job` (a dict of `JOB_FIELDS`) with its settings normalised, or a `ValueError`
-    that names the field (as ``--field`` with ``flag="--"``, the command line's spelling).
-
-    The rules: an ``out`` of .mp4, .gif or a folder; ``text``, or ``audio`` with exactly one of
-    ``alignment`` or ``transcript``; a frame rate in (0, 240]; a known mode and kernel; a grid
-    stride that is a positive integer or ``auto``; ``motion`` natural or still, ``blinks`` on or
-    off, a ``seed`` ≥ 0; integer ``rate`` and ``size``; and no existing
-    output overwritten without ``force`` (unless `check_outputs` is false: a manifest run decides
-    itself what to do with existing outputs).
-    """
-    job = {key: value for key, value in job.items() if value is not None}
-    name = {f: f"{flag}{f}" for f in JOB_FIELDS}
-    if not job.get("out"):
-        raise ValueError("-o/--out is required (or give --manifest)" if flag else "no 'out' field")
-    suffix = Path(job["out"]).suffix.lower()
-    if suffix not in (".mp4", ".gif", ""):
-        raise ValueError(
-            f"{name['out']}: cannot write {suffix!r} files; expected .mp4, .gif or a folder name"
-        )
-    has_text, has_audio = "text" in job, "audio" in job
-    if has_text and has_audio:
-        raise ValueError(
-            f"{name['text']} and {name['audio']} can't both be given: say a text, or use a recording"
-        )
-    if not has_text and not has_audio:
-        raise ValueError(
-            f"give {name['text']}, or {name['audio']} with {name['alignment']} or {name['transcript']}"
-        )
-    if has_text and ("alignment" in job or "transcript" in job):
-        raise ValueError(
-            f"{name['alignment']} and {name['transcript']} go with {name['audio']}, not {name['text']}"
-        )
-    if has_audio and ("alignment" in job) == ("transcript" in job):
-        raise ValueError(f"{name['audio']} needs exactly one of {name['alignment']} or {name['transcript']}")
-    job.update(check_settings(job, flag=flag))
-    for key in ("rate", "size"):
-        if key in job:
-            try:
-                job[key] = int(job[key])
-            except (TypeError, ValueError):
-                raise ValueError(f"{name[key]}: expected an integer, got {job[key]!r}") from None
+def check_job(job: Mapping, *, flag: str = "", check_outputs: bool = True) -> Job:
+    """The `Job` of `job` (a mapping of `JOB_FIELDS`; `Job.create` has the rules), or a
+    `ValueError` that names the field (as ``--field`` with ``flag="--"``, the command line's
+    spelling). Unless `check_outputs` is false (a manifest run decides itself what to do with
+    existing outputs), every output must be writable and, without ``force``, new."""
+    checked = job if isinstance(job, Job) else Job.create(job, prefix=flag)
     if check_outputs:
-        check_outputs_of(job, flag=flag)
-    return job
+        check_outputs_of(checked, flag=flag)
+    return checked
 
 
-def check_outputs_of(job: dict, *, flag: str = "") -> None:
+def check_outputs_of(job: Job, *, flag: str = "") -> None:
     """A `ValueError` for the first output of `job` that cannot be written: its folder missing or
     not writable, the same path named twice, or an existing output without ``force``."""
-    with _io.Outputs(overwrite=bool(job.get("force"))) as out:
+    with _io.Outputs(overwrite=job.force) as out:
         claim_outputs(out, job, flag=flag)
         out.discard()
 
 
-def claim_outputs(out: _io.Outputs, job: dict, *, flag: str = "") -> tuple[Path, Path | None, Path | None]:
+def claim_outputs(out: _io.Outputs, job: Job, *, flag: str = "") -> tuple[Path, Path | None, Path | None]:
     """The temporary paths of `job`'s video, timeline and WAV among `out` (None where not asked)."""
-    name = {f: f"{flag}{f}" if flag else f for f in OUTPUT_FIELDS}
-    video = video_output(out, job["out"], name["out"])
-    timeline = out.file(job["timeline"], name["timeline"]) if job.get("timeline") else None
-    wav = out.file(job["wav"], name["wav"]) if job.get("wav") else None
+    video = video_output(out, job.out, f"{flag}out" if flag else "out")
+    timeline = out.file(job.timeline, f"{flag}timeline" if flag else "timeline") if job.timeline else None
+    wav = out.file(job.wav, f"{flag}wav" if flag else "wav") if job.wav else None
     return video, timeline, wav
 
 
@@ -232,42 +146,34 @@ class Renderer:
     """Renders checked jobs (`check_job`): heads, parameter files and compiled programs come from
     the process's one cache (`jaxtalk.render._cache`), so each is loaded and compiled once."""
 
-    def render(self, job: dict, *, quiet: bool = False) -> str:
+    def render(self, job: Job, *, quiet: bool = False) -> str:
         """Render one job; returns its summary line."""
         return self.render_counted(job, quiet=quiet)[0]
 
-    def render_counted(self, job: dict, *, quiet: bool = False) -> tuple[str, int]:
+    def render_counted(self, job: Job, *, quiet: bool = False) -> tuple[str, int]:
         """Render one job; returns its summary line and its number of frames."""
-        from jaxtalk import speech
-
-        with _io.Outputs(overwrite=bool(job.get("force"))) as out:
+        s = job.settings
+        with _io.Outputs(overwrite=job.force) as out:
             # every output claimed before any work: a path that cannot be written fails at once
             video, timeline, wav = claim_outputs(out, job)
-            head = _cache.head(job.get("head") or None, job.get("size") or None)
-            if "text" in job:
-                utt = speech.say_text(job["text"], voice=job.get("voice"), rate=job.get("rate"))
-            elif "alignment" in job:
-                utt = speech.from_alignment(job["audio"], job["alignment"])
-            else:
-                utt = speech.from_transcript(job["audio"], job["transcript"])
-            synth = _cache.synthesiser(head, job["mode"], job["kernel"], job["grid"])
-            params = job.get("params")
-            if params is not None and params != "uniform":
-                params = _cache.params(params)
-            fps = job["fps"]
-            p = plan(utt, head, fps=fps, params=params)
-            synthesised = synth.frames(p)
-            frames, anim = idle.living_frames(synthesised, head.idle, utt.phones, p.times, fps, job)
-            if not quiet and sys.stderr.isatty() and len(p.times) > 2 * fps:
+            head = _cache.head(s.head, s.size)
+            utt = job.source.utterance()
+            _cli.check_interrupted()
+            synth = _cache.synthesiser(head, s.mode, s.kernel, s.grid)
+            p = plan(utt, head, fps=s.fps, params=_cache.coarticulation(head, s.params))
+            _cli.check_interrupted()
+            frames, anim = idle.living_frames(synth.frames(p), head.idle, utt.phones, p.times, s.fps,
+                                              motion=s.moving, blinks=s.blinks, seed=s.seed)  # fmt: skip
+            if not quiet and sys.stderr.isatty() and len(p.times) > 2 * s.fps:
                 frames = _progress(frames, len(p.times))
-            write_video_to(video, frames, utt.audio, utt.sample_rate, fps=fps)
+            write_video_to(video, _interruptible(frames), utt.audio, utt.sample_rate, fps=s.fps)
             if timeline is not None:
-                speech.write_timeline(timeline, utt, sound_file=job.get("wav"))
+                speech.write_timeline(timeline, utt, sound_file=job.wav)
             if wav is not None:
                 write_wav(wav, utt.audio, utt.sample_rate, overwrite=True)
-        line = (f"wrote {job['out']}: {len(p.times)} frames at {fps:g} fps, {utt.duration:.2f} s, "
-                f"{len(utt.phones)} phones, head {head.name!r}, mode {job['mode']}"
-                f"{_living(anim)}")  # fmt: skip
+            _cli.check_interrupted()  # not one output appears after a Ctrl-C
+        line = (f"wrote {job.out}: {len(p.times)} frames at {s.fps:g} fps, {utt.duration:.2f} s, "
+                f"{len(utt.phones)} phones, head {head.name!r}, mode {s.mode}{_living(anim)}")  # fmt: skip
         return line, len(p.times)
 
 
@@ -277,6 +183,12 @@ def _living(anim) -> str:
     if anim.blinks:
         parts.append(f"{len(anim.blinks)} blink{'s' if len(anim.blinks) != 1 else ''}")
     return (", " + ", ".join(parts)) if parts else ""
+
+
+def _interruptible(frames):
+    for frame in frames:
+        _cli.check_interrupted()
+        yield frame
 
 
 def _progress(frames, total):

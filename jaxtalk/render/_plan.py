@@ -15,6 +15,8 @@ from jaxtalk import phones as _phones
 from jaxtalk.head import Head
 
 DEFAULT_FPS = 25.0
+#: The most frames per second any render takes.
+MAX_FPS = 240.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -34,14 +36,15 @@ class Plan:
     targets: np.ndarray
 
 
-def check_fps(fps) -> float:
-    """`fps` as a positive float; a `ValueError` names the argument otherwise."""
+def check_fps(fps, name: str = "fps") -> float:
+    """`fps` as a float in (0, `MAX_FPS`]; a `ValueError` names `name` otherwise. The one rule of
+    the frame rate, for every way in (the command line, manifests, the server and the API)."""
     try:
-        value = float(fps)
+        value = float(fps) if not isinstance(fps, bool) else math.nan
     except (TypeError, ValueError):
-        value = float("nan")
-    if not (math.isfinite(value) and value > 0):
-        raise ValueError(f"fps: expected a positive number of frames per second, got {fps!r}")
+        value = math.nan
+    if not 0 < value <= MAX_FPS:
+        raise ValueError(f"{name}: expected a rate in (0, {MAX_FPS:g}], got {fps!r}")
     return value
 
 
@@ -52,61 +55,57 @@ def frame_times(duration: float, fps: float) -> np.ndarray:
     return np.arange(n) / fps
 
 
-def coarticulation_for(head: Head, params=None):
-    """The dominance parameters and PC targets the renderer uses for `head`.
+@dataclasses.dataclass(frozen=True)
+class Coarticulation:
+    """A head's coarticulation, resolved once (`resolve`) from whatever the caller gave: the
+    dominance parameters, the fitted PC targets of every viseme (None: the head's own shapes,
+    projected), and the fitted corrections the renderer applies during speech, which scale by
+    `scale`, the ratio of the head's height to the one they were fitted on."""
 
-    `params`: None for the head's fitted parameters (``coarticulation.npz`` in its folder) or, if it
-    has none, the uniform defaults; ``"uniform"`` for the uniform defaults (α = 1, θ = 30, c = 1);
-    a `FittedParams`, a path to a parameter file, or a `DominanceParams` (with the head's static
-    targets). Returns `(DominanceParams, targets (n_visemes, k) or None)`.
-    """
-    model = head.shape_model
-    if params is None:
-        params = head.fitted if head.fitted is not None else "uniform"
-    if isinstance(params, str | Path):
-        if str(params) == "uniform":
-            return coarticulation.default_params(len(_phones.VISEMES), model.n_components), None
-        params = coarticulation.FittedParams.load(params)
-    if isinstance(params, coarticulation.FittedParams):
-        return params.for_shape_model(model, head.size, where="params")
-    if isinstance(params, coarticulation.DominanceParams):
-        return params, None
-    raise ValueError(f"params: expected None, 'uniform', a parameter file or DominanceParams, got {params!r}")
+    params: coarticulation.DominanceParams
+    targets: np.ndarray | None = None
+    context: coarticulation.Context | None = None
+    units: coarticulation.Units | None = None
+    articulation: coarticulation.Articulation | None = None
+    scale: float = 1.0
+
+    @classmethod
+    def resolve(cls, head: Head, params=None) -> Coarticulation:
+        """`params` for `head`: None for the head's fitted parameters (``coarticulation.npz`` in
+        its folder) or, if it has none, the uniform defaults; ``"uniform"`` for the uniform
+        defaults (α = 1, θ = 30, c = 1); a `FittedParams`, a path to a parameter file, or a
+        `DominanceParams` (with the head's static targets and no corrections). A `Coarticulation`
+        is returned as it is."""
+        if isinstance(params, Coarticulation):
+            return params
+        model = head.shape_model
+        if params is None:
+            params = head.fitted if head.fitted is not None else "uniform"
+        if isinstance(params, str | Path):
+            if str(params) == "uniform":
+                return cls(coarticulation.default_params(len(_phones.VISEMES), model.n_components))
+            params = coarticulation.FittedParams.load(params)
+        if isinstance(params, coarticulation.DominanceParams):
+            return cls(params)
+        if not isinstance(params, coarticulation.FittedParams):
+            raise ValueError(
+                f"params: expected None, 'uniform', a parameter file or DominanceParams, got {params!r}"
+            )
+        dominance, targets = params.for_shape_model(model, head.size, where="params")
+        return cls(dominance, targets, params.context, params.units, params.articulation,
+                   float(head.size[0]) / float(params.image_size[0]))  # fmt: skip
+
+
+def coarticulation_for(head: Head, params=None):
+    """The dominance parameters and PC targets the renderer uses for `head` (`params` as in
+    `Coarticulation.resolve`): `(DominanceParams, targets (n_visemes, k) or None)`."""
+    co = Coarticulation.resolve(head, params)
+    return co.params, co.targets
 
 
 def _bucket(n: int, smallest: int = 64) -> int:
     """The power of two (at least `smallest`) that `n` items are padded to."""
     return max(smallest, 1 << (max(n, 1) - 1).bit_length())
-
-
-def _fitted_part(head: Head, params, part: str):
-    """`params`' (as in `coarticulation_for`) fitted `part` ("articulation", "context", "units") for
-    `head`, and the ratio of the head's size to the one they were fitted on; (None, 1) without."""
-    if params is None:
-        params = head.fitted
-    if isinstance(params, str | Path) and str(params) != "uniform":
-        params = coarticulation.FittedParams.load(params)
-    if isinstance(params, coarticulation.FittedParams) and getattr(params, part) is not None:
-        return getattr(params, part), float(head.size[0]) / float(params.image_size[0])
-    return None, 1.0
-
-
-def articulation_for(head: Head, params=None) -> tuple[coarticulation.Articulation | None, float]:
-    """The `Articulation` that `params` (as in `coarticulation_for`) restore for `head`, and the
-    ratio of the head's size to the one they were fitted on; (None, 1) when they have none."""
-    return _fitted_part(head, params, "articulation")
-
-
-def context_for(head: Head, params=None) -> tuple[coarticulation.Context | None, float]:
-    """The `Context` correction that `params` (as in `coarticulation_for`) add for `head`, and the
-    ratio of the head's size to the one they were fitted on; (None, 1) when they have none."""
-    return _fitted_part(head, params, "context")
-
-
-def units_for(head: Head, params=None) -> tuple[coarticulation.Units | None, float]:
-    """The `Units` that `params` (as in `coarticulation_for`) draw the blend toward for `head`, and
-    the ratio of the head's size to the one they were fitted on; (None, 1) when they have none."""
-    return _fitted_part(head, params, "units")
 
 
 def settle(pcs, times: np.ndarray, start: float, last: float, rest: np.ndarray) -> np.ndarray:
@@ -134,8 +133,9 @@ def plan(
 ) -> Plan:
     """Which visemes, weights and target shapes every frame of `utterance` uses.
 
-    `params`: the coarticulation parameters (see `coarticulation_for`; default the head's fitted
-    ones). `context`: add the phone-context correction that they carry
+    `params`: the coarticulation, a `Coarticulation` (or what `Coarticulation.resolve` takes,
+    resolved here; default the head's fitted ones). `context`: add the phone-context correction
+    that they carry
     (`jaxtalk.coarticulation.Context`), during speech; `units`: then draw it toward the triphone
     units that they carry (`jaxtalk.coarticulation.Units`), during speech; `articulation`: restore
     the articulation strength that they carry (`jaxtalk.coarticulation.Articulation`), during
@@ -155,33 +155,30 @@ def plan(
     w = np.clip((times - centres[i]) / span, 0.0, 1.0)
     w = np.where(times < centres[0], 0.0, w)
     inside = np.clip(np.searchsorted(starts, times, side="right") - 1, 0, len(vis) - 1)
-    if isinstance(params, str | Path) and str(params) != "uniform":
-        params = coarticulation.FittedParams.load(params)  # read once, for both lookups below
-    given = params
-    params, fitted_targets = coarticulation_for(head, params)
-    params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float32), params)
-    if fitted_targets is None:
+    co = Coarticulation.resolve(head, params)
+    params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float32), co.params)
+    if co.targets is None:
         targets_pc = np.asarray(model.project(stack_points.reshape(len(_phones.VISEMES), -1)), np.float32)
     else:
-        targets_pc = np.asarray(fitted_targets, np.float32)
+        targets_pc = np.asarray(co.targets, np.float32)
     # padded to power-of-two lengths, so that one compiled blend serves every sentence up to twice
     # its length, and JAX's persistent cache serves a new sentence without a compile
     segments = coarticulation.Segments.create(vis, starts, ends, dtype=jnp.float32, pad_to=_bucket(len(vis)))
     padded = np.concatenate([times, np.full(_bucket(len(times)) - len(times), times[-1])])
     pcs = coarticulation.blend(segments, targets_pc, params, padded.astype(np.float32))
-    correct, c_scale = context_for(head, given) if context else (None, 1.0)
-    draw, u_scale = units_for(head, given) if units else (None, 1.0)
-    restore, scale = articulation_for(head, given) if articulation else (None, 1.0)
+    correct = co.context if context else None
+    draw = co.units if units else None
+    restore = co.articulation if articulation else None
     if correct is not None or draw is not None or restore is not None:
         spans = [(p.label, p.start, p.end) for p in utterance.phones]
         weight = coarticulation.speech_weight(padded, spans).astype(np.float32)
         pcs = np.asarray(pcs)
     if correct is not None:
-        pcs = correct.apply(pcs, padded, starts, ends, vis, weight, scale=c_scale)
+        pcs = correct.apply(pcs, padded, starts, ends, vis, weight, scale=co.scale)
     if draw is not None:
-        pcs = draw.apply(pcs, padded, starts, ends, vis, weight, scale=u_scale)
+        pcs = draw.apply(pcs, padded, starts, ends, vis, weight, scale=co.scale)
     if restore is not None:
-        pcs = restore.apply(pcs, weight, scale=scale)
+        pcs = restore.apply(pcs, weight, scale=co.scale)
     if vis[-1] == _phones.VISEME_INDEX[_phones.SILENCE]:
         pcs = settle(pcs, padded, starts[-1], times[-1], targets_pc[vis[-1]])
     shapes = np.asarray(model.reconstruct(pcs))[: len(times)]

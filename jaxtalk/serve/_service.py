@@ -24,11 +24,12 @@ from jaxtalk.render import (
     DEFAULT_FPS,
     DEFAULT_MODE,
     MODES,
+    RenderSettings,
     Synthesiser,
-    _cache,
-    check_settings,
+    coarticulation,
     load_head,
     plan,
+    synthesiser,
 )
 from jaxtalk.serve import _stream
 
@@ -99,7 +100,7 @@ class Request:
     mode: str
     voice: str
     rate: int | None
-    settings: dict
+    settings: RenderSettings
     text: str | None = None
     audio: Upload | None = None
     transcript: str | None = None
@@ -114,7 +115,7 @@ class Prepared:
     plan: object
     head: Head
     synth: Synthesiser
-    settings: dict
+    settings: RenderSettings
 
     def timeline(self) -> dict:
         from jaxtalk import speech
@@ -129,8 +130,9 @@ class Prepared:
         """The frames, living (`jaxtalk.idle`), made `window` at a time (`Synthesiser.frames`)."""
         p = self.plan
         made = self.synth.frames(p, window=window)
+        s = self.settings
         frames, _ = idle.living_frames(made, self.head.idle, self.utterance.phones, p.times, DEFAULT_FPS,
-                                       self.settings)  # fmt: skip
+                                       motion=s.moving, blinks=s.blinks, seed=s.seed)  # fmt: skip
         return frames
 
 
@@ -192,7 +194,7 @@ class Service:
 
     def synthesiser(self, head: str, mode: str) -> Synthesiser:
         """The shared `Synthesiser` of a head and mode, made (and compiled) on first use."""
-        return _cache.synthesiser(self.heads[head], mode)
+        return synthesiser(self.heads[head], mode)
 
     def warm(self) -> None:
         """Compile the default head's default mode, and the coarticulation blend for every length
@@ -234,16 +236,12 @@ class Service:
                 raise FieldError(
                     "rate", f"rate: expected {RATES[0]} … {RATES[1]} words per minute, got {rate}"
                 )
-        settings = {}
-        for name in ("motion", "blinks", "seed"):
-            value = fields.get(name)
-            if value not in (None, ""):
-                settings[name] = _int_field(fields, name) if name == "seed" else value
+        given = {name: fields.get(name) for name in ("motion", "blinks")}
+        given["seed"] = _int_field(fields, "seed")
         try:
-            settings = check_settings(settings)
+            settings = RenderSettings.create({**given, "mode": mode})
         except ValueError as err:
             raise FieldError(str(err).split(":")[0], str(err)) from None
-        settings = {k: settings[k] for k in ("motion", "blinks", "seed")}
         common = {"head": head, "mode": mode, "voice": voice, "rate": rate, "settings": settings}
         audio = fields.get("audio")
         if audio is None or audio == "":
@@ -296,7 +294,7 @@ class Service:
         utt = self._utterance(req)
         head = self.heads[req.head]
         synth = self.synthesiser(req.head, req.mode)
-        return Prepared(utt, plan(utt, head), head, synth, req.settings)
+        return Prepared(utt, plan(utt, head, params=coarticulation(head)), head, synth, req.settings)
 
     def _utterance(self, req: Request):
         from jaxtalk import speech
