@@ -18,6 +18,7 @@ one factorisation and one kernel evaluation over the grid serve both images; the
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Literal
 
 import jax
@@ -47,7 +48,23 @@ def blend_warped(
 _blend_warped_jit = jax.jit(blend_warped)
 
 
-def _pair_args(image0, image1, points0, points1, kernel, grid, anchors, radii, target=None):
+@dataclasses.dataclass(frozen=True)
+class _Pair:
+    """A morph's arguments, checked: both images, their points (and the target) in one dtype."""
+
+    image0: jax.Array
+    image1: jax.Array
+    points0: jax.Array
+    points1: jax.Array
+    kernel: str
+    anchors: jax.Array | None
+    radii: jax.Array | None
+    target: jax.Array | None
+
+
+def _pair_args(
+    image0, image1, points0, points1, kernel, grid, anchors, radii, target=None, options=None
+) -> _Pair:
     image0 = _checks.image(image0, "image0")
     image1 = _checks.image(image1, "image1")
     if image0.shape != image1.shape:
@@ -57,6 +74,8 @@ def _pair_args(image0, image1, points0, points1, kernel, grid, anchors, radii, t
     p0 = _checks.points(points0, "points0")
     p1 = _checks.points(points1, "points1", n=p0.shape[0])
     kernel = _checks.choice(kernel, "kernel", warp.KERNELS)
+    if options is not None:
+        kernel = options.kernel if isinstance(options, warp.WarpOptions) else kernel
     dtype = np.result_type(p0.dtype, p1.dtype)
     if target is not None:
         target = _checks.points(target, "target_points", n=p0.shape[0])
@@ -71,20 +90,23 @@ def _pair_args(image0, image1, points0, points1, kernel, grid, anchors, radii, t
         if kernel != "tps":
             _checks.positive(radii, "radii")
     p0, p1 = _checks.cast(p0, dtype), _checks.cast(p1, dtype)
-    return image0, image1, p0, p1, kernel, anchors, radii, target
+    return _Pair(image0, image1, p0, p1, kernel, anchors, radii, target)
 
 
-def _layout(target, anchors, grid, patch, shape, kernel, radii):
-    centres = _checks.join(target, anchors)
-    if centres.shape[0] < (3 if kernel == "tps" else 2):
-        raise ValueError(f"points0: too few control points ({centres.shape[0]}) for kernel {kernel!r}")
-    _checks.distinct(centres, "target shape" if anchors is None else "target shape + anchors")
+def _layout(target, pair: _Pair, kernel, grid, patch, options) -> tuple[warp.WarpOptions, jax.Array | None]:
+    """The options (given, or resolved from the keywords `kernel`, `grid` and `patch`) and the radii
+    of a morph onto `target`."""
+    shape = pair.image0.shape
+    opts = warp.options_for(options, shape[:2], kernel=kernel, grid=grid, patch=patch, focus=target,
+                            anchors=pair.anchors)  # fmt: skip
+    centres = _checks.join(target, pair.anchors)
+    if centres.shape[0] < (3 if opts.kernel == "tps" else 2):
+        raise ValueError(f"points0: too few control points ({centres.shape[0]}) for kernel {opts.kernel!r}")
+    _checks.distinct(centres, "target shape" if pair.anchors is None else "target shape + anchors")
+    radii = pair.radii
     if radii is not None:
         radii = jnp.broadcast_to(radii, centres.shape[:1])
-    options = warp.WarpOptions.resolve(
-        shape[:2], kernel=kernel, grid=grid, patch=patch, focus=target, anchors=anchors
-    )
-    return options, radii
+    return opts, radii
 
 
 def morph_to_shape(
@@ -100,6 +122,7 @@ def morph_to_shape(
     anchors: jax.Array | None = None,
     radii: jax.Array | None = None,
     patch: tuple[int, int] | Literal["auto"] | None = "auto",
+    options: warp.WarpOptions | None = None,
 ) -> jax.Array:
     """Warp both images onto `target_points` and blend them, `weight` being image 1's share.
 
@@ -109,17 +132,16 @@ def morph_to_shape(
     - `points0`, `points1`: (n, 2) feature points of each image.
     - `target_points`: (n, 2) shape to warp both onto.
     - `weight`: scalar in [0, 1], the colour weight of image 1.
-    - `kernel`, `grid`, `anchors`, `radii`, `patch`: as in `jaxtalk.warp.warp_image`.
+    - `kernel`, `grid`, `anchors`, `radii`, `patch`, `options`: as in `jaxtalk.warp.warp_image`.
 
     **Returns:** the (H, W, C) blended image.
     """
-    image0, image1, p0, p1, kernel, anchors, radii, target = _pair_args(
-        image0, image1, points0, points1, kernel, grid, anchors, radii, target_points
-    )
+    pair = _pair_args(image0, image1, points0, points1, kernel, grid, anchors, radii, target_points, options)
     weight = _checks.unit_interval(weight, "weight")
-    options, radii = _layout(target, anchors, grid, patch, image0.shape, kernel, radii)
-    map0, map1 = _maps_onto(p0, p1, target, anchors, radii, tuple(image0.shape[:2]), options)
-    return _blend_warped_jit(image0, image1, map0, map1, _checks.cast(weight, image0.dtype))
+    opts, radii = _layout(pair.target, pair, kernel, grid, patch, options)
+    shape = tuple(pair.image0.shape[:2])
+    map0, map1 = _maps_onto(pair.points0, pair.points1, pair.target, pair.anchors, radii, shape, opts)
+    return _blend_warped_jit(pair.image0, pair.image1, map0, map1, _checks.cast(weight, pair.image0.dtype))
 
 
 def morph(
@@ -134,6 +156,7 @@ def morph(
     anchors: jax.Array | None = None,
     radii: jax.Array | None = None,
     patch: tuple[int, int] | Literal["auto"] | None = "auto",
+    options: warp.WarpOptions | None = None,
 ) -> jax.Array:
     """Morph from `image0` (t = 0) to `image1` (t = 1) (paper §4, fig. 2e).
 
@@ -145,18 +168,17 @@ def morph(
     - `image0`, `image1`: (H, W, C) images of the same shape.
     - `points0`, `points1`: (n, 2) matching feature points.
     - `t`: scalar in [0, 1].
-    - `kernel`, `grid`, `anchors`, `radii`, `patch`: as in `jaxtalk.warp.warp_image`.
+    - `kernel`, `grid`, `anchors`, `radii`, `patch`, `options`: as in `jaxtalk.warp.warp_image`.
 
     **Returns:** the (H, W, C) in-between image.
     """
-    image0, image1, p0, p1, kernel, anchors, radii, _ = _pair_args(
-        image0, image1, points0, points1, kernel, grid, anchors, radii
-    )
+    pair = _pair_args(image0, image1, points0, points1, kernel, grid, anchors, radii, options=options)
+    p0, p1 = pair.points0, pair.points1
     t = _checks.cast(_checks.unit_interval(t, "t"), p0.dtype)
     target = (1 - t) * p0 + t * p1
-    options, radii = _layout(target, anchors, grid, patch, image0.shape, kernel, radii)
-    map0, map1 = _maps_onto(p0, p1, target, anchors, radii, tuple(image0.shape[:2]), options)
-    return _blend_warped_jit(image0, image1, map0, map1, _checks.cast(t, image0.dtype))
+    opts, radii = _layout(target, pair, kernel, grid, patch, options)
+    map0, map1 = _maps_onto(p0, p1, target, pair.anchors, radii, tuple(pair.image0.shape[:2]), opts)
+    return _blend_warped_jit(pair.image0, pair.image1, map0, map1, _checks.cast(t, pair.image0.dtype))
 
 
 @jax.jit
@@ -186,6 +208,7 @@ def correction_warp(
     anchors: jax.Array | None = None,
     radii: jax.Array | None = None,
     patch: tuple[int, int] | Literal["auto"] | None = "auto",
+    options: warp.WarpOptions | None = None,
 ) -> jax.Array:
     """The paper's §6.1 further warp: move a linear morph from its linear shape onto a target.
 
@@ -206,4 +229,5 @@ def correction_warp(
         anchors=anchors,
         radii=radii,
         patch=patch,
+        options=options,
     )

@@ -321,7 +321,7 @@ def test_gradients_match_finite_differences(rng):
     weights = rng.normal(size=image.shape)
 
     def loss(img, s, d):
-        out = warp.sample(img, map_of(s, d, jnp.asarray(anchors), (20, 24), warp.WarpOptions("imq", 4)))
+        out = _programs.sample(img, map_of(s, d, jnp.asarray(anchors), (20, 24), warp.WarpOptions("imq", 4)))
         return jnp.sum(out * weights)
 
     g_img, g_src, g_dst = jax.grad(loss, argnums=(0, 1, 2))(
@@ -377,7 +377,7 @@ def test_vmap_over_point_sets_equals_loop(rng):
     a = jnp.asarray(anchors)
 
     def one(d):
-        return warp.sample(
+        return _programs.sample(
             jnp.asarray(image), map_of(jnp.asarray(src), d, a, (30, 44), warp.WarpOptions("imq", 4))
         )
 
@@ -548,3 +548,31 @@ def test_batches_from_two_threads_at_once_finish(finishes):
     # A vmapped XLA CPU LAPACK solve never finishes here (both threads waiting, every XLA worker
     # idle); the warps' own elimination must not. A fresh process, so a hang is a timeout.
     finishes(CONCURRENT_BATCHES, 120, "two threads running warp_batch at once")
+
+
+def test_a_warp_options_value_is_the_keywords_resolved():
+    """`options=` gives the warps exactly what their kernel, grid and patch keywords mean; both at
+    once is refused by name."""
+    from jaxtalk import morph
+
+    closed, opened = synthetic.face_points(64), synthetic.face_points(64, opening=1.0)
+    anchors = synthetic.face_anchors(64)
+    image = synthetic.draw_face(closed, 64)
+    options = warp.WarpOptions.resolve((64, 64), kernel="gaussian", grid=4, focus=opened, anchors=anchors)
+    by_keywords = warp.warp_image(image, closed, opened, kernel="gaussian", grid=4, anchors=anchors)
+    assert np.array_equal(
+        warp.warp_image(image, closed, opened, anchors=anchors, options=options), by_keywords
+    )
+    other = synthetic.draw_face(opened, 64)
+    mid = 0.5 * (closed + opened)
+    options = warp.WarpOptions.resolve((64, 64), kernel="gaussian", grid=4, focus=mid, anchors=anchors)
+    assert np.array_equal(
+        morph.morph(image, other, closed, opened, 0.5, anchors=anchors, options=options),
+        morph.morph(image, other, closed, opened, 0.5, kernel="gaussian", grid=4, anchors=anchors),
+    )
+    with pytest.raises(
+        ValueError, match="options: give a WarpOptions or the kernel, grid and patch keywords"
+    ):
+        warp.warp_image(image, closed, opened, grid=4, options=options)
+    with pytest.raises(ValueError, match="options: expected a WarpOptions, got dict"):
+        warp.sampling_map((64, 64), closed, opened, options={"kernel": "imq"})

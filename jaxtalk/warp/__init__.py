@@ -18,7 +18,9 @@ The modules, in the order a reader meets them:
 - `_grid`: the coarse grid of §4.1 and its bilinear upsampling.
 - `_region`: where the grid is not enough, a `Region` in which the sharp kernels are exact.
 - `_options`: `WarpOptions`, the kernel, stride and region of a map as one static value.
-- `_programs`: the compiled programs of a map and why there are two.
+- `_programs`: the compiled programs of a map and why there are two: `map_fields` (the solves and
+  the small fields) and `maps_from_fields` (the full maps), public for the renderer and `morph`,
+  which run the two stages themselves; the sampling program and the field's parts stay inside.
 - `_sample`, `_api`: bilinear sampling and the public warps.
 """
 
@@ -31,9 +33,9 @@ from jaxtalk.warp._grid import grid_shape as grid_shape
 from jaxtalk.warp._grid import pixel_coords as pixel_coords
 from jaxtalk.warp._grid import resolve_grid as resolve_grid
 from jaxtalk.warp._options import WarpOptions as WarpOptions
+from jaxtalk.warp._options import options_for as options_for
 from jaxtalk.warp._programs import map_fields as map_fields
 from jaxtalk.warp._programs import maps_from_fields as maps_from_fields
-from jaxtalk.warp._programs import sample as sample
 from jaxtalk.warp._rbf import KERNELS as KERNELS
 from jaxtalk.warp._rbf import POLYNOMIALS as POLYNOMIALS
 from jaxtalk.warp._rbf import RBF as RBF
@@ -44,11 +46,8 @@ from jaxtalk.warp._rbf import fit_rbf as fit_rbf
 from jaxtalk.warp._rbf import nearest_radii as nearest_radii
 from jaxtalk.warp._rbf import warp_rbf as warp_rbf
 from jaxtalk.warp._region import SHARP_CELLS as SHARP_CELLS
-from jaxtalk.warp._region import FieldParts as FieldParts
 from jaxtalk.warp._region import Region as Region
 from jaxtalk.warp._region import auto_patch as auto_patch
-from jaxtalk.warp._region import compose_field as compose_field
-from jaxtalk.warp._region import field_parts as field_parts
 from jaxtalk.warp._region import region_for as region_for
 from jaxtalk.warp._sample import coords_for as coords_for
 from jaxtalk.warp._sample import sample_bicubic as sample_bicubic

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Literal
 
 import jax
@@ -9,14 +10,26 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxtalk import _checks
-from jaxtalk.warp._options import WarpOptions
+from jaxtalk.warp._options import WarpOptions, options_for
 from jaxtalk.warp._programs import map_fields, maps_from_fields, sample
 from jaxtalk.warp._rbf import KERNELS, Kernel
 
 Patch = tuple[int, int] | Literal["auto"] | None
 
 
-def _warp_args(image, src_points, dst_points, kernel, grid, anchors, radii, patch):
+@dataclasses.dataclass(frozen=True)
+class _Checked:
+    """A public warp's arguments, checked: the image, the points in one dtype, and the options."""
+
+    image: jax.Array
+    src: jax.Array
+    dst: jax.Array
+    anchors: jax.Array | None
+    radii: jax.Array | None
+    options: WarpOptions
+
+
+def _warp_args(image, src_points, dst_points, kernel, grid, anchors, radii, patch, options) -> _Checked:
     image = _checks.image(image, "image")
     src = _checks.points(src_points, "src_points")
     dst = _checks.points(dst_points, "dst_points", n=src.shape[0])
@@ -27,18 +40,20 @@ def _warp_args(image, src_points, dst_points, kernel, grid, anchors, radii, patc
         dtype = np.result_type(dtype, anchors.dtype)
         anchors = _checks.cast(anchors, dtype)
     src, dst = _checks.cast(src, dtype), _checks.cast(dst, dtype)
-    centres = _checks.join(dst, anchors)
-    if centres.shape[0] < (3 if kernel == "tps" else 2):
-        raise ValueError(f"dst_points: too few control points ({centres.shape[0]}) for kernel {kernel!r}")
-    _checks.distinct(centres, "dst_points" if anchors is None else "dst_points + anchors")
-    options = WarpOptions.resolve(
-        image.shape[:2], kernel=kernel, grid=grid, patch=patch, focus=dst, anchors=anchors
+    options = options_for(
+        options, image.shape[:2], kernel=kernel, grid=grid, patch=patch, focus=dst, anchors=anchors
     )
+    centres = _checks.join(dst, anchors)
+    if centres.shape[0] < (3 if options.kernel == "tps" else 2):
+        raise ValueError(
+            f"dst_points: too few control points ({centres.shape[0]}) for kernel {options.kernel!r}"
+        )
+    _checks.distinct(centres, "dst_points" if anchors is None else "dst_points + anchors")
     if radii is not None:
         radii = _checks.per_point(radii, "radii", centres.shape[0], dtype)
-        if kernel != "tps":
+        if options.kernel != "tps":
             _checks.positive(radii, "radii")
-    return image, src, dst, anchors, radii, options
+    return _Checked(image, src, dst, anchors, radii, options)
 
 
 def sampling_map(
@@ -51,6 +66,7 @@ def sampling_map(
     anchors: jax.Array | None = None,
     radii: jax.Array | None = None,
     patch: Patch = "auto",
+    options: WarpOptions | None = None,
 ) -> jax.Array:
     """The backward map of a warp: for each output pixel, the (x, y) source position to sample.
 
@@ -62,12 +78,10 @@ def sampling_map(
     """
     height, width = (int(s) for s in shape)
     dummy = np.zeros((max(height, 2), max(width, 2), 1), np.float32)
-    _, src, dst, anchors, radii, options = _warp_args(
-        dummy, src_points, dst_points, kernel, grid, anchors, radii, patch
-    )
+    c = _warp_args(dummy, src_points, dst_points, kernel, grid, anchors, radii, patch, options)
     shape = (height, width)
-    parts = map_fields(src, dst, anchors, radii, shape=shape, options=options)
-    return maps_from_fields(parts, shape=shape, options=options)[0]
+    parts = map_fields(c.src, c.dst, c.anchors, c.radii, shape=shape, options=c.options)
+    return maps_from_fields(parts, shape=shape, options=c.options)[0]
 
 
 def warp_image(
@@ -80,6 +94,7 @@ def warp_image(
     anchors: jax.Array | None = None,
     radii: jax.Array | None = None,
     patch: Patch = "auto",
+    options: WarpOptions | None = None,
 ) -> jax.Array:
     """Warp `image` so that what sat at `src_points` now sits at `dst_points` (paper §4.1).
 
@@ -100,16 +115,16 @@ def warp_image(
     - `anchors`: optional (m, 2) points that stay fixed (image border, upper face), so the rest
       of the head does not drift.
     - `radii`: optional per-centre radii (paper eq. 3 by default).
+    - `options`: a `WarpOptions` (kernel, stride, region) in place of `kernel`, `grid` and
+      `patch`, for a caller that fixes them once.
 
     **Returns:** the warped (H, W, C) image. Backward mapping with bilinear sampling clamped at
     the border: no holes. Differentiable in the image and in the points.
     """
-    image, src, dst, anchors, radii, options = _warp_args(
-        image, src_points, dst_points, kernel, grid, anchors, radii, patch
-    )
-    shape = tuple(image.shape[:2])
-    parts = map_fields(src, dst, anchors, radii, shape=shape, options=options)
-    return sample(image, maps_from_fields(parts, shape=shape, options=options)[0])
+    c = _warp_args(image, src_points, dst_points, kernel, grid, anchors, radii, patch, options)
+    shape = tuple(c.image.shape[:2])
+    parts = map_fields(c.src, c.dst, c.anchors, c.radii, shape=shape, options=c.options)
+    return sample(c.image, maps_from_fields(parts, shape=shape, options=c.options)[0])
 
 
 def warp_batch(
@@ -121,6 +136,7 @@ def warp_batch(
     grid: int | Literal["auto"] = "auto",
     anchors: jax.Array | None = None,
     patch: Patch = "auto",
+    options: WarpOptions | None = None,
 ) -> jax.Array:
     """`warp_image` over a batch, vmapped: one compile per batch size and image size.
 
@@ -165,7 +181,7 @@ def warp_batch(
     dtype = jnp.result_type(src.dtype, dst.dtype)
     if anchors is not None:
         anchors = _checks.cast(_checks.points(anchors, "anchors"), dtype)
-    options = WarpOptions.resolve(shape, kernel=kernel, grid=grid, patch=patch, focus=dst, anchors=anchors)
+    options = options_for(options, shape, kernel=kernel, grid=grid, patch=patch, focus=dst, anchors=anchors)
     src, dst = _checks.cast(src, dtype), _checks.cast(dst, dtype)
     parts = map_fields(src, dst, anchors, None, shape=shape, options=options, batch=True)
     coords = maps_from_fields(parts, shape=shape, options=options, batch=True)[0]

@@ -46,3 +46,16 @@ class WarpOptions:
         kernel = _checks.choice(kernel, "kernel", KERNELS)
         stride = resolve_grid(grid, height, width)
         return cls(kernel, stride, placed_region(patch, height, width, stride, focus, anchors))
+
+
+def options_for(options, shape: tuple[int, int], *, kernel="imq", grid="auto", patch="auto", focus=None,
+                anchors=None) -> WarpOptions:  # fmt: skip
+    """The options of a public warp: `options` as given, or those its `kernel`, `grid` and `patch`
+    keywords mean (`WarpOptions.resolve`); a `ValueError` when both are given."""
+    if options is None:
+        return WarpOptions.resolve(shape, kernel=kernel, grid=grid, patch=patch, focus=focus, anchors=anchors)
+    if not isinstance(options, WarpOptions):
+        raise ValueError(f"options: expected a WarpOptions, got {type(options).__name__}")
+    if (kernel, grid, patch) != ("imq", "auto", "auto"):
+        raise ValueError("options: give a WarpOptions or the kernel, grid and patch keywords, not both")
+    return options
