@@ -15,7 +15,7 @@ phone events give the true boundaries, and the aligner gets only the audio and t
 are paired by label along the two sequences (espeak-ng's pronunciations and CMUdict's differ in
 places), and each paired boundary's error is reported, for all phones and for the stops, for the
 aligner as shipped and for pocketsphinx alone (without the closure and release-burst rules of
-`jaxtalk.speech.aligner`); also how many sentences needed wider beams.
+`jaxtalk.speech.forced`); also how many sentences needed wider beams.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxtalk.speech import aligner, alignment
+from jaxtalk.speech import files, forced
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "grid_s1"
 
@@ -108,7 +108,7 @@ def judged(audio, rate, transcript, **options) -> tuple[str, object]:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            utt = aligner.align(audio, rate, transcript, **options)
+            utt = forced.align(audio, rate, transcript, **options)
         except ValueError:
             return "error", None
     misfit = any("may not fit" in str(w.message) for w in caught)
@@ -146,7 +146,7 @@ def espeak_benchmark() -> None:
                 retried.append((voice, rate, text))
             for acc, res in zip(shipped, paired_errors(utt.phones, found.phones), strict=True):
                 acc.extend(res)
-            raw = aligner.align(utt.audio, utt.sample_rate, text, refine=False)
+            raw = forced.align(utt.audio, utt.sample_rate, text, refine=False)
             for acc, res in zip(alone, paired_errors(utt.phones, raw.phones), strict=True):
                 acc.extend(res)
     wall = time.perf_counter() - t0
@@ -179,16 +179,16 @@ def main() -> None:
     wrong = []
     t0 = time.perf_counter()
     for k, video in enumerate(videos):
-        ref = alignment.read_grid_align(args.data / "align" / f"{video.stem}.align")
+        ref = files.read_grid_align(args.data / "align" / f"{video.stem}.align")
         try:
-            utt = aligner.align_file(video, alignment.grid_transcript(video.stem))
+            utt = forced.align_file(video, files.grid_transcript(video.stem))
         except ValueError as err:
             failures.append((video.stem, str(err)))
             continue
         other = videos[(k + 7) % len(videos)].stem
-        if alignment.grid_transcript(other) != alignment.grid_transcript(video.stem):
+        if files.grid_transcript(other) != files.grid_transcript(video.stem):
             t_wrong = time.perf_counter()
-            wrong.append(judged(utt.audio, utt.sample_rate, alignment.grid_transcript(other))[0])
+            wrong.append(judged(utt.audio, utt.sample_rate, files.grid_transcript(other))[0])
             t0 += time.perf_counter() - t_wrong  # the timing is of the right transcripts' alignments
         ours = list(utt.words)
         if [w.label for w in ours] != [w.label for w in ref]:

@@ -26,7 +26,7 @@ import statistics
 import sys
 import time
 
-from jaxtalk.serve import load
+from jaxtalk.serve import loadtest as load
 
 SENTENCE = "Please put the red box on the table by the window now."  # ten words
 

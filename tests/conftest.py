@@ -54,7 +54,7 @@ def server():
     pytest.importorskip("starlette")
     pytest.importorskip("uvicorn")
     pytest.importorskip("httpx")
-    from jaxtalk.serve import load
+    from jaxtalk.serve import loadtest as load
 
     args = ["--workers", "2", "--queue", "2", "--max-chars", "300", "--max-upload-mb", "1"]
     with load.started(args, timeout=300) as running:

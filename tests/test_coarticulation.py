@@ -164,7 +164,7 @@ def test_gradients_match_finite_differences(rng):
     times = jnp.asarray(times)
 
     def loss(p, tg):
-        return jnp.sum(w * co._blend(seg, tg, p, times, 8))
+        return jnp.sum(w * co._dominance._blend(seg, tg, p, times, 8))
 
     gp, gt = jax.grad(loss, argnums=(0, 1))(params, jnp.asarray(targets))
     eps = 1e-6
@@ -199,7 +199,7 @@ def test_gradient_finite_at_segment_centre(rng):
     low_c = co.DominanceParams(
         params.alpha, params.theta_anticipation, params.theta_carryover, params.c * 0.5
     )
-    g = jax.grad(lambda p: jnp.sum(co._blend(seg, jnp.asarray(targets), p, centre, 8)))(low_c)
+    g = jax.grad(lambda p: jnp.sum(co._dominance._blend(seg, jnp.asarray(targets), p, centre, 8)))(low_c)
     assert all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree_util.tree_leaves(g))
 
 

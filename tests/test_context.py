@@ -115,8 +115,11 @@ def test_context_in_the_parameter_file_and_the_plan(tmp_path, head, rng):
     delta = np.asarray(model.project(jnp.asarray(on.targets.reshape(len(on.times), -1)))) - np.asarray(
         model.project(jnp.asarray(off.targets.reshape(len(off.times), -1)))
     )
-    np.testing.assert_allclose(delta, np.outer(weight, np.full(k, 2.0)), atol=1e-3)
-    assert weight.min() == 0 and weight.max() == 1
+    # up to the final silence, where both ease onto the head's rest (render's `settle`)
+    before = on.times < utt.phones[-1].start
+    np.testing.assert_allclose(delta[before], np.outer(weight, np.full(k, 2.0))[before], atol=1e-3)
+    assert weight[before].min() == 0 and weight.max() == 1
+    np.testing.assert_allclose(on.targets[-1], off.targets[-1], atol=1e-4)
     # a file without it plans as the blend alone
     FittedParams(fp.params, model.mean, model.components, head.size, fp.targets, {}).save(tmp_path / "q.npz")
     np.testing.assert_array_equal(render.plan(utt, head, params=tmp_path / "q.npz").targets, off.targets)

@@ -107,11 +107,12 @@ def test_an_empty_recording_gets_rhubarbs_placeholder():
 
 
 def test_hello_there_matches_rhubarbs_own_cues():
-    """Rhubarb's documentation shows X C E F B C B (and the closing X) for "Hello there", with H
-    left out as its example does; jaxtalk's phone labels give the same shapes."""
+    """Rhubarb's documentation shows X C E F B C B and the closing X for "Hello there", with H
+    left out as its example does; jaxtalk's phone labels give the same shapes, the X over the
+    silence that synthetic speech ends with."""
     utt = speech.say_text("Hello there")
     made = cues.from_phones(utt.phones, utt.duration, extended_shapes="GX")
-    assert values(made) == "XCEFBCB"
+    assert values(made) == "XCEFBCBX" and made[-1].duration >= 0.19
     assert cues.dumps(made, extended_shapes="GX").splitlines()[-1].endswith("\tX")
     assert_tiles(made, int(utt.duration * 100) / 100)
 
@@ -134,7 +135,7 @@ def test_a_custom_table_changes_the_shapes(tmp_path):
     table.write_text('default = "C"\n[phones]\nSIL = "X"\nB = "A"\nM = "A"\nP = "A"\n', encoding="utf-8")
     utt = speech.say_text("Bob bought a big map")
     made = cues.from_phones(utt.phones, utt.duration, cue_map=cues.load_cue_map(table))
-    assert set(values(made)) == {"A", "C"}
+    assert set(values(made)) == {"A", "C", "X"} and values(made)[-1] == "X"  # the final silence
 
 
 @pytest.mark.parametrize(

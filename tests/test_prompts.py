@@ -13,7 +13,7 @@ import pytest
 
 from jaxtalk import phones, speech
 from jaxtalk.capture import prompts, script
-from jaxtalk.speech.alignment import dictionary_phones
+from jaxtalk.speech.files import dictionary_phones
 
 
 @pytest.fixture(scope="module")

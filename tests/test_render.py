@@ -129,11 +129,11 @@ def test_sentences_of_different_lengths_share_one_compiled_plan():
     head = load_default()
     first = speech.say_text("Bob bought a map.")
     render.plan(first, head)
-    before = coarticulation._blend_jit._cache_size()
+    before = coarticulation._dominance._blend_jit._cache_size()
     second = speech.say_text("Bob bought a bigger map.")
     p = render.plan(second, head)
     assert len(p.times) != len(render.plan(first, head).times)  # another length ...
-    assert coarticulation._blend_jit._cache_size() == before  # ... and no new program
+    assert coarticulation._dominance._blend_jit._cache_size() == before  # ... and no new program
     assert p.targets.shape == (len(p.times), 22, 2) and np.isfinite(p.targets).all()
 
 

@@ -12,7 +12,7 @@ import pytest
 pytest.importorskip("httpx")
 psutil = pytest.importorskip("psutil")
 
-from jaxtalk.serve import load  # noqa: E402
+from jaxtalk.serve import loadtest as load  # noqa: E402
 
 REQUESTS = int(os.environ.get("JAXTALK_LOAD_REQUESTS", "60"))
 

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from jaxtalk import speech
-from jaxtalk.speech import alignment
+from jaxtalk.speech import files
 from jaxtalk.speech.utterance import TILING_TOLERANCE, Interval, Utterance
 
 DATA = Path(__file__).parent / "data" / "grid"
@@ -42,7 +42,7 @@ def tiles(utt: Utterance) -> bool:
 def test_espeak_phones_match_cmudict(sentence, min_ratio):
     utt = speech.say_text(sentence)
     spoken = [p for p in utt.labels if p != "SIL"]
-    cmu = [p for w in sentence.split() for p in alignment.dictionary_phones(w)]
+    cmu = [p for w in sentence.split() for p in files.dictionary_phones(w)]
     assert difflib.SequenceMatcher(a=spoken, b=cmu).ratio() >= min_ratio, (spoken, cmu)
     assert tiles(utt)
     assert utt.sample_rate == 22050 and utt.audio.dtype == np.float32
@@ -394,7 +394,7 @@ def test_grid_transcript_from_id():
 
 
 def test_stops_after_a_pause_get_a_closure_of_plausible_length():
-    from jaxtalk.speech import aligner
+    from jaxtalk.speech import forced
     from jaxtalk.speech.utterance import Interval
 
     iv = Interval
@@ -402,21 +402,21 @@ def test_stops_after_a_pause_get_a_closure_of_plausible_length():
               iv("SIL", 0.65, 0.69), iv("P", 0.69, 0.72), iv("AA", 0.72, 0.80), iv("T", 0.80, 0.83),
               iv("SIL", 0.83, 0.90), iv("K", 0.90, 1.30), iv("AA", 1.30, 1.40)]  # fmt: skip
     words = [iv("bin", 0.50, 0.65), iv("pot", 0.69, 0.83), iv("car", 0.90, 1.40)]
-    out, new_words = aligner._trim_closures(phones, words)
+    out, new_words = forced._trim_closures(phones, words)
     # release-only B after a long pause: extended back to MIN_CLOSURE, the pause and word follow
-    assert out[1].start == pytest.approx(0.54 - aligner.MIN_CLOSURE) and out[0].end == out[1].start
+    assert out[1].start == pytest.approx(0.54 - forced.MIN_CLOSURE) and out[0].end == out[1].start
     assert new_words[0].start == out[1].start
     # after a 40 ms pause the stop takes at most half of it
     assert out[5].start == pytest.approx(0.67) and out[4].end == pytest.approx(0.67)
     # a stop after a vowel is left alone; one stretched over the pause is cut to MAX_CLOSURE
     assert (out[7].start, out[7].end) == (0.80, 0.83)
-    assert out[9].start == pytest.approx(1.30 - aligner.MAX_CLOSURE) and new_words[2].start == out[9].start
+    assert out[9].start == pytest.approx(1.30 - forced.MAX_CLOSURE) and new_words[2].start == out[9].start
     # still a tiling of the same span
     assert all(a.end == pytest.approx(b.start) for a, b in itertools.pairwise(out))
 
 
 def test_stops_are_centred_on_their_closure_at_the_release_burst():
-    from jaxtalk.speech import aligner
+    from jaxtalk.speech import forced
     from jaxtalk.speech.utterance import Interval as iv
 
     rate = 16000
@@ -433,11 +433,11 @@ def test_stops_are_centred_on_their_closure_at_the_release_burst():
     phones = [iv("AA", 0.0, 0.47), iv("P", 0.47, 0.56), iv("AA", 0.56, 0.80), iv("T", 0.80, 0.85),
               iv("SIL", 0.85, 1.0)]  # fmt: skip
     words = [iv("ap", 0.0, 0.56), iv("at", 0.56, 0.85)]
-    out, new_words = aligner._cut_at_bursts(phones, words, audio.astype(np.float32), rate)
+    out, new_words = forced._cut_at_bursts(phones, words, audio.astype(np.float32), rate)
     p = out[1]
     # the burst is found to the ms; the stop ends just after it and its closure is lengthened
-    assert p.end == pytest.approx(burst + aligner.BURST_RELEASE, abs=0.003)
-    assert p.start == pytest.approx(burst - aligner.BURST_CLOSURE, abs=0.003)
+    assert p.end == pytest.approx(burst + forced.BURST_RELEASE, abs=0.003)
+    assert p.start == pytest.approx(burst - forced.BURST_CLOSURE, abs=0.003)
     assert 0.5 * (p.start + p.end) < burst - 0.015  # the centre lies in the closure
     # the neighbours and the words follow; the aspiration goes to the vowel
     assert out[0].end == p.start and out[2].start == p.end
@@ -446,7 +446,7 @@ def test_stops_are_centred_on_their_closure_at_the_release_burst():
     assert (out[3].start, out[3].end) == (0.80, 0.85)
     assert all(a.end == pytest.approx(b.start) for a, b in itertools.pairwise(out))
     # nothing to find in silence
-    same, _ = aligner._cut_at_bursts(phones, words, np.zeros(rate, np.float32), rate)
+    same, _ = forced._cut_at_bursts(phones, words, np.zeros(rate, np.float32), rate)
     assert same == phones
     # two stops in a row ("at p"): each is cut at its own burst, the boundaries move once each
     audio = 0.3 * np.sin(2 * np.pi * 180 * t) * ((t < 0.33) | (t >= 0.60)) + 1e-4 * rng.standard_normal(
@@ -457,9 +457,9 @@ def test_stops_are_centred_on_their_closure_at_the_release_burst():
         audio[click] += 0.3 * rng.standard_normal(int(click.sum()))
     phones = [iv("AE", 0.0, 0.35), iv("T", 0.35, 0.47), iv("P", 0.47, 0.60), iv("IY", 0.60, 1.0)]
     words = [iv("at", 0.0, 0.47), iv("p", 0.47, 1.0)]
-    out, new_words = aligner._cut_at_bursts(phones, words, audio.astype(np.float32), rate)
-    assert out[1].end == pytest.approx(0.40 + aligner.BURST_RELEASE, abs=0.003)
-    assert out[2].start == out[1].end and out[2].end == pytest.approx(0.55 + aligner.BURST_RELEASE, abs=0.003)
+    out, new_words = forced._cut_at_bursts(phones, words, audio.astype(np.float32), rate)
+    assert out[1].end == pytest.approx(0.40 + forced.BURST_RELEASE, abs=0.003)
+    assert out[2].start == out[1].end and out[2].end == pytest.approx(0.55 + forced.BURST_RELEASE, abs=0.003)
     assert new_words[0].end == out[1].end and new_words[1].start == out[2].start
     assert all(a.end == pytest.approx(b.start) for a, b in itertools.pairwise(out))
 
@@ -477,11 +477,11 @@ def test_forced_alignment_of_a_real_grid_clip():
 
 
 def test_weak_forms_are_alternatives_to_the_dictionary_form():
-    from jaxtalk.speech import aligner
+    from jaxtalk.speech import forced
 
-    decoder, _ = aligner._get_decoder()
+    decoder, _ = forced._get_decoder()
     assert decoder.lookup_word("at") == "AE T" and decoder.lookup_word("at(2)") == "AH T"
-    aligner._add_weak_forms(decoder)  # again: nothing added twice
+    forced._add_weak_forms(decoder)  # again: nothing added twice
     assert decoder.lookup_word("at(3)") is None
     # a word whose weak form CMUdict already has is left alone
     assert decoder.lookup_word("that(2)") == "DH AH T" and decoder.lookup_word("that(3)") is None
@@ -494,7 +494,7 @@ GRID_VIDEO = Path(__file__).resolve().parents[2] / "shared" / "data" / "grid_s1"
 @pytest.mark.parametrize("uid, vowel", [("lbayzp", "AH"), ("swao4n", "AE"), ("bbaf2n", "AE")])
 def test_the_audio_chooses_between_the_strong_and_the_weak_at(uid, vowel):
     """'lay blue at y zero please' says /ət/ in 30 ms; 'set white at o four now' a full /æt/."""
-    utt = speech.from_transcript(GRID_VIDEO / f"{uid}.mpg", alignment.grid_transcript(uid))
+    utt = speech.from_transcript(GRID_VIDEO / f"{uid}.mpg", files.grid_transcript(uid))
     (at,) = [w for w in utt.words if w.label == "at"]
     inside = [p.label for p in utt.phones if at.start <= p.start < at.end]
     assert inside == [vowel, "T"], inside
@@ -503,40 +503,40 @@ def test_the_audio_chooses_between_the_strong_and_the_weak_at(uid, vowel):
 def test_an_alignment_does_not_depend_on_what_was_aligned_before():
     """pocketsphinx carries state from one utterance to the next; every alignment starts a
     fresh stream, so it equals the alignment of a decoder that never saw anything else."""
-    from jaxtalk.speech import aligner
+    from jaxtalk.speech import forced
 
     grid = speech.from_transcript(CLIP, "bin blue at f two now")
     other = speech.say_text("Kick the ball straight and follow through.")
-    aligner.align(other.audio, other.sample_rate, "Kick the ball straight and follow through.")
+    forced.align(other.audio, other.sample_rate, "Kick the ball straight and follow through.")
     again = speech.from_transcript(CLIP, "bin blue at f two now")
-    saved = dict(aligner._decoders)
-    aligner._decoders.clear()  # a decoder that has aligned nothing yet
+    saved = dict(forced._decoders)
+    forced._decoders.clear()  # a decoder that has aligned nothing yet
     try:
         fresh = speech.from_transcript(CLIP, "bin blue at f two now")
     finally:
-        aligner._decoders.clear()
-        aligner._decoders.update(saved)
+        forced._decoders.clear()
+        forced._decoders.update(saved)
     assert grid.phones == again.phones == fresh.phones and grid.words == fresh.words
 
 
 def test_alignment_retries_with_wider_beams(monkeypatch):
     """Where the default beams find no path (half of a set of espeak-ng sentences did), the
     aligner retries with equal, then wider, beams; the result is the wider decoder's own."""
-    from jaxtalk.speech import aligner
+    from jaxtalk.speech import forced
 
     text = "Help the woman get back to her feet."
     utt = speech.say_text(text)
-    plain = aligner._passes
+    plain = forced._passes
     tried = []
 
     def failing_default(decoder, pcm):
-        beam = next(b for b, (d, _) in aligner._decoders.items() if d is decoder)
+        beam = next(b for b, (d, _) in forced._decoders.items() if d is decoder)
         tried.append(beam)
-        return None if beam in (None, aligner.RETRY_BEAMS[0]) else plain(decoder, pcm)
+        return None if beam in (None, forced.RETRY_BEAMS[0]) else plain(decoder, pcm)
 
-    monkeypatch.setattr(aligner, "_passes", failing_default)
-    found = aligner.align(utt.audio, utt.sample_rate, text)
-    assert tried[:2] == [None, aligner.RETRY_BEAMS[0]] and len(tried) > 2
+    monkeypatch.setattr(forced, "_passes", failing_default)
+    found = forced.align(utt.audio, utt.sample_rate, text)
+    assert tried[:2] == [None, forced.RETRY_BEAMS[0]] and len(tried) > 2
     assert [w.label for w in found.words] == ["help", "the", "woman", "get", "back", "to", "her", "feet"]
     # against espeak-ng's own phone boundaries: paired by label, the spoken phones start within
     # a few frames of where the synthesiser put them (its stops have shorter closures than the
@@ -549,11 +549,11 @@ def test_alignment_retries_with_wider_beams(monkeypatch):
         if a[m.a + k] != "SIL"
     ]
     assert len(errors) >= 0.8 * sum(p != "SIL" for p in a) and np.median(errors) < 0.06, errors
-    monkeypatch.setattr(aligner, "_passes", lambda decoder, pcm: None)
+    monkeypatch.setattr(forced, "_passes", lambda decoder, pcm: None)
     with pytest.raises(
         ValueError, match=r"does not fit the audio \(no alignment found, beams down to 1e-150"
     ):
-        aligner.align(utt.audio, utt.sample_rate, text)
+        forced.align(utt.audio, utt.sample_rate, text)
 
 
 def test_forced_alignment_adds_words_missing_from_the_dictionary(tmp_path):
@@ -608,7 +608,7 @@ def test_system_engine(engine):
         pytest.skip(f"{engine} is not installed on this machine")
     utt = speech.say_text("Bob bought purple marbles", engine=engine)
     spoken = [p for p in utt.labels if p != "SIL"]
-    cmu = [p for w in "bob bought purple marbles".split() for p in alignment.dictionary_phones(w)]
+    cmu = [p for w in "bob bought purple marbles".split() for p in files.dictionary_phones(w)]
     assert difflib.SequenceMatcher(a=spoken, b=cmu).ratio() > 0.85, spoken
     assert tiles(utt) and utt.duration > 1.0
 

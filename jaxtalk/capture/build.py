@@ -112,7 +112,7 @@ def process_clip(
     `lips`: the (redness, darkness) thresholds with which closed inner lips are found from the
     pixels (`tracking.refine_inner_lips`), or None to keep dlib's inner-lip landmarks as they are.
     """
-    from jaxtalk.speech import aligner, read_audio
+    from jaxtalk.speech import forced, read_audio
 
     segment = path if isinstance(path, Segment) else None
     if segment is not None:
@@ -122,13 +122,13 @@ def process_clip(
         frames, fps = read_frames(path, first, max(1, round((segment.end - segment.start) * fps)))
         audio, rate = video_audio(str(path), path.stat().st_mtime)
         piece = audio_stretch(audio, rate, first, len(frames), fps)
-        utt = aligner.align(piece, rate, segment.transcript, source=segment.name)
+        utt = forced.align(piece, rate, segment.transcript, source=segment.name)
         name = segment.name
     else:
         first = 0
         frames, fps = read_frames(path)
         audio, rate = read_audio(path)
-        utt = aligner.align(audio, rate, transcript, source=path.name)
+        utt = forced.align(audio, rate, transcript, source=path.name)
         name = path.stem
     landmarks, found = tracker.track(frames)
     if not found.any():

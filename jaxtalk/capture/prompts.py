@@ -50,8 +50,8 @@ class Sentence:
 
 def sentence(text: str) -> Sentence:
     """The phones of `text` from the aligner's dictionary (CMUdict, else espeak-ng)."""
-    from jaxtalk.speech.aligner import normalise_transcript
-    from jaxtalk.speech.alignment import dictionary_phones
+    from jaxtalk.speech.files import dictionary_phones
+    from jaxtalk.speech.forced import normalise_transcript
 
     words = normalise_transcript(text)
     counts: Counter = Counter()

@@ -4,8 +4,8 @@ A speaker reads the script (`jaxtalk.capture.prompts`) in one take, pausing betw
 now and then re-reading one after a slip or skipping one. The take's audio is cut at its pauses
 (`speech_spans`: frame energy against the recording's own noise floor), and each stretch of
 speech is matched to the script in reading order (`find_prompts`): the sentences around the one
-expected next are forced onto it with pocketsphinx and the best fit (`aligner.fit_score`) is
-kept when its alignment looks like speech (`aligner.misfit`). So:
+expected next are forced onto it with pocketsphinx and the best fit (`forced.fit_score`) is
+kept when its alignment looks like speech (`forced.misfit`). So:
 
 - a sentence read twice is matched twice, and the reading that fits better is kept (the later
   one where they fit alike: a speaker re-reads after a slip); so is speech off the script that
@@ -56,7 +56,7 @@ def read_script(path: str | Path) -> list[Prompt]:
     file (and line).
     """
     from jaxtalk import _io
-    from jaxtalk.speech.aligner import normalise_transcript
+    from jaxtalk.speech.forced import normalise_transcript
 
     p = Path(path)
     text = _io.read_text(p, "script")
@@ -111,7 +111,7 @@ def speech_spans(audio: np.ndarray, rate: int, *, min_pause: float = MIN_PAUSE,
 class Found:
     """A script sentence found in a take: where its speech is (seconds in the take) and the clip
     around it, its alignment (an `Utterance`, times from the clip's start) and how well the text
-    fits (`aligner.fit_score`)."""
+    fits (`forced.fit_score`)."""
 
     prompt: Prompt
     speech: tuple[float, float]
@@ -133,13 +133,13 @@ class Search:
 
 def _fit(audio, rate, span, prompts: Sequence[Prompt], indices):
     """The best-fitting of `prompts[indices]` for audio[span]: (index, score), or None."""
-    from jaxtalk.speech import aligner
+    from jaxtalk.speech import forced
 
     a, b = int(span[0] * rate), int(span[1] * rate)
     piece = audio[a:b]
     scores = []
     for i in indices:
-        s = aligner.fit_score(piece, rate, prompts[i].text)
+        s = forced.fit_score(piece, rate, prompts[i].text)
         if s is not None:
             scores.append((s, i))
     if not scores:
@@ -149,12 +149,12 @@ def _fit(audio, rate, span, prompts: Sequence[Prompt], indices):
 
 
 def _aligned(audio, rate, clip, prompt: Prompt, source: str):
-    """The alignment of `prompt` on audio[clip], or None where it looks forced (`aligner.misfit`)."""
-    from jaxtalk.speech import aligner
+    """The alignment of `prompt` on audio[clip], or None where it looks forced (`forced.misfit`)."""
+    from jaxtalk.speech import forced
 
     a, b = int(clip[0] * rate), int(clip[1] * rate)
     try:
-        return aligner.align(audio[a:b], rate, prompt.text, source=source, misfit_error=True)
+        return forced.align(audio[a:b], rate, prompt.text, source=source, misfit_error=True)
     except ValueError:
         return None
 
@@ -166,13 +166,13 @@ def find_prompts(audio: np.ndarray, rate: int, prompts: Sequence[Prompt], *, sta
     `start`: the script index the take is expected to begin at (the next one after an earlier
     take of the same script).
     """
-    from jaxtalk.speech import aligner
+    from jaxtalk.speech import forced
 
     audio = np.asarray(audio, np.float32)
     if audio.ndim > 1:
         audio = audio.mean(axis=1)
     # once at the recogniser's rate, rather than once for every sentence tried
-    audio, rate = aligner.to_model_rate(audio, rate), aligner.MODEL_RATE
+    audio, rate = forced.to_model_rate(audio, rate), forced.MODEL_RATE
     duration = len(audio) / rate
     spans = speech_spans(audio, rate)
     found: list[Found] = []

@@ -23,6 +23,7 @@ import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+from jaxtalk import _cli
 from jaxtalk.render._jobs import Renderer, check_job, read_manifest
 from jaxtalk.render._settings import Job
 from jaxtalk.render._video import is_complete
@@ -267,7 +268,13 @@ def _on_cluster(client, pending: list[tuple[int, Job]]) -> Iterator[tuple[int, R
         key = f"jaxtalk-row {job.where} {token}"
         futures[client.submit(render_row, job, key=key, pure=False)] = (k, job.where)
     try:
-        for future in distributed.as_completed(futures):
+        done = distributed.as_completed(futures)
+        while not done.is_empty():
+            _cli.check_interrupted()  # a Ctrl-C under `_cli.interruptible` ends the wait
+            if not done.has_ready():
+                time.sleep(0.05)
+                continue
+            future = next(done)
             k, where = futures[future]
             if future.status == "finished":
                 yield k, future.result()

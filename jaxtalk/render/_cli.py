@@ -125,8 +125,9 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run_manifest(args, settings: dict) -> int:
     try:
-        summary = run_manifest(args.manifest, settings, workers=args.workers, scheduler=args.scheduler,
-                               quiet=args.quiet)  # fmt: skip
+        with _cli.interruptible():
+            summary = run_manifest(args.manifest, settings, workers=args.workers, scheduler=args.scheduler,
+                                   quiet=args.quiet)  # fmt: skip
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

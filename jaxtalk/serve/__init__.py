@@ -9,7 +9,7 @@ made, with the phones and visemes drawn under it as they are spoken.
   ``/api/stream``, ``/api/heads``, ``/api/voices``, ``/api/health``). It runs on any ASGI server;
   the command line uses uvicorn.
 - `Limits`: characters of text, bytes of an upload, workers and queue.
-- `jaxtalk.serve.load`: a load test of a running server (``python -m jaxtalk.serve.load``).
+- `jaxtalk.serve.loadtest`: a load test of a running server (``python -m jaxtalk.serve.load``).
 
 Needs the ``serve`` extra: ``pip install "jaxtalk[serve]"``.
 """

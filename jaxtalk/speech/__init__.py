@@ -14,21 +14,21 @@ phones (``jaxtalk.phones.VISEMES``) tiling the audio, and words with times where
 Run ``python -m jaxtalk.speech --help`` for the command line.
 """
 
-from jaxtalk.speech.aligner import align as align
-from jaxtalk.speech.aligner import align_file as align_file
-from jaxtalk.speech.alignment import AlignmentError as AlignmentError
-from jaxtalk.speech.alignment import from_alignment as from_alignment
-from jaxtalk.speech.alignment import grid_transcript as grid_transcript
-from jaxtalk.speech.alignment import read_audio as read_audio
-from jaxtalk.speech.alignment import read_grid_align as read_grid_align
-from jaxtalk.speech.alignment import read_lab as read_lab
-from jaxtalk.speech.alignment import read_textgrid as read_textgrid
-from jaxtalk.speech.alignment import read_timeline as read_timeline
-from jaxtalk.speech.alignment import timeline as timeline
-from jaxtalk.speech.alignment import write_lab as write_lab
-from jaxtalk.speech.alignment import write_textgrid as write_textgrid
-from jaxtalk.speech.alignment import write_timeline as write_timeline
 from jaxtalk.speech.espeak import synthesize as synthesize
+from jaxtalk.speech.files import AlignmentError as AlignmentError
+from jaxtalk.speech.files import from_alignment as from_alignment
+from jaxtalk.speech.files import grid_transcript as grid_transcript
+from jaxtalk.speech.files import read_audio as read_audio
+from jaxtalk.speech.files import read_grid_align as read_grid_align
+from jaxtalk.speech.files import read_lab as read_lab
+from jaxtalk.speech.files import read_textgrid as read_textgrid
+from jaxtalk.speech.files import read_timeline as read_timeline
+from jaxtalk.speech.files import timeline as timeline
+from jaxtalk.speech.files import write_lab as write_lab
+from jaxtalk.speech.files import write_textgrid as write_textgrid
+from jaxtalk.speech.files import write_timeline as write_timeline
+from jaxtalk.speech.forced import align as align
+from jaxtalk.speech.forced import align_file as align_file
 from jaxtalk.speech.utterance import Interval as Interval
 from jaxtalk.speech.utterance import Utterance as Utterance
 

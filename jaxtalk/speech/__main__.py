@@ -21,7 +21,7 @@ from pathlib import Path
 
 from jaxtalk import _cli, _events, _io, cues
 from jaxtalk import phones as _phones
-from jaxtalk.speech import alignment, espeak
+from jaxtalk.speech import espeak, files
 
 
 class _Parser(_cli.Parser):
@@ -98,10 +98,10 @@ def _utterance(args, parser):
         if not args.audio or not (args.alignment or args.transcript):
             parser.error("--audio goes with --alignment or --transcript (and they with --audio)")
         if args.transcript:
-            from jaxtalk.speech import aligner
+            from jaxtalk.speech import forced
 
-            return aligner.align_file(args.audio, args.transcript)
-        return alignment.from_alignment(args.audio, args.alignment, tier=args.tier)
+            return forced.align_file(args.audio, args.transcript)
+        return files.from_alignment(args.audio, args.alignment, tier=args.tier)
     if args.text is None:
         parser.error("nothing to do: give text to speak, or --audio and --alignment")
     from jaxtalk import speech
@@ -177,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
             if wav is not None:
                 _write_wav(wav, utt)
             if timeline is not None:
-                alignment.write_timeline(timeline, utt, sound_file=args.out)
+                files.write_timeline(timeline, utt, sound_file=args.out)
             events.progress(0.7)
             if args.cues:
                 _write_cues(args, utt, events, cue_file)

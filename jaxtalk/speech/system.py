@@ -19,7 +19,7 @@ import tempfile
 from pathlib import Path
 
 from jaxtalk import phones as _phones
-from jaxtalk.speech.alignment import read_audio
+from jaxtalk.speech.files import read_audio
 from jaxtalk.speech.utterance import Interval, Utterance, split_interval, tile
 
 _INSTALL = {

@@ -25,7 +25,7 @@ import warnings
 import numpy as np
 
 from jaxtalk import phones as _phones
-from jaxtalk.speech.alignment import dictionary_phones, read_audio
+from jaxtalk.speech.files import dictionary_phones, read_audio
 from jaxtalk.speech.utterance import Interval, Utterance, tile
 
 MODEL_RATE = 16000
