@@ -32,7 +32,7 @@ def main() -> None:
     import numpy as np
 
     import jaxtalk
-    from jaxtalk import idle, speech
+    from jaxtalk import living, speech
     from jaxtalk.render import load_head, plan, synthesiser
 
     imported = time.perf_counter() - started
@@ -54,7 +54,7 @@ def main() -> None:
     def reused():
         utt = speech.say_text(SECOND)
         p = plan(utt, head)
-        made, _ = idle.living_frames(synth.frames(p), head.idle, utt.phones, p.times, 25.0,
+        made, _ = living.living_frames(synth.frames(p), head.idle, utt.phones, p.times, 25.0,
                                      {"motion": "natural", "blinks": "on", "seed": 0})  # fmt: skip
         return np.stack(list(made))
 

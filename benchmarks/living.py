@@ -8,10 +8,10 @@ the head builder does; render it from its own audio and alignment with the defau
 (``motion natural``, ``blinks on``), once per seed; then track the rendered frames with the same
 tracker and stabilise them the same way. From both, by the same functions:
 
-- blinks (`jaxtalk.idle.blink_events` on the eye aspect ratio): rate per minute of tracked video
+- blinks (`jaxtalk.living.blink_events` on the eye aspect ratio): rate per minute of tracked video
   and mean duration. The real figures are the whole corpus' too (the head's ``idle.npz`` stats,
   160 sentences), since 32 three-second clips hold few blinks;
-- head motion (`jaxtalk.idle.motion_params` of the stabilising transforms, each clip's own mean
+- head motion (`jaxtalk.living.motion_params` of the stabilising transforms, each clip's own mean
   removed): RMS translation (px of the crop) and rotation (degrees), and the power of the
   translation and rotation in 0–1 Hz and 1–4 Hz;
 - steadiness: the mean |change| of a pixel from one frame to the next away from the mouth (outside
@@ -40,9 +40,9 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxtalk import idle, render
+from jaxtalk import living, render
 from jaxtalk.capture import build, tracking
-from jaxtalk.capture import idle as capture_idle
+from jaxtalk.capture import living as capture_living
 from jaxtalk.head import Head, load_default
 from jaxtalk.speech import Utterance, grid_transcript, read_audio
 
@@ -73,11 +73,11 @@ class Measured:
 
     def add(self, landmarks, found, matrices, fps: float, pivot) -> None:
         ear = build.eye_aspect_ratio(landmarks)
-        done, cut = idle.blink_events(np.where(found, ear, np.nan), found, fps)
+        done, cut = living.blink_events(np.where(found, ear, np.nan), found, fps)
         self.blinks += [(off - on + 1) / fps for on, off in done]
         self.cut += cut
         self.minutes += found.sum() / fps / 60.0
-        self.motion.append(idle.motion_params(matrices, found, pivot))
+        self.motion.append(living.motion_params(matrices, found, pivot))
 
     def add_applied(self, anim, blinks, n_frames: int, fps: float, pivot) -> None:
         """What the renderer put into a video: its blinks (a sequence's duration is its frames
@@ -89,10 +89,10 @@ class Measured:
             else:
                 self.cut += 1
         self.minutes += n_frames / fps / 60.0
-        self.motion.append(idle.motion_params(np.linalg.inv(anim.poses), np.ones(n_frames, bool), pivot))
+        self.motion.append(living.motion_params(np.linalg.inv(anim.poses), np.ones(n_frames, bool), pivot))
 
     def figures(self, fps: float) -> dict:
-        out = capture_idle.motion_stats(self.motion, fps)
+        out = capture_living.motion_stats(self.motion, fps)
         out["blink_rate"] = (len(self.blinks) + self.cut) / self.minutes
         out["blink_mean_duration"] = float(np.mean(self.blinks)) if self.blinks else float("nan")
         out["steadiness"] = float(np.mean(self.steady)) if self.steady else float("nan")
@@ -148,7 +148,7 @@ def main() -> None:
         real.steady += steadiness(crops, away)
         audio, rate = read_audio(path)
         utt = Utterance(audio=audio, sample_rate=rate, phones=clip.phones, words=clip.words, source=name)
-        e, v = capture_idle.nodding(real.motion[-1], audio, rate, clip.times)
+        e, v = capture_living.nodding(real.motion[-1], audio, rate, clip.times)
         energy.append(e)
         nod.append(v)
         p = render.plan(utt, head, fps=fps)
@@ -157,8 +157,8 @@ def main() -> None:
         lm0, found0, mats0 = track_rendered(tracker, still, reference, size)
         floor.add(lm0, found0, mats0, fps, pivot)
         for seed in range(args.seeds):
-            anim = idle.animate(head.idle, utt.phones, p.times, fps, seed=seed)
-            shown = np.stack(list(idle.apply(list(still), anim, head.idle, fps)))
+            anim = living.animate(head.idle, utt.phones, p.times, fps, seed=seed)
+            shown = np.stack(list(living.apply(list(still), anim, head.idle, fps)))
             applied.add_applied(anim, head.idle.blinks, len(shown), fps, pivot)
             lm, found, mats = track_rendered(tracker, shown, reference, size)
             moving.add(lm, found, mats, fps, pivot)
@@ -205,7 +205,7 @@ def main() -> None:
           f"rendered living {s['steadiness']:.2f}")  # fmt: skip
     print("\nlip points tracked in the rendered frames against the real ones (RMS px, motion compensated):")
     print(f"  still {np.mean(lip_error['still']):.2f}, living {np.mean(lip_error['moving']):.2f}")
-    r = capture_idle.energy_correlation(energy, nod)
+    r = capture_living.energy_correlation(energy, nod)
     print(f"\ncorrelation with the speech energy (real clips): |Δdy| r = {r['dy_speed']:.3f}, "
           f"|Δθ| r = {r['theta_speed']:.3f}")  # fmt: skip
 

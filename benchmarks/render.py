@@ -81,7 +81,7 @@ def text_of(seconds: float) -> str:
 
 def warm_synthesis(head, utt) -> None:
     """Frames per second of every mode, and of the living face, for `head`, warm."""
-    from jaxtalk import idle, render
+    from jaxtalk import living, render
 
     p = render.plan(utt, head)
     print(f"\nwarm synthesis, head {head.name!r} at {head.size[1]}×{head.size[0]}, {len(p.times)} frames, "
@@ -96,10 +96,10 @@ def warm_synthesis(head, utt) -> None:
     # the default render adds the living face: blinks composited, every frame moved by its pose
     if head.idle is not None:
         synth = render.Synthesiser(head)
-        anim = idle.animate(head.idle, utt.phones, p.times, 25.0, seed=0)
-        next(idle.apply(synth.frames(p), anim, head.idle, 25.0))  # compile
+        anim = living.animate(head.idle, utt.phones, p.times, 25.0, seed=0)
+        next(living.apply(synth.frames(p), anim, head.idle, 25.0))  # compile
         t = time.perf_counter()
-        n = sum(1 for _ in idle.apply(synth.frames(p), anim, head.idle, 25.0))
+        n = sum(1 for _ in living.apply(synth.frames(p), anim, head.idle, 25.0))
         dt = time.perf_counter() - t
         print(f"  {'samples, living':14s} {n / dt:7.1f} frames/s = {n / dt / 25:5.2f}× real time "
               f"(motion and {len(anim.blinks)} blinks)")  # fmt: skip

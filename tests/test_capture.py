@@ -416,7 +416,7 @@ def test_capture_command_errors(tmp_path):
 def test_capture_idle_adds_blinks_and_motion_to_a_head(tmp_path):
     import shutil
 
-    from jaxtalk import idle
+    from jaxtalk import living
 
     head_dir = tmp_path / "h"
     shutil.copytree(Path(__file__).parent / "data" / "heads" / "grid-s1-96", head_dir)
@@ -428,9 +428,9 @@ def test_capture_idle_adds_blinks_and_motion_to_a_head(tmp_path):
     proc = run("--video", str(CLIP), "--transcript", TRANSCRIPT)
     assert proc.returncode == 0, proc.stderr
     assert "wrote" in proc.stdout and "head motion" in proc.stdout and "RMS over 1 clip" in proc.stdout
-    living = Head.load(head_dir).idle
-    assert living.motion is not None and living.size == (96, 96)
-    assert idle.stationary(living.motion.coef[1, 0]) and living.stats["clips"] == 1
+    face = Head.load(head_dir).idle
+    assert face.motion is not None and face.size == (96, 96)
+    assert living.stationary(face.motion.coef[1, 0]) and face.stats["clips"] == 1
     again = run("--video", str(CLIP), "--transcript", TRANSCRIPT)
     assert again.returncode == 2 and "idle.npz: exists already (use --force" in again.stderr
     missing = run("--video", str(tmp_path / "none.mp4"), "--transcript", "hi", "--force")

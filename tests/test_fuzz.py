@@ -25,7 +25,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from jaxtalk import cues, idle, render, speech
+from jaxtalk import cues, living, render, speech
 from jaxtalk.coarticulation import FittedParams
 from jaxtalk.head import Head, default_head_path
 
@@ -108,14 +108,14 @@ def seed_video() -> bytes:
 def seed_idle() -> bytes:
     """A small ``idle.npz`` for the 96-pixel test head: two blink sequences and a motion model."""
     rng = np.random.default_rng(0)
-    blinks = idle.Blinks(
+    blinks = living.Blinks(
         tuple(rng.integers(0, 255, (n, 8, 30, 3), dtype=np.uint8) for n in (4, 5)), (20, 28, 30, 60),
         np.ones((8, 30), np.float32), 25.0, np.array([0.16, 0.2, 0.3]), 25.0,
     )  # fmt: skip
     coef = np.zeros((2, 4, 2))
     coef[..., 0], coef[..., 1] = 1.5, -0.6
-    motion = idle.Motion(coef, np.full((2, 4), 0.01), np.array([48.0, 50.0]), 25.0)
-    return _written(lambda p: idle.Idle(blinks, motion, (96, 96), {"blink_rate": 25.0}).save(p), ".npz")
+    motion = living.Motion(coef, np.full((2, 4), 0.01), np.array([48.0, 50.0]), 25.0)
+    return _written(lambda p: living.Idle(blinks, motion, (96, 96), {"blink_rate": 25.0}).save(p), ".npz")
 
 
 # ---- the readers --------------------------------------------------------------------------------

@@ -1,4 +1,4 @@
-"""The living face (`jaxtalk.idle`): blink placement, blink compositing, the motion model and the
+"""The living face (`jaxtalk.living`): blink placement, blink compositing, the motion model and the
 motion warp, the head's ``idle.npz``, and still mode."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import sys
 import numpy as np
 import pytest
 
-from jaxtalk import idle, render
+from jaxtalk import living, render
 from jaxtalk.head import Head, HeadError, default_head_path, load_default
 from jaxtalk.speech.utterance import Interval, Utterance
 
@@ -26,29 +26,29 @@ def utterance(seconds: float = 4.0) -> Utterance:
     return Utterance(np.zeros(round(16000 * seconds), np.float32), 16000, phones)
 
 
-def toy_blinks(rate: float = 40.0) -> idle.Blinks:
+def toy_blinks(rate: float = 40.0) -> living.Blinks:
     rng = np.random.default_rng(1)
     sequences = tuple(rng.integers(0, 255, (n, 10, 20, 3), dtype=np.uint8) for n in (5, 7, 9))
     mask = np.ones((10, 20), np.float32)
-    return idle.Blinks(sequences, (20, 30, 40, 60), mask, rate, np.array([0.2, 0.28, 0.36]), 25.0)
+    return living.Blinks(sequences, (20, 30, 40, 60), mask, rate, np.array([0.2, 0.28, 0.36]), 25.0)
 
 
-def toy_motion() -> idle.Motion:
+def toy_motion() -> living.Motion:
     coef = np.zeros((2, 4, 2))
     coef[..., 0], coef[..., 1] = 1.6, -0.7
     sigma = np.array([[0.05, 0.05, 0.001, 0.0005], [0.1, 0.1, 0.002, 0.001]])
-    return idle.Motion(coef, sigma, np.array([48.0, 40.0]), 25.0)
+    return living.Motion(coef, sigma, np.array([48.0, 40.0]), 25.0)
 
 
 def test_blink_placement_is_deterministic_and_avoids_bilabial_closures():
     blinks = toy_blinks(rate=60.0)
     utt = utterance(30.0)
-    closures = idle.closures(utt.phones)
+    closures = living.closures(utt.phones)
     assert len(closures) == LABELS.count("B") + LABELS.count("P") + LABELS.count("M")
     placements = []
     for seed in range(20):
-        a = idle.place_blinks(blinks, 750, 25.0, np.random.default_rng(seed), closures)
-        b = idle.place_blinks(blinks, 750, 25.0, np.random.default_rng(seed), closures)
+        a = living.place_blinks(blinks, 750, 25.0, np.random.default_rng(seed), closures)
+        b = living.place_blinks(blinks, 750, 25.0, np.random.default_rng(seed), closures)
         assert a == b
         placements.append(a)
         for first, k in a:
@@ -64,10 +64,10 @@ def test_blink_placement_is_deterministic_and_avoids_bilabial_closures():
 def test_blink_rate_and_durations_follow_the_statistics_without_closures():
     blinks = toy_blinks(rate=20.0)
     rng = np.random.default_rng(0)
-    n = sum(len(idle.place_blinks(blinks, 25 * 600, 25.0, rng)) for _ in range(4))  # 40 minutes
+    n = sum(len(living.place_blinks(blinks, 25 * 600, 25.0, rng)) for _ in range(4))  # 40 minutes
     assert 20.0 * 40 * 0.9 < n < 20.0 * 40 * 1.1
     # three-second videos keep the rate too: a blink that would run past the end is a shorter one
-    placed = [idle.place_blinks(blinks, 75, 25.0, rng) for _ in range(800)]
+    placed = [living.place_blinks(blinks, 75, 25.0, rng) for _ in range(800)]
     assert 20.0 * 40 * 0.9 < sum(len(p) for p in placed) < 20.0 * 40 * 1.1
     assert all(0 <= f < 75 for p in placed for f, k in p)
     assert sum(f + len(blinks.sequences[k]) > 75 for p in placed for f, k in p) < 0.1 * 800  # a few cut
@@ -76,36 +76,36 @@ def test_blink_rate_and_durations_follow_the_statistics_without_closures():
 def test_composited_blink_changes_only_the_masked_box_and_returns_to_the_frame():
     blinks = toy_blinks()
     frame = np.full((96, 96, 3), 120, np.uint8)
-    first = idle.composite_blink(frame, blinks, 1, 0.0)
+    first = living.composite_blink(frame, blinks, 1, 0.0)
     np.testing.assert_array_equal(first, frame)  # the first frame of a sequence is its open eyes
-    middle = idle.composite_blink(frame, blinks, 1, 3 / 25.0)
+    middle = living.composite_blink(frame, blinks, 1, 3 / 25.0)
     changed = np.any(middle != frame, axis=-1)
     assert changed.any() and not changed[:20].any() and not changed[30:].any()
     assert not changed[:, :40].any() and not changed[:, 60:].any()
-    assert idle.blink_frame(blinks, 1, 7 / 25.0) is None
+    assert living.blink_frame(blinks, 1, 7 / 25.0) is None
 
 
 def test_a_moved_frame_has_no_pixel_from_outside_the_image():
     rng = np.random.default_rng(3)
     frame = rng.integers(60, 200, (64, 80, 3), dtype=np.uint8)
-    pose = idle.pose_matrix(np.array([6.0, -5.0, np.radians(4.0), np.log(0.95)]), (40.0, 32.0))
-    moved = idle.move(frame, pose)
+    pose = living.pose_matrix(np.array([6.0, -5.0, np.radians(4.0), np.log(0.95)]), (40.0, 32.0))
+    moved = living.move(frame, pose)
     assert moved.shape == frame.shape and moved.dtype == np.uint8
     assert moved.min() >= frame.min() and moved.max() <= frame.max()  # no black (or any) border
     flat = np.full((64, 80, 3), (200, 100, 50), np.uint8)
-    np.testing.assert_array_equal(idle.move(flat, pose), flat)
-    np.testing.assert_array_equal(idle.move(frame, np.eye(3)), frame)
+    np.testing.assert_array_equal(living.move(flat, pose), flat)
+    np.testing.assert_array_equal(living.move(frame, np.eye(3)), frame)
 
 
 def test_motion_params_and_pose_matrix_are_inverse():
     pivot = np.array([120.0, 90.0])
     params = np.array([[1.5, -0.5, 0.02, 0.01], [-2.0, 1.0, -0.03, -0.02], [0.5, -0.5, 0.01, 0.01]])
-    stabilising = np.linalg.inv(idle.pose_matrix(params, pivot)) @ idle.pose_matrix(
+    stabilising = np.linalg.inv(living.pose_matrix(params, pivot)) @ living.pose_matrix(
         [[3.0, 2.0, 0.1, 0.05]], pivot
     )
-    got = idle.motion_params(stabilising, np.ones(3, bool), pivot)
-    mean = idle.similarity_matrix(idle.similarity_params(stabilising).mean(axis=0))
-    np.testing.assert_allclose(idle.pose_matrix(got, pivot), mean @ np.linalg.inv(stabilising), atol=1e-9)
+    got = living.motion_params(stabilising, np.ones(3, bool), pivot)
+    mean = living.similarity_matrix(living.similarity_params(stabilising).mean(axis=0))
+    np.testing.assert_allclose(living.pose_matrix(got, pivot), mean @ np.linalg.inv(stabilising), atol=1e-9)
     # the pose relative to the mean: the given poses less (nearly) their mean
     np.testing.assert_allclose(got - got.mean(axis=0), params - params.mean(axis=0), atol=0.02)
 
@@ -114,12 +114,14 @@ def test_fitted_motion_recovers_an_autoregressive_process():
     truth = toy_motion()
     rng = np.random.default_rng(5)
     speech = [np.arange(200) % 100 > 30 for _ in range(30)]
-    series = [idle.motion_path(truth, s, 25.0, rng) for s in speech]
-    fitted = idle.fit_motion(series, speech, order=2, pivot=truth.pivot, fps=25.0)
+    series = [living.motion_path(truth, s, 25.0, rng) for s in speech]
+    fitted = living.fit_motion(series, speech, order=2, pivot=truth.pivot, fps=25.0)
     np.testing.assert_allclose(fitted.coef[:, :2], truth.coef[:, :2], atol=0.08)
     np.testing.assert_allclose(fitted.sigma, truth.sigma, rtol=0.15)
-    again = idle.motion_path(fitted, speech[0], 25.0, np.random.default_rng(9))
-    np.testing.assert_array_equal(again, idle.motion_path(fitted, speech[0], 25.0, np.random.default_rng(9)))
+    again = living.motion_path(fitted, speech[0], 25.0, np.random.default_rng(9))
+    np.testing.assert_array_equal(
+        again, living.motion_path(fitted, speech[0], 25.0, np.random.default_rng(9))
+    )
 
 
 def test_blink_events_in_an_eye_aspect_ratio():
@@ -132,31 +134,31 @@ def test_blink_events_in_an_eye_aspect_ratio():
     ear[44] = 0.1  # next to a lost frame: counted, not kept
     ear[50:52] = [0.2, 0.2]  # not deep enough: under 75 % of the median, never under 60 %
     ear[20:27] = 0.1  # too long: 7 frames of lowered lids are 0.28 s, over a `longest` of 0.2 s
-    complete, partial = idle.blink_events(ear, tracked, 25.0, longest=0.2)
+    complete, partial = living.blink_events(ear, tracked, 25.0, longest=0.2)
     assert complete == [(10, 13), (30, 31)] and partial == 2
 
 
 def test_idle_file_round_trip_resize_and_errors(tmp_path):
-    living = idle.Idle(toy_blinks(), toy_motion(), (96, 96), {"blink_rate": 40.0})
-    living.save(tmp_path / "idle.npz")
-    back = idle.load(tmp_path / "idle.npz", (96, 96))
+    face = living.Idle(toy_blinks(), toy_motion(), (96, 96), {"blink_rate": 40.0})
+    face.save(tmp_path / "idle.npz")
+    back = living.load(tmp_path / "idle.npz", (96, 96))
     assert back.stats == {"blink_rate": 40.0} and back.blinks.box == (20, 30, 40, 60)
-    for a, b in zip(back.blinks.sequences, living.blinks.sequences, strict=True):
+    for a, b in zip(back.blinks.sequences, face.blinks.sequences, strict=True):
         np.testing.assert_array_equal(a, b)
-    np.testing.assert_array_equal(back.motion.coef, living.motion.coef)
+    np.testing.assert_array_equal(back.motion.coef, face.motion.coef)
     half = back.resized(0.5)
     assert half.size == (48, 48) and half.blinks.sequences[0].shape[1:3] == half.blinks.mask.shape
     assert half.motion.sigma[0, 0] == pytest.approx(0.025) and half.motion.sigma[0, 2] == pytest.approx(0.001)
     with pytest.raises(ValueError, match=r"idle\.npz: size: made for a head of \[96, 96\]"):
-        idle.load(tmp_path / "idle.npz", (128, 128))
-    unstable = dataclasses.replace(living.motion, coef=np.ones((2, 4, 2)))
-    dataclasses.replace(living, motion=unstable).save(tmp_path / "bad.npz")
+        living.load(tmp_path / "idle.npz", (128, 128))
+    unstable = dataclasses.replace(face.motion, coef=np.ones((2, 4, 2)))
+    dataclasses.replace(face, motion=unstable).save(tmp_path / "bad.npz")
     with pytest.raises(ValueError, match=r"bad\.npz: motion_coef: the rest model of dx is not stationary"):
-        idle.load(tmp_path / "bad.npz", (96, 96))
+        living.load(tmp_path / "bad.npz", (96, 96))
 
 
 needs_idle = pytest.mark.skipif(
-    not (default_head_path() / idle.IDLE).is_file(), reason="the shipped head has no idle.npz"
+    not (default_head_path() / living.IDLE).is_file(), reason="the shipped head has no idle.npz"
 )
 
 
@@ -178,12 +180,12 @@ def test_still_without_blinks_gives_the_frozen_heads_frames_and_natural_moves():
     still = render.render_utterance(utt, head, mode="linear", motion="still", blinks=False)
     want = render.render_utterance(utt, frozen, mode="linear")
     np.testing.assert_array_equal(still.frames, want.frames)
-    living = render.render_utterance(utt, head, mode="linear", seed=4)
+    face = render.render_utterance(utt, head, mode="linear", seed=4)
     again = render.render_utterance(utt, head, mode="linear", seed=4)
-    np.testing.assert_array_equal(living.frames, again.frames)
+    np.testing.assert_array_equal(face.frames, again.frames)
     other = render.render_utterance(utt, head, mode="linear", seed=5)
-    assert not np.array_equal(living.frames, other.frames)
-    assert living.animation.poses is not None and not np.array_equal(living.frames, still.frames)
+    assert not np.array_equal(face.frames, other.frames)
+    assert face.animation.poses is not None and not np.array_equal(face.frames, still.frames)
     blinked = render.render_utterance(utt, head, mode="linear", motion="still", seed=4)
     for first, _ in blinked.animation.blinks:  # a blink changes only the eye region
         diff = np.any(blinked.frames[first + 2] != still.frames[first + 2], axis=-1)
@@ -212,7 +214,7 @@ def test_a_damaged_idle_file_is_named_by_the_head(tmp_path):
     import shutil
 
     shutil.copytree(default_head_path(), tmp_path / "h")
-    (tmp_path / "h" / idle.IDLE).write_bytes(b"not a zip")
+    (tmp_path / "h" / living.IDLE).write_bytes(b"not a zip")
     with pytest.raises(HeadError, match=r"idle\.npz: not a file of blinks and head motion"):
         Head.load(tmp_path / "h")
 
@@ -229,7 +231,7 @@ def test_idle_format_and_size_that_are_not_integers_are_named(tmp_path, damage, 
     import shutil
 
     shutil.copytree(default_head_path(), tmp_path / "h")
-    path = tmp_path / "h" / idle.IDLE
+    path = tmp_path / "h" / living.IDLE
     data = dict(np.load(path))
     data.update(damage)
     with open(path, "wb") as f:

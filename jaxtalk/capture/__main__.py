@@ -356,7 +356,7 @@ def _script_cover(found: dict, report: dict) -> None:
 
 
 def _idle(args, parser) -> int:
-    from jaxtalk import idle
+    from jaxtalk import living
     from jaxtalk.head import Head, HeadError
 
     sources, _ = _sources(args, parser)
@@ -364,7 +364,7 @@ def _idle(args, parser) -> int:
         if not path.is_file():
             print(f"error: {path}: video not found", file=sys.stderr)
             return 2
-    target = args.head / idle.IDLE
+    target = args.head / living.IDLE
     if target.exists() and not args.force:
         print(f"error: {target}: exists already (use --force to replace it)", file=sys.stderr)
         return 2

@@ -578,9 +578,9 @@ def build_head(
     images = {label: crop.astype(np.float32) / 255.0 for label, crop in images.items()}
     living = None
     try:
-        from jaxtalk.capture import idle as _idle
+        from jaxtalk.capture import living as _living
 
-        living = _idle.measure(clips, size)
+        living = _living.measure(clips, size)
     except ValueError as err:  # too few frames for a motion model: the head is still, and says why
         print(f"warning: no blinks or head motion: {err}", file=sys.stderr)
     head = Head(name=name, images=images, points=points, anchors=anchors, source=source, licence=licence,
@@ -715,15 +715,15 @@ def same_person(first: Clip, other: Clip) -> float:
 
 def measure_idle(sources: Iterable[tuple[str | Path, str]], head: Head, *, progress: bool = False,
                  allow_mixed: bool = False):  # fmt: skip
-    """The blinks and head motion (`jaxtalk.idle.Idle`) of the speaker of `head`, measured on
+    """The blinks and head motion (`jaxtalk.living.Idle`) of the speaker of `head`, measured on
     (video, transcript) pairs: tracked and stabilised onto the head's own layout (its first eight
     anchors are the reference points), as `build_head` does."""
-    from jaxtalk.capture import idle as _idle
+    from jaxtalk.capture import living as _living
 
     reference = np.asarray(head.anchors[: len(tracking.RIGID)], np.float64)
     size = head.size[0]
     clips, _, _ = process_clips(sources, reference, size, None, progress=progress, allow_mixed=allow_mixed)
-    return _idle.measure(clips, size, progress=progress)
+    return _living.measure(clips, size, progress=progress)
 
 
 def _anchors(reference: np.ndarray, size: int, per_side: int = 5) -> np.ndarray:

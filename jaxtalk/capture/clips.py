@@ -1,7 +1,7 @@
 """Processed clips, read again: the `Clip` that tracking makes of a video, its frames and audio
 (read from the video on demand), and the eye aspect ratio of its landmarks. The head builder
 (`jaxtalk.capture.build`) makes clips; it and the living face's measurement
-(`jaxtalk.capture.idle`) read them.
+(`jaxtalk.capture.living`) read them.
 """
 
 from __future__ import annotations

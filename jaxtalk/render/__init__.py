@@ -40,7 +40,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from jaxtalk import idle
+from jaxtalk import living
 from jaxtalk.head import Head
 from jaxtalk.render import _cache
 from jaxtalk.render._batch import Row as Row
@@ -98,13 +98,13 @@ def enable_compilation_cache() -> None:
 @dataclasses.dataclass
 class Rendering:
     """What `say` returns: the frames (uint8), the utterance (audio, phones, words), the plan and
-    the animation (the blinks placed and the head's pose per frame, `jaxtalk.idle.Animation`)."""
+    the animation (the blinks placed and the head's pose per frame, `jaxtalk.living.Animation`)."""
 
     frames: np.ndarray
     utterance: object
     plan: Plan
     fps: float
-    animation: idle.Animation | None = None
+    animation: living.Animation | None = None
 
 
 def say(text: str, head: Head | str | None = None, *, mode: str = DEFAULT_MODE, fps: float = DEFAULT_FPS,
@@ -127,7 +127,7 @@ def render_utterance(utterance, head: Head | str | None = None, *, mode: str = D
                      blinks: bool | str = True, seed: int = 0) -> Rendering:  # fmt: skip
     """Render an `Utterance` (speech with phone timings) with a head: frames, utterance and plan.
 
-    The head's own blinks and head motion (`jaxtalk.idle`, if it has them) are added unless
+    The head's own blinks and head motion (`jaxtalk.living`, if it has them) are added unless
     `motion` is "still" and `blinks` False (or "off"); `seed` picks them: the same seed, the same
     frames. A still head without blinks gives the frozen head's frames exactly.
     """
@@ -145,6 +145,6 @@ def _render(utterance, head, params, s: RenderSettings) -> Rendering:
         co = Coarticulation.resolve(head, params)
     p = plan(utterance, head, fps=s.fps, params=co)
     made = _cache.synthesiser(head, s.mode, s.kernel, s.grid).frames(p)
-    frames, anim = idle.living_frames(made, head.idle, utterance.phones, p.times, s.fps, motion=s.moving,
+    frames, anim = living.living_frames(made, head.idle, utterance.phones, p.times, s.fps, motion=s.moving,
                                       blinks=s.blinks, seed=s.seed)  # fmt: skip
     return Rendering(np.stack(list(frames)), utterance, p, s.fps, anim)

@@ -7,7 +7,7 @@ import sys
 from collections.abc import Mapping
 from pathlib import Path
 
-from jaxtalk import _cli, _io, idle, speech
+from jaxtalk import _cli, _io, living, speech
 from jaxtalk.head import Head
 from jaxtalk.render import _cache
 from jaxtalk.render._plan import plan
@@ -162,7 +162,7 @@ class Renderer:
             synth = _cache.synthesiser(head, s.mode, s.kernel, s.grid)
             p = plan(utt, head, fps=s.fps, params=_cache.coarticulation(head, s.params))
             _cli.check_interrupted()
-            frames, anim = idle.living_frames(synth.frames(p), head.idle, utt.phones, p.times, s.fps,
+            frames, anim = living.living_frames(synth.frames(p), head.idle, utt.phones, p.times, s.fps,
                                               motion=s.moving, blinks=s.blinks, seed=s.seed)  # fmt: skip
             if not quiet and sys.stderr.isatty() and len(p.times) > 2 * s.fps:
                 frames = _progress(frames, len(p.times))

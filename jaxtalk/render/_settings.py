@@ -24,7 +24,7 @@ from jaxtalk import warp
 from jaxtalk.render._plan import DEFAULT_FPS, check_fps
 from jaxtalk.render._synth import DEFAULT_MODE, MODES
 
-#: The head's motion: the speaker's own (`jaxtalk.idle`), or none at all.
+#: The head's motion: the speaker's own (`jaxtalk.living`), or none at all.
 MOTIONS = ("natural", "still")
 #: Blinks on or off (a manifest's and the command line's spelling; the API also takes True, False).
 BLINKS = ("on", "off")
@@ -57,7 +57,7 @@ class RenderSettings:
     `head`: a head folder (None: the shipped one); `size`: the video's height (None: the head's
     own); `mode`, `kernel`, `grid`: the frame synthesis (`jaxtalk.render.Synthesiser`); `fps`;
     `params`: a coarticulation parameter file, or "uniform" (None: the head's fitted ones);
-    `motion` ("natural" or "still"), `blinks` and `seed`: the living face (`jaxtalk.idle`).
+    `motion` ("natural" or "still"), `blinks` and `seed`: the living face (`jaxtalk.living`).
     """
 
     head: str | None = None

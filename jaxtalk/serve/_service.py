@@ -17,7 +17,7 @@ import threading
 from collections.abc import AsyncIterator, Callable
 from pathlib import Path
 
-from jaxtalk import idle
+from jaxtalk import living
 from jaxtalk.head import Head
 from jaxtalk.render import (
     CHUNK,
@@ -127,11 +127,11 @@ class Prepared:
         return data
 
     def frames(self, window: int = 8 * CHUNK):
-        """The frames, living (`jaxtalk.idle`), made `window` at a time (`Synthesiser.frames`)."""
+        """The frames, living (`jaxtalk.living`), made `window` at a time (`Synthesiser.frames`)."""
         p = self.plan
         made = self.synth.frames(p, window=window)
         s = self.settings
-        frames, _ = idle.living_frames(made, self.head.idle, self.utterance.phones, p.times, DEFAULT_FPS,
+        frames, _ = living.living_frames(made, self.head.idle, self.utterance.phones, p.times, DEFAULT_FPS,
                                        motion=s.moving, blinks=s.blinks, seed=s.seed)  # fmt: skip
         return frames
 

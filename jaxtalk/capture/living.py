@@ -1,9 +1,9 @@
 """The blinks and head motion of a speaker, measured on the clips a head is built from: what
-`jaxtalk.idle` replays (``idle.npz``).
+`jaxtalk.living` replays (``idle.npz``).
 
 **Blinks.** dlib's eye landmarks give each frame's eye aspect ratio; a blink is a dip under 75 %
 of the clip's median that reaches under 60 %, widened to the frames under 90 % around it, and
-lasting at most 0.6 s (`jaxtalk.idle.blink_events`).
+lasting at most 0.6 s (`jaxtalk.living.blink_events`).
 The rate counts every blink (those cut by a clip's ends too) over the tracked time; the durations
 are those of the blinks seen whole. Up to `KEEP` of those, spread over the durations (the one
 whose eyes close the most from each of `KEEP` runs of them sorted by duration), are kept as
@@ -13,7 +13,7 @@ crop: each eye's outline with the lid up to 70 % of the way to the brow, grown a
 nothing far below the eyes' lower lids, far above the mouth.
 
 **Head motion.** Each clip's stabilising transforms (frame → crop, already smoothed with zero
-phase) give its pose relative to its mean (`jaxtalk.idle.motion_params`, about the nose tip), and
+phase) give its pose relative to its mean (`jaxtalk.living.motion_params`, about the nose tip), and
 an autoregressive model is fitted to them, apart for rest and speech frames. The corpus' own
 figures (RMS translation and rotation, power in 0–1 Hz and 1–4 Hz, and the correlation of the
 motion with the speech energy) are stored with the model, for `benchmarks/living.py`.
@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from jaxtalk import idle
+from jaxtalk import living
 from jaxtalk.capture import tracking
 
 #: How many blink sequences a head keeps.
@@ -81,8 +81,8 @@ def speech_energy(audio: np.ndarray, rate: int, times: np.ndarray) -> np.ndarray
     return out
 
 
-def measure(clips, size: int, *, progress: bool = False) -> idle.Idle:
-    """The `jaxtalk.idle.Idle` of a speaker from processed clips (`clips.Clip`, with their
+def measure(clips, size: int, *, progress: bool = False) -> living.Idle:
+    """The `jaxtalk.living.Idle` of a speaker from processed clips (`clips.Clip`, with their
     landmarks); the blink frames are read again from the clips' videos."""
     import sys
 
@@ -100,7 +100,7 @@ def measure(clips, size: int, *, progress: bool = False) -> idle.Idle:
         found = c.tracked
         tracked_seconds += found.sum() / c.fps
         ear = eye_aspect_ratio(c.landmarks)
-        done, cut = idle.blink_events(np.where(found, ear, np.nan), found, c.fps)
+        done, cut = living.blink_events(np.where(found, ear, np.nan), found, c.fps)
         partial += cut
         events += [(ci, on, off) for on, off in done]
         median = np.median(ear[found])
@@ -137,13 +137,13 @@ def measure(clips, size: int, *, progress: bool = False) -> idle.Idle:
         sequences = tuple(kept[int(k)] for k in keep)
         minutes = tracked_seconds / 60.0
         y0, y1, x0, x1 = box
-        blinks = idle.Blinks(sequences, box, mask[y0:y1, x0:x1].astype(np.float32),
+        blinks = living.Blinks(sequences, box, mask[y0:y1, x0:x1].astype(np.float32),
                              (len(events) + partial) / minutes, durations, fps)  # fmt: skip
 
     series, speech, energy, speed = [], [], [], []
     for c in clips:
-        params = idle.motion_params(c.matrices, c.tracked, pivot)
-        sp = idle.speech_mask(c.phones, c.times)
+        params = living.motion_params(c.matrices, c.tracked, pivot)
+        sp = living.speech_mask(c.phones, c.times)
         series.append(params)
         speech.append(sp)
         try:
@@ -153,7 +153,7 @@ def measure(clips, size: int, *, progress: bool = False) -> idle.Idle:
         e, v = nodding(params, audio, rate, c.times)
         energy.append(e)
         speed.append(v)
-    motion = idle.fit_motion(series, speech, order=ORDER, pivot=pivot, fps=fps)
+    motion = living.fit_motion(series, speech, order=ORDER, pivot=pivot, fps=fps)
     stats = {"fps": fps, "clips": len(clips), "tracked_minutes": tracked_seconds / 60.0}
     stats |= motion_stats(series, fps)
     if blinks is not None:
@@ -161,7 +161,7 @@ def measure(clips, size: int, *, progress: bool = False) -> idle.Idle:
                   "blinks_complete": len(events), "blinks_cut": partial}  # fmt: skip
     if energy:
         stats["energy_correlation"] = energy_correlation(energy, speed)
-    return idle.Idle(blinks, motion, shape, stats)
+    return living.Idle(blinks, motion, shape, stats)
 
 
 def nodding(params: np.ndarray, audio: np.ndarray, rate: int, times: np.ndarray):
@@ -192,8 +192,8 @@ def motion_stats(series: list[np.ndarray], fps: float) -> dict:
         trans.append((x[:, 0] ** 2 + x[:, 1] ** 2).mean())
         deg = np.degrees(x[:, 2])
         rot.append((deg**2).mean())
-        p_trans.append(idle.band_power(x[:, 0], fps) + idle.band_power(x[:, 1], fps))
-        p_rot.append(idle.band_power(deg, fps))
+        p_trans.append(living.band_power(x[:, 0], fps) + living.band_power(x[:, 1], fps))
+        p_rot.append(living.band_power(deg, fps))
     p_trans, p_rot = np.mean(p_trans, axis=0), np.mean(p_rot, axis=0)
     return {
         "rms_translation": float(np.sqrt(np.mean(trans))),

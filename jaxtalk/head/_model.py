@@ -1,0 +1,238 @@
+"""The head: its viseme images and samples, their points, the anchors, the shape model, and the
+checks a head must pass (`Head.validate`)."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+
+from jaxtalk import features
+from jaxtalk import living as _living
+from jaxtalk import phones as _phones
+from jaxtalk.coarticulation import FittedParams
+from jaxtalk.head import _folder
+from jaxtalk.head._appearance import sample_appearance
+from jaxtalk.head._folder import APPEARANCE, PARAMS, HeadError, to_uint8
+from jaxtalk.shape import ShapeModel
+
+#: Feature points closer than this (px) count as coincident.
+MIN_SEPARATION = 0.5
+
+
+@dataclasses.dataclass(frozen=True)
+class Head:
+    """A loaded, validated head.
+
+    **Fields:**
+
+    - `name`, `source`, `licence`, `attribution`: from the manifest.
+    - `images`: phone → (H, W, 3) float32 image in [0, 1].
+    - `points`: phone → (22, 2) float32 feature points.
+    - `anchors`: (m, 2) float32 fixed points.
+    - `point_names`: the FDP ids of the points.
+    - `fitted`: fitted coarticulation parameters (`FittedParams`) shipped with the head, or None.
+    - `samples`: phone → further real frames of it, a list of `(image, points)` pairs: (H, W, 3)
+      uint8 and (22, 2) float32 (the viseme image is sample 0 and is not listed).
+    - `idle`: the speaker's blinks and head motion (`jaxtalk.living.Idle`), or None.
+    """
+
+    name: str
+    images: dict[str, np.ndarray]
+    points: dict[str, np.ndarray]
+    anchors: np.ndarray
+    point_names: tuple[str, ...] = features.FDP_IDS
+    source: str = ""
+    licence: str = ""
+    attribution: str = ""
+    path: Path | None = None
+    fitted: FittedParams | None = None
+    samples: dict[str, list[tuple[np.ndarray, np.ndarray]]] = dataclasses.field(default_factory=dict)
+    idle: _living.Idle | None = None
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """(height, width) of every image."""
+        first = next(iter(self.images.values()))
+        return first.shape[0], first.shape[1]
+
+    @property
+    def phones(self) -> tuple[str, ...]:
+        """The phones that have their own image, in `jaxtalk.phones.VISEMES` order."""
+        return tuple(p for p in _phones.VISEMES if p in self.images)
+
+    def viseme_for(self, phone: str) -> str:
+        """The phone whose image shows `phone` (itself, or one of its class)."""
+        return _phones.borrow(phone, self.images)
+
+    def image(self, phone: str) -> np.ndarray:
+        return self.images[self.viseme_for(phone)]
+
+    def shape(self, phone: str) -> np.ndarray:
+        return self.points[self.viseme_for(phone)]
+
+    @property
+    def shape_model(self) -> ShapeModel:
+        """PCA over the viseme shapes keeping 99 % of the variance (paper §5), cached."""
+        cached = self.__dict__.get("_shape_model")
+        if cached is None:
+            samples = np.stack([self.points[p].reshape(-1) for p in self.phones]).astype(np.float64)
+            cached = ShapeModel.fit(samples, variance=0.99)
+            object.__setattr__(self, "_shape_model", cached)
+        return cached
+
+    def resized(self, size: int) -> Head:
+        """The head scaled so that its images are `size` pixels high (aspect kept); downscaling only.
+
+        Raises `HeadError` for a size the head cannot give (larger than its images, or < 32).
+        """
+        from skimage.transform import resize
+
+        h, w = self.size
+        if size == h:
+            return self
+        if not 32 <= size <= h:
+            raise HeadError(f"size: the head {self.name!r} gives 32 … {h} pixels, not {size}")
+        s = size / h
+        new_w = round(w * s)
+        images = {
+            p: resize(img, (size, new_w), anti_aliasing=True).astype(np.float32)
+            for p, img in self.images.items()
+        }
+        points = {p: (pt * s).astype(np.float32) for p, pt in self.points.items()}
+        anchors = np.clip(self.anchors * s, 0, [new_w - 1, size - 1]).astype(np.float32)
+        samples = {
+            p: [(to_uint8(resize(img / 255.0, (size, new_w), anti_aliasing=True)), pt * np.float32(s))
+                for img, pt in items]
+            for p, items in self.samples.items()
+        }  # fmt: skip
+        idle = self.idle.resized(s) if self.idle is not None else None
+        return dataclasses.replace(
+            self, images=images, points=points, anchors=anchors, samples=samples, idle=idle
+        )
+
+    def stack_points(self) -> np.ndarray:
+        """Points (40, 22, 2) of every viseme in `VISEMES` order, borrowed ones filled in."""
+        return np.stack([self.shape(p) for p in _phones.VISEMES])
+
+    def stack(self) -> tuple[np.ndarray, np.ndarray]:
+        """Images (40, H, W, 3) and points (40, 22, 2) of every viseme in `VISEMES` order,
+        borrowed images filled in: the arrays the renderer indexes by viseme."""
+        return np.stack([self.image(p) for p in _phones.VISEMES]), self.stack_points()
+
+    def stack_samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every sample of every viseme with its own image: uint8 images (S, H, W, 3), points
+        (S, 22, 2) and the viseme row (index into `VISEMES`) of each (S,). The first S₀ = the number
+        of own visemes are the viseme images themselves, in `VISEMES` order; the rest follow by
+        phone. Borrowed visemes have no samples of their own (see `sample_rows`)."""
+        images, points, rows = [], [], []
+        for phone in self.phones:
+            images.append(to_uint8(self.images[phone]))
+            points.append(self.points[phone])
+            rows.append(_phones.VISEME_INDEX[phone])
+        for phone in self.phones:
+            for img, pt in self.samples.get(phone, []):
+                images.append(img)
+                points.append(pt)
+                rows.append(_phones.VISEME_INDEX[phone])
+        return np.stack(images), np.stack(points).astype(np.float32), np.asarray(rows, np.int32)
+
+    def sample_rows(self) -> list[np.ndarray]:
+        """For every viseme in `VISEMES` order, the indices (into `stack_samples`) of the samples
+        that show it: its own, or those of the viseme it borrows."""
+        _, _, rows = self.stack_samples_index()
+        return [np.flatnonzero(rows == _phones.VISEME_INDEX[self.viseme_for(p)]) for p in _phones.VISEMES]
+
+    def sample_appearance(self) -> np.ndarray:
+        """(S, S) how different the samples of `stack_samples` look: the mean squared difference
+        (0–255) of their mouth regions (the box of all their points plus 8 px, at half
+        resolution), both warped onto the samples' mean shape, so that what is compared is what a
+        warp cannot change (teeth, tongue, shading). Cached in the head folder by `save`."""
+        cached = self.__dict__.get("_appearance")
+        if cached is None:
+            images, points, _ = self.stack_samples()
+            cached = sample_appearance(images, points, self.anchors)
+            object.__setattr__(self, "_appearance", cached)
+        return cached
+
+    def stack_samples_index(self) -> tuple[int, int, np.ndarray]:
+        """(number of samples, number of own visemes, viseme row of each sample) without stacking
+        the images."""
+        rows = [_phones.VISEME_INDEX[p] for p in self.phones]
+        rows += [_phones.VISEME_INDEX[p] for p in self.phones for _ in self.samples.get(p, [])]
+        return len(rows), len(self.phones), np.asarray(rows, np.int32)
+
+    # ------------------------------------------------------------------------------ IO
+
+    @classmethod
+    def load(cls, path: str | Path, *, fitted: bool = True) -> Head:
+        """Load and validate a head folder (see `jaxtalk.head`).
+
+        With `fitted=False` its ``coarticulation.npz`` is not read: what refitting a head needs,
+        since a rebuilt head's parameter file belongs to its old shape model and is refused.
+        """
+        fields, points_path, cached = _folder.read(path, fitted=fitted)
+        head = cls(**fields)
+        head.validate(points_path)
+        folder, params = head.path, head.fitted
+        if cached is not None:
+            n = head.stack_samples_index()[0]
+            if cached.shape != (n, n) or not np.all(np.isfinite(cached)):
+                raise HeadError(f"{folder / APPEARANCE}: expected finite ({n}, {n}) distances of the samples")
+            object.__setattr__(head, "_appearance", cached)
+        if params is not None:
+            try:
+                params.for_shape_model(head.shape_model, head.size, where=str(folder / PARAMS))
+            except ValueError as err:
+                raise HeadError(str(err)) from None
+        return head
+
+    def validate(self, where: Path | str = "head") -> None:
+        """Check sizes, points inside the images, no coincident points, every phone covered."""
+        if not self.images:
+            raise HeadError(f"{where}: no visemes")
+        h, w = self.size
+        # the anchors first: the distances below take them in, and a huge one would overflow there
+        if self.anchors.size and not np.all(np.isfinite(self.anchors)):
+            raise HeadError(f"{where}: anchors are not finite numbers")
+        if self.anchors.size and (
+            self.anchors.min() < 0 or self.anchors[:, 0].max() > w - 1 or self.anchors[:, 1].max() > h - 1
+        ):
+            raise HeadError(f"{where}: anchors outside the {w}×{h} images")
+        shapes = [(phone, p) for phone, p in self.points.items()]
+        shapes += [(f"{phone} sample {k + 1}", pt) for phone, items in self.samples.items()
+                   for k, (_, pt) in enumerate(items)]  # fmt: skip
+        for phone, p in shapes:
+            if not np.all(np.isfinite(p)):
+                raise HeadError(f"{where}: {phone} has non-finite points")
+            if p.min() < 0 or p[:, 0].max() > w - 1 or p[:, 1].max() > h - 1:
+                raise HeadError(f"{where}: {phone} has points outside its {w}×{h} image")
+            allp = np.concatenate([p, self.anchors]) if len(self.anchors) else p
+            d = np.sqrt(((allp[:, None] - allp[None]) ** 2).sum(-1)) + np.eye(len(allp)) * 1e9
+            i, j = np.unravel_index(np.argmin(d), d.shape)
+            if d[i, j] < MIN_SEPARATION:
+                names = [*self.point_names, *[f"anchor {k}" for k in range(len(self.anchors))]]
+                raise HeadError(f"{where}: {phone} has coincident points {names[i]} and {names[j]}")
+        for phone in _phones.VISEMES:
+            try:
+                _phones.borrow(phone, self.images)
+            except ValueError:
+                raise HeadError(
+                    f"{where}: no viseme covers {phone} "
+                    f"(neither it nor its class {_phones.CLASS_OF[phone]!r})"
+                ) from None
+
+    def save(self, path: str | Path) -> None:
+        """Write the head folder format (see `jaxtalk.head`); the folder is created."""
+        _folder.write(self, path)
+
+
+def default_head_path() -> Path:
+    """The head shipped with jaxtalk (built from GRID speaker s1)."""
+    return Path(__file__).parents[1] / "data" / "heads" / "grid-s1"
+
+
+def load_default(*, fitted: bool = True) -> Head:
+    """The shipped head (`Head.load` of `default_head_path`)."""
+    return Head.load(default_head_path(), fitted=fitted)
