@@ -51,12 +51,12 @@ class ContextOptions:
         return np.arange(-self.reach, self.reach + 1) * float(self.step)
 
 
-def design(pcs, times, starts, ends, visemes, offsets) -> np.ndarray:
-    """(T, W·n_visemes + k + 1) the regressors of every frame: the one-hot viseme at each offset,
-    the blend `pcs` (T, k), and 1."""
+def design(pcs, times, track: coarticulation.PhoneTrack, offsets) -> np.ndarray:
+    """(T, W·n_visemes + k + 1) the regressors of every frame at `times` of the phones `track`:
+    the one-hot viseme at each offset, the blend `pcs` (T, k), and 1."""
     times = np.asarray(times, np.float64)
     n_vis = len(_phones.VISEMES)
-    v = coarticulation.viseme_at(times[:, None] + offsets[None, :], starts, ends, visemes)
+    v = track.viseme_at(times[:, None] + offsets[None, :])
     onehot = np.zeros((len(times), len(offsets), n_vis))
     onehot[np.arange(len(times))[:, None], np.arange(len(offsets))[None, :], v] = 1.0
     return np.hstack([onehot.reshape(len(times), -1), np.asarray(pcs, np.float64), np.ones((len(times), 1))])
@@ -72,7 +72,7 @@ def fitted_blend(fit, sentences: Sequence[Sentence], head, *, rest_offset: bool 
 
 def speech_weight_of(s: Sentence) -> np.ndarray:
     """(T,) the weight the renderer gives the correction at each frame of `s`."""
-    return coarticulation.speech_weight(s.times, list(zip(s.phones, s.start, s.end, strict=True)))
+    return s.track.speech_weight(s.times)
 
 
 def apply_context(context, sentences: Sequence[Sentence], blend: np.ndarray) -> np.ndarray:
@@ -80,7 +80,7 @@ def apply_context(context, sentences: Sequence[Sentence], blend: np.ndarray) -> 
     out = np.array(blend, np.float64)
     for i, s in enumerate(sentences):
         n = len(s.times)
-        out[i, :n] = context.apply(out[i, :n], s.times, s.start, s.end, s.visemes, speech_weight_of(s))
+        out[i, :n] = context.apply(out[i, :n], s.times, s.track, speech_weight_of(s))
     return out
 
 
@@ -108,7 +108,7 @@ def fit_context(
         use = s.tracked & (weight > 0)
         if not np.any(use):
             continue
-        x = design(blend[i, :n], s.times, s.start, s.end, s.visemes, offsets)[use] * weight[use, None]
+        x = design(blend[i, :n], s.times, s.track, offsets)[use] * weight[use, None]
         gram += x.T @ x
         cross += x.T @ (observed[i, :n] - blend[i, :n])[use]
     penalty = np.full(n_cols, float(options.ridge))

@@ -62,6 +62,12 @@ class Sentence:
         """(M,) row of each phone in the viseme tables (`jaxtalk.phones.VISEMES` order)."""
         return np.array([_phones.VISEME_INDEX[p] for p in self.phones], np.int32)
 
+    @property
+    def track(self) -> coarticulation.PhoneTrack:
+        """The phones as the corrections read them (`jaxtalk.coarticulation.PhoneTrack`)."""
+        return coarticulation.PhoneTrack(np.asarray(self.start), np.asarray(self.end), self.visemes,
+                                         tuple(self.phones))  # fmt: skip
+
 
 def read_track(path: str | Path, *, n_points: int | None = None) -> Sentence:
     """Read one track file and check it; a `ValueError` names the file and what is wrong.

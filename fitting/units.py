@@ -111,5 +111,5 @@ def apply_units(units, sentences: Sequence[Sentence], pcs: np.ndarray, *, occ=No
     for i, s in enumerate(sentences):
         n = len(s.times)
         use = units if occ is None else units_from(occ, options, leave_out=i)
-        out[i, :n] = use.apply(out[i, :n], s.times, s.start, s.end, s.visemes, speech_weight_of(s))
+        out[i, :n] = use.apply(out[i, :n], s.times, s.track, speech_weight_of(s))
     return out

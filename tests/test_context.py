@@ -54,14 +54,16 @@ def test_correction_equals_the_plain_reference(rng):
     names = [phones.VISEMES[v] for v in vis]
     want = reference.context_correction(ctx.offsets, ctx.table, ctx.pcs, ctx.bias, pcs, times, names,
                                         edges[:-1], edges[1:], phones.VISEME_INDEX)  # fmt: skip
-    got = ctx.correction(pcs, times, edges[:-1], edges[1:], vis)
+    track = coarticulation.PhoneTrack.create(zip(labels, edges[:-1], edges[1:], strict=True))
+    assert np.array_equal(track.visemes, vis)
+    got = ctx.correction(pcs, times, track)
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
     # a head twice the size: the viseme terms and the bias scale, the blend's term is the blend's
-    got2 = ctx.correction(2 * pcs, times, edges[:-1], edges[1:], vis, scale=2.0)
+    got2 = ctx.correction(2 * pcs, times, track, scale=2.0)
     np.testing.assert_allclose(got2, 2 * want, rtol=1e-12, atol=1e-12)
     # weight 0 leaves the blend, weight 1 adds all of it
     w = (times > 0.3).astype(float)
-    out = ctx.apply(pcs, times, edges[:-1], edges[1:], vis, w)
+    out = ctx.apply(pcs, times, track, w)
     np.testing.assert_allclose(out, pcs + w[:, None] * want, atol=1e-12)
 
 

@@ -202,7 +202,7 @@ def test_restored_articulation_has_the_measured_moments(rng):
     out = art.apply(model)
     np.testing.assert_allclose(out.std(axis=0), real.std(axis=0), rtol=1e-10)
     np.testing.assert_allclose(out.mean(axis=0), real.mean(axis=0), atol=1e-9)
-    np.testing.assert_allclose(art.apply(model, np.zeros(len(model))), model)  # weight 0: unchanged
+    np.testing.assert_allclose(art.apply(model, weight=np.zeros(len(model))), model)  # weight 0: unchanged
     # one gain for every PC, from a feature of them: the feature gets the measured spread back
     feature = lambda pcs: pcs @ np.array([0.5, 1.0, -0.25])  # noqa: E731
     one = coarticulation.Articulation.measure(model, real, feature)

@@ -41,19 +41,21 @@ def test_pull_equals_the_plain_reference(rng):
     times = np.arange(-0.1, 1.0, 0.01)
     want_t, want_s = reference.units_pull(units.keys, units.counts, units.means, units.weight, units.kappa,
                                           times, labels, edges[:-1], edges[1:], V)  # fmt: skip
-    got_t, got_s = units.pull(times, edges[:-1], edges[1:], vis)
+    track = coarticulation.PhoneTrack.create(zip(labels, edges[:-1], edges[1:], strict=True))
+    got_t, got_s = units.pull(times, track)
     np.testing.assert_allclose(got_t, want_t, atol=1e-12)
     np.testing.assert_allclose(got_s, want_s, atol=1e-12)
     # B, AA and IY have units, T's context (AA, T, IY) has none, silence never has
-    held = coarticulation.viseme_at(times, edges[:-1], edges[1:], vis)
+    held = track.viseme_at(times)
+    assert np.array_equal(held, coarticulation.viseme_at(times, edges[:-1], edges[1:], vis))
     assert np.all(got_s[held == V["T"]] == 0) and np.all(got_s[held == V["SIL"]] == 0)
     assert np.allclose(got_s[held == V["AA"]], 0.6 * 4 / 6)
     # twice the head: twice the trajectory; the same strength
-    np.testing.assert_allclose(units.pull(times, edges[:-1], edges[1:], vis, scale=2.0)[0], 2 * want_t)
+    np.testing.assert_allclose(units.pull(times, track, scale=2.0)[0], 2 * want_t)
     # weight 1, kappa 0: a frame under a unit becomes the unit's trajectory there
     full = Units(units.keys, units.counts, units.means, 1.0, 0.0)
     pcs = rng.normal(size=(len(times), k))
-    out = full.apply(pcs, times, edges[:-1], edges[1:], vis)
+    out = full.apply(pcs, times, track)
     under = got_s > 0
     np.testing.assert_allclose(out[under], got_t[under], atol=1e-12)
     np.testing.assert_array_equal(out[~under], pcs[~under])
@@ -145,10 +147,9 @@ def test_units_in_the_parameter_file_and_the_plan(tmp_path, head, rng):
     # during speech the plan shows the units (weight 1), faded into the silences; the rest is the head's
     on = render.plan(utt, head, params=tmp_path / "p.npz")
     off = render.plan(utt, head, params=tmp_path / "p.npz", units=False)
-    starts = np.array([p.start for p in utt.phones])
-    ends = np.array([p.end for p in utt.phones])
-    vis = np.array([V[p] for p in labels])
-    target, strength = back.units.pull(on.times, starts, ends, vis)
+    track = coarticulation.PhoneTrack.create(utt.phones)
+    assert track.visemes.tolist() == [V[p] for p in labels] and track.labels == utt.labels
+    target, strength = back.units.pull(on.times, track)
     weight = coarticulation.speech_weight(on.times, [(p.label, p.start, p.end) for p in utt.phones])
 
     def pcs(plan):

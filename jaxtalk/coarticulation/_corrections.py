@@ -7,13 +7,15 @@ closed form by ``python -m fitting`` and stored in the parameter file (`jaxtalk.
 - `Units`: triphone units (Video Rewrite's, averaged), which the corrected blend moves toward;
 - `Articulation`: the articulation strength restored (global-variance compensation).
 
-`speech_weight` says where speech is (the corrections fade in and out with it); `viseme_at` which
-viseme each time falls in.
+They share one interface (`Correction`) and read the phones as one type, `PhoneTrack`, which also
+says where speech is (`speech_weight`: the corrections fade in and out with it) and which viseme
+each time falls in (`viseme_at`).
 """
 
 from __future__ import annotations
 
 import dataclasses
+from typing import Protocol
 
 import numpy as np
 
@@ -62,10 +64,13 @@ class Articulation:
             gain = np.full(model.shape[1], ratio)
         return cls(model.mean(axis=0), real.mean(axis=0), np.maximum(gain, 1e-3))
 
-    def apply(self, pcs, weight=1.0, *, scale: float = 1.0, posture: bool = True) -> np.ndarray:
+    def apply(self, pcs, times=None, track: PhoneTrack | None = None, weight=1.0, *, scale: float = 1.0,
+              posture: bool = True) -> np.ndarray:  # fmt: skip
         """`pcs` (…, k) compensated, by `weight` (…,) in [0, 1] (1: fully); `scale`: the ratio
         of the head's size to the one the parameters were fitted on; `posture`: with the speaking
-        posture (False: in the fit's rest-aligned frame, as its evaluation compares)."""
+        posture (False: in the fit's rest-aligned frame, as its evaluation compares). The strength
+        is the same at every frame: `times` and `track` (the `Correction` interface's) are not
+        read."""
         pcs = np.asarray(pcs)
         moved = scale * self.real_mean + self.gain * (pcs - scale * self.model_mean)
         if posture and self.posture is not None:
@@ -105,6 +110,55 @@ def viseme_at(times, starts, ends, visemes) -> np.ndarray:
 
 
 @dataclasses.dataclass(frozen=True)
+class PhoneTrack:
+    """The phones of an utterance as the corrections read them: `starts`, `ends` (M,) seconds and
+    `visemes` (M,) rows of `jaxtalk.phones.VISEMES`, in order, and their `labels`. Made from the
+    phones of an utterance (`create`); the blend's own padded form is
+    `jaxtalk.coarticulation.Segments`."""
+
+    starts: np.ndarray
+    ends: np.ndarray
+    visemes: np.ndarray
+    labels: tuple[str, ...]
+
+    @classmethod
+    def create(cls, phones) -> PhoneTrack:
+        """The track of `phones`: `jaxtalk.speech.Interval`s (or anything with ``label``,
+        ``start`` and ``end``), or (label, start, end) tuples."""
+        from jaxtalk import phones as _phones
+
+        triples = [(p.label, p.start, p.end) if hasattr(p, "label") else tuple(p) for p in phones]
+        labels = tuple(str(label) for label, _, _ in triples)
+        return cls(
+            np.array([float(s) for _, s, _ in triples]),
+            np.array([float(e) for _, _, e in triples]),
+            np.array([_phones.VISEME_INDEX[label] for label in labels], np.int32),
+            labels,
+        )
+
+    def spans(self) -> list[tuple[str, float, float]]:
+        """The phones as (label, start, end)."""
+        return list(zip(self.labels, self.starts.tolist(), self.ends.tolist(), strict=True))
+
+    def speech_weight(self, times, *, fade: float = 0.1) -> np.ndarray:
+        """`speech_weight` of the frames at `times`: 1 in speech, 0 a `fade` away from it."""
+        return speech_weight(times, self.spans(), fade=fade)
+
+    def viseme_at(self, times) -> np.ndarray:
+        """`viseme_at` of `times`: the viseme of the phone that holds each time."""
+        return viseme_at(times, self.starts, self.ends, self.visemes)
+
+
+class Correction(Protocol):
+    """What the renderer adds to the blend during speech, in order: `Context`, then `Units`, then
+    `Articulation`. Each takes the blend `pcs` (T, k) at `times` (T,) of the phones `track`, the
+    speech weight (T,) in [0, 1] (`PhoneTrack.speech_weight`), and `scale`, the ratio of the
+    head's size to the one it was fitted on; and returns the corrected (T, k)."""
+
+    def apply(self, pcs, times, track: PhoneTrack, weight=1.0, *, scale: float = 1.0) -> np.ndarray: ...
+
+
+@dataclasses.dataclass(frozen=True)
 class Context:
     """A correction of the blend from the phones around each frame: a sliding window over the
     phone sequence, as in Taylor et al.'s speech animation (SIGGRAPH 2017), here linear.
@@ -129,18 +183,18 @@ class Context:
     pcs: np.ndarray
     bias: np.ndarray
 
-    def correction(self, pcs, times, starts, ends, visemes, *, scale: float = 1.0) -> np.ndarray:
-        """(T, k) Δ at `times` (T,) for the blend `pcs` (T, k) of the phones `starts`, `ends`,
-        `visemes` (M,); `scale`: the ratio of the head's size to the one it was fitted on."""
+    def correction(self, pcs, times, track: PhoneTrack, *, scale: float = 1.0) -> np.ndarray:
+        """(T, k) Δ at `times` (T,) for the blend `pcs` (T, k) of the phones `track`; `scale`: the
+        ratio of the head's size to the one it was fitted on."""
         pcs = np.asarray(pcs, np.float64)
         times = np.asarray(times, np.float64)
-        v = viseme_at(times[:, None] + self.offsets[None, :], starts, ends, visemes)  # (T, W)
+        v = track.viseme_at(times[:, None] + self.offsets[None, :])  # (T, W)
         rows = self.table[np.arange(len(self.offsets))[None, :], v]  # (T, W, k)
         return scale * (rows.sum(axis=1) + self.bias) + pcs @ self.pcs
 
-    def apply(self, pcs, times, starts, ends, visemes, weight=1.0, *, scale: float = 1.0) -> np.ndarray:
+    def apply(self, pcs, times, track: PhoneTrack, weight=1.0, *, scale: float = 1.0) -> np.ndarray:
         """`pcs` (T, k) corrected, by `weight` (T,) in [0, 1] (1: fully); as `correction`."""
-        delta = self.correction(pcs, times, starts, ends, visemes, scale=scale)
+        delta = self.correction(pcs, times, track, scale=scale)
         w = np.asarray(weight, np.float64)
         w = w[..., None] if w.ndim else w
         return (np.asarray(pcs) + w * delta).astype(np.asarray(pcs).dtype)
@@ -176,15 +230,15 @@ class Units:
     weight: float
     kappa: float
 
-    def pull(self, times, starts, ends, visemes, *, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-        """The unit trajectory (T, k) at `times` (T,) of the phones `starts`, `ends`, `visemes`
-        (M,), and its strength (T,) in [0, 1] (0 where no unit applies); `scale`: the ratio of the
-        head's size to the one it was fitted on."""
+    def pull(self, times, track: PhoneTrack, *, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+        """The unit trajectory (T, k) at `times` (T,) of the phones `track`, and its strength (T,)
+        in [0, 1] (0 where no unit applies); `scale`: the ratio of the head's size to the one it
+        was fitted on."""
         from jaxtalk import phones as _phones
 
         times = np.asarray(times, np.float64)
-        starts, ends = np.asarray(starts, np.float64), np.asarray(ends, np.float64)
-        visemes = np.asarray(visemes, np.int64)
+        starts, ends = np.asarray(track.starts, np.float64), np.asarray(track.ends, np.float64)
+        visemes = np.asarray(track.visemes, np.int64)
         n_pos, k = self.means.shape[1:]
         target = np.zeros((len(times), k))
         strength = np.zeros(len(times))
@@ -214,9 +268,9 @@ class Units:
         strength[use] = self.weight * n / (n + self.kappa)
         return target, strength
 
-    def apply(self, pcs, times, starts, ends, visemes, weight=1.0, *, scale: float = 1.0) -> np.ndarray:
+    def apply(self, pcs, times, track: PhoneTrack, weight=1.0, *, scale: float = 1.0) -> np.ndarray:
         """`pcs` (T, k) drawn toward the units, by `weight` (T,) in [0, 1] (1: fully); as `pull`."""
         pcs = np.asarray(pcs)
-        target, strength = self.pull(times, starts, ends, visemes, scale=scale)
+        target, strength = self.pull(times, track, scale=scale)
         w = (np.asarray(weight, np.float64) * strength)[:, None]
         return (pcs + w * (target - pcs)).astype(pcs.dtype)

@@ -70,6 +70,7 @@ from jaxtalk.render._settings import Recording as Recording
 from jaxtalk.render._settings import RenderSettings as RenderSettings
 from jaxtalk.render._settings import Source as Source
 from jaxtalk.render._settings import Text as Text
+from jaxtalk.render._settings import utterance_of as utterance_of
 from jaxtalk.render._synth import CHUNK as CHUNK
 from jaxtalk.render._synth import DEFAULT_MODE as DEFAULT_MODE
 from jaxtalk.render._synth import MODES as MODES
@@ -118,7 +119,7 @@ def say(text: str, head: Head | str | None = None, *, mode: str = DEFAULT_MODE, 
     settings = RenderSettings.create(
         {"mode": mode, "fps": fps, "motion": motion, "blinks": blinks, "seed": seed}
     )
-    utt = Text(text, voice, rate).utterance()
+    utt = utterance_of(Text(text, voice, rate))
     return _render(utt, head, params, settings)
 
 

@@ -11,7 +11,7 @@ from jaxtalk import _cli, _io, living, speech
 from jaxtalk.head import Head
 from jaxtalk.render import _cache
 from jaxtalk.render._plan import plan
-from jaxtalk.render._settings import DEFAULT_FPS, Job, RenderSettings
+from jaxtalk.render._settings import DEFAULT_FPS, Job, RenderSettings, utterance_of
 from jaxtalk.render._synth import DEFAULT_MODE
 from jaxtalk.render._video import video_output, write_video_to, write_wav
 
@@ -157,7 +157,7 @@ class Renderer:
             # every output claimed before any work: a path that cannot be written fails at once
             video, timeline, wav = claim_outputs(out, job)
             head = _cache.head(s.head, s.size)
-            utt = job.source.utterance()
+            utt = utterance_of(job.source)
             _cli.check_interrupted()
             synth = _cache.synthesiser(head, s.mode, s.kernel, s.grid)
             p = plan(utt, head, fps=s.fps, params=_cache.coarticulation(head, s.params))

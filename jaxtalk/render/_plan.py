@@ -169,16 +169,13 @@ def plan(
     correct = co.context if context else None
     draw = co.units if units else None
     restore = co.articulation if articulation else None
-    if correct is not None or draw is not None or restore is not None:
-        spans = [(p.label, p.start, p.end) for p in utterance.phones]
-        weight = coarticulation.speech_weight(padded, spans).astype(np.float32)
+    corrections = [c for c in (correct, draw, restore) if c is not None]
+    if corrections:
+        track = coarticulation.PhoneTrack.create(utterance.phones)
+        weight = track.speech_weight(padded).astype(np.float32)
         pcs = np.asarray(pcs)
-    if correct is not None:
-        pcs = correct.apply(pcs, padded, starts, ends, vis, weight, scale=co.scale)
-    if draw is not None:
-        pcs = draw.apply(pcs, padded, starts, ends, vis, weight, scale=co.scale)
-    if restore is not None:
-        pcs = restore.apply(pcs, weight, scale=co.scale)
+        for c in corrections:  # the context, then the units, then the articulation restored
+            pcs = c.apply(pcs, padded, track, weight, scale=co.scale)
     if vis[-1] == _phones.VISEME_INDEX[_phones.SILENCE]:
         pcs = settle(pcs, padded, starts[-1], times[-1], targets_pc[vis[-1]])
     shapes = np.asarray(model.reconstruct(pcs))[: len(times)]

@@ -88,17 +88,12 @@ class RenderSettings:
             out["size"] = _whole(size, name["size"], low=1, what="a height in pixels")
         if _given(values, "fps") is not None:
             out["fps"] = check_fps(values["fps"], name["fps"])
-        mode = _given(values, "mode")
-        if mode is not None:
-            if mode not in MODES:
-                raise ValueError(f"{name['mode']}: expected one of {', '.join(MODES)}, got {mode!r}")
-            out["mode"] = mode
-        kernel = _given(values, "kernel")
-        if kernel is not None:
-            if kernel not in warp.KERNELS:
-                known = ", ".join(warp.KERNELS)
-                raise ValueError(f"{name['kernel']}: expected one of {known}, got {kernel!r}")
-            out["kernel"] = kernel
+        for key, known in (("mode", MODES), ("kernel", warp.KERNELS), ("motion", MOTIONS)):
+            value = _given(values, key)
+            if value is not None:
+                if value not in known:
+                    raise ValueError(f"{name[key]}: expected one of {', '.join(known)}, got {value!r}")
+                out[key] = value
         grid = _given(values, "grid")
         if grid is not None and str(grid) != "auto":
             try:
@@ -106,11 +101,6 @@ class RenderSettings:
             except ValueError:
                 said = f"{name['grid']}: expected a positive integer or auto, got {grid!r}"
                 raise ValueError(said) from None
-        motion = _given(values, "motion")
-        if motion is not None:
-            if motion not in MOTIONS:
-                raise ValueError(f"{name['motion']}: expected one of {', '.join(MOTIONS)}, got {motion!r}")
-            out["motion"] = motion
         blinks = _given(values, "blinks")
         if blinks is not None:
             said = {True: "on", False: "off"}.get(blinks, blinks) if isinstance(blinks, bool) else blinks
@@ -141,11 +131,6 @@ class Text:
     voice: str | None = None
     rate: int | None = None
 
-    def utterance(self):
-        from jaxtalk import speech
-
-        return speech.say_text(self.text, voice=self.voice, rate=self.rate)
-
 
 @dataclasses.dataclass(frozen=True)
 class Recording:
@@ -153,11 +138,6 @@ class Recording:
 
     audio: str
     transcript: str
-
-    def utterance(self):
-        from jaxtalk import speech
-
-        return speech.from_transcript(self.audio, self.transcript)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -167,14 +147,23 @@ class Aligned:
     audio: str
     alignment: str
 
-    def utterance(self):
-        from jaxtalk import speech
-
-        return speech.from_alignment(self.audio, self.alignment)
-
 
 #: What a render says.
 Source = Text | Recording | Aligned
+
+
+def utterance_of(source: Source):
+    """The `jaxtalk.speech.Utterance` of `source`: the text spoken, or the recording aligned."""
+    from jaxtalk import speech
+
+    match source:
+        case Text():
+            return speech.say_text(source.text, voice=source.voice, rate=source.rate)
+        case Recording():
+            return speech.from_transcript(source.audio, source.transcript)
+        case Aligned():
+            return speech.from_alignment(source.audio, source.alignment)
+    raise ValueError(f"source: expected Text, Recording or Aligned, got {type(source).__name__}")
 
 
 def source_of(values: Mapping, *, prefix: str = "") -> Source:
