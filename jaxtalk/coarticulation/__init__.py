@@ -1,6 +1,10 @@
 """Cohen–Massaro coarticulation (paper eqs. 11–12), the corrections fitted on top of it, and the
 parameter file.
 
+Conventions: times are in seconds; a *segment* is one spoken phone, with the index of its viseme
+(a row of the targets and parameter tables), its start and end. Targets and parameters are per
+viseme × principal component: arrays of shape (n_visemes, n_pcs).
+
 The modules, in the order a reader meets them:
 
 - `_dominance`: the paper's dominance functions and blend (`DominanceParams`, `Segments`,

@@ -29,11 +29,12 @@
 model (paper §5) is fitted on load from the visemes' points.
 
 The modules: `_model` (`Head` and its checks), `_folder` (the folder format, read and written),
-`_appearance` (the samples' appearance distances), `_sheet` (the contact sheet) and `__main__`
-(``python -m jaxtalk.head show``).
+`_appearance` (the samples' appearance distances), `_sheet` (the contact sheet) and `_cli`
+(``python -m jaxtalk.head show``, `main`).
 """
 
 from jaxtalk.head._appearance import sample_appearance as sample_appearance
+from jaxtalk.head._cli import main as main
 from jaxtalk.head._folder import APPEARANCE as APPEARANCE
 from jaxtalk.head._folder import MANIFEST as MANIFEST
 from jaxtalk.head._folder import PARAMS as PARAMS
