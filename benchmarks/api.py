@@ -54,8 +54,7 @@ def main() -> None:
     def reused():
         utt = speech.say_text(SECOND)
         p = plan(utt, head)
-        made, _ = living.living_frames(synth.frames(p), head.idle, utt.phones, p.times, 25.0,
-                                     {"motion": "natural", "blinks": "on", "seed": 0})  # fmt: skip
+        made, _ = living.living_frames(synth.frames(p), head.idle, utt.phones, p.times, 25.0)
         return np.stack(list(made))
 
     reuse = [timed(reused)[0] for _ in range(args.repeats)]
