@@ -8,12 +8,13 @@ frames of a static face, unchanged by the living face's motion and blinks):
   parameters), in every mode such a head has. Its pins never change: old heads render as they
   always did.
 - ``default``: the shipped head, in every mode.
-- ``selection``: the shipped head in the samples mode, saying a longer utterance (4.7 s, 47
-  phones), whose sample selection makes enough choices to notice a change of its costs (by 20 %;
-within ±15 % of the switch cost its choices stay the same).
+- ``selection``: the shipped head's sample selection (the samples mode's two samples per frame
+  and the weight of the second) for a longer utterance (4.7 s, 47 phones), which makes enough
+  choices to notice a change of its costs (by 20 %; within ±15 % of the switch cost its choices
+  stay the same). Its frames are the samples warped as the default head's samples case pins.
 
 `tests/data/render/frames/` holds the frames themselves, one lossless video a case (H.264 in RGB
-at qp 0: decoded, it gives back the exact bytes; 116 frames at 256² take about 2 MB).
+at qp 0: decoded, it gives back the exact bytes), and the selection as JSON.
 
 **The tolerance.** A frame matches its pin when no value is more than 1 grey level off and at most
 `SHARE` (0.5 %) of its values differ at all. Float rounding moves a value across a rounding edge
@@ -84,23 +85,36 @@ def head_of(which: str) -> Head:
     return Head.load(OLD_HEAD if which == "old-format" else default_head_path())
 
 
-def frames_of(which: str, mode: str, head: Head | None = None, **selection) -> np.ndarray:
-    """The frames of one case: (T, H, W, 3) uint8. `head` and `selection` (the samples mode's
-    costs) replace the case's own, for the deliberate changes."""
+def frames_of(which: str, mode: str, head: Head | None = None) -> np.ndarray:
+    """The frames of one case: (T, H, W, 3) uint8. `head` replaces the case's own, for the
+    deliberate changes."""
     head = head_of(which) if head is None else head
-    if which == "selection":
-        synth = Synthesiser(head, mode="samples")
-        synth.selection = {**synth.selection, **selection}
-        return np.stack(list(synth.frames(plan(utterance(LONG_LABELS, LONG_DURATIONS), head, fps=25))))
-    assert not selection, "the selection's costs are changed in the selection case"
     return render.render_utterance(utterance(), head, mode=mode, motion="still", blinks=False).frames
 
 
-CASES = (
-    [("old-format", m) for m in OLD_MODES]
-    + [("default", m) for m in render.MODES]
-    + [("selection", "samples")]
-)
+def selection_of(**costs) -> dict[str, list]:
+    """The shipped head's selection for the long utterance: per frame the two samples blended and
+    the second's weight. `costs` replace the selection's own (the deliberate changes)."""
+    head = head_of("default")
+    synth = Synthesiser(head, mode="samples")
+    synth.selection = {**synth.selection, **costs}
+    a, b, w = synth.select(plan(utterance(LONG_LABELS, LONG_DURATIONS), head, fps=25))
+    return {"a": np.asarray(a).tolist(), "b": np.asarray(b).tolist(), "w": np.round(w, 6).tolist()}
+
+
+def selection_mismatches(got: dict, want: dict) -> list[str]:
+    """The frames whose samples differ from the pin, or whose weight is 1e-4 or more off."""
+    if len(got["a"]) != len(want["a"]):
+        return [f"{len(got['a'])} frames, pinned {len(want['a'])}"]
+    a, b, w = (np.asarray(got[k]) for k in "abw")
+    same = (a == np.asarray(want["a"])) & (b == np.asarray(want["b"]))
+    ok = same & (np.abs(w - np.asarray(want["w"])) < 1e-4)
+    return [f"frame {k}: samples {a[k]}, {b[k]} at {w[k]:.4f}, pinned {want['a'][k]}, {want['b'][k]} at "
+            f"{want['w'][k]:.4f}" for k in np.flatnonzero(~ok)]  # fmt: skip
+
+
+CASES = [("old-format", m) for m in OLD_MODES] + [("default", m) for m in render.MODES]
+SELECTION = PINS / "selection-samples.json"
 
 
 def pin_path(which: str, mode: str) -> Path:
@@ -166,6 +180,12 @@ def test_frames_match_the_pinned_ones(which, mode):
     )
 
 
+def test_the_selection_matches_its_pin():
+    _skip_without_default("default")
+    wrong = selection_mismatches(selection_of(), json.loads(SELECTION.read_text(encoding="utf-8")))
+    assert not wrong, "the samples mode's selection differs from its pin:\n  " + "\n  ".join(wrong[:8])
+
+
 def _colour_unmatched(head: Head) -> Head:
     """The head's samples with the colour shift that the head builder's matching removed put back
     on (build-report.json records each sample's shift of the skin's mean CIE Lab)."""
@@ -207,8 +227,11 @@ def test_a_small_change_is_caught(what, which, mode):
     """Each of these small changes of the picture takes frames outside the tolerance."""
     _skip_without_default(which)
     if what.startswith("the switch"):
-        got = frames_of(which, mode, switch=float(what.split()[3]))
-    elif "colour" in what:
+        got = selection_of(switch=float(what.split()[3]))
+        pinned = json.loads(SELECTION.read_text(encoding="utf-8"))
+        assert selection_mismatches(got, pinned), f"{what}: the selection still matches its pin"
+        return
+    if "colour" in what:
         got = frames_of(which, mode, head=_colour_unmatched(head_of(which)))
     else:
         got = frames_of(which, mode, head=_moved(head_of(which), "AA", 0.5))
@@ -256,5 +279,8 @@ if __name__ == "__main__":
         if w in which:
             write_pin(pin_path(w, m), frames_of(w, m))
             print(f"wrote {pin_path(w, m)}")
+    if "selection" in which:
+        SELECTION.write_text(json.dumps(selection_of()) + "\n", encoding="utf-8")
+        print(f"wrote {SELECTION}")
     meta = {"jax": jax.__version__, "machine": _machine()}
     (PINS / "pins.json").write_text(json.dumps(meta, indent=1) + "\n", encoding="utf-8")
