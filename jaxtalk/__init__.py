@@ -6,6 +6,7 @@ Cohen–Massaro coarticulation. Engine conventions: images are (H, W, C) floats 
 are (n, 2) arrays of (x, y) pixel coordinates.
 """
 
+from jaxtalk._version import __version__ as __version__
 from jaxtalk.coarticulation import DominanceParams as DominanceParams
 from jaxtalk.coarticulation import Segments as Segments
 from jaxtalk.coarticulation import blend as blend
@@ -33,6 +34,3 @@ def __getattr__(name: str):
 
         return getattr(render, name)
     raise AttributeError(f"module 'jaxtalk' has no attribute {name!r}")
-
-
-__version__ = "0.1.0"

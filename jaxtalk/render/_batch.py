@@ -291,19 +291,19 @@ def _on_cluster(client, pending: list[tuple[int, Job]]) -> Iterator[tuple[int, R
 
 def _check_workers(client) -> None:
     def version() -> str:
-        import jaxtalk
+        from jaxtalk._version import __version__
 
-        return jaxtalk.__version__
+        return __version__
 
-    import jaxtalk
+    from jaxtalk._version import __version__
 
     try:
         versions = client.run(version)
     except ImportError as err:
         raise ValueError(f"a worker of the cluster cannot import jaxtalk ({err})") from None
     for address, theirs in versions.items():
-        if theirs != jaxtalk.__version__:
-            raise ValueError(f"worker {address} has jaxtalk {theirs}, this process {jaxtalk.__version__}")
+        if theirs != __version__:
+            raise ValueError(f"worker {address} has jaxtalk {theirs}, this process {__version__}")
 
 
 def _close(client, *, stop_now: bool = False) -> None:

@@ -26,7 +26,7 @@ from starlette.responses import FileResponse, JSONResponse, Response, StreamingR
 from starlette.routing import Mount, Route
 from starlette.staticfiles import StaticFiles
 
-import jaxtalk
+from jaxtalk._version import __version__
 from jaxtalk.serve import _stream
 from jaxtalk.serve._service import DEFAULT_RATE, DEFAULT_VOICE, RATES, Busy, FieldError, Service, Upload
 
@@ -117,7 +117,7 @@ def create_app(service: Service) -> Starlette:
 
     @api
     async def health(request: Request) -> Response:
-        return JSONResponse({**service.health(), "version": jaxtalk.__version__})
+        return JSONResponse({**service.health(), "version": __version__})
 
     @api
     async def heads(request: Request) -> Response:
