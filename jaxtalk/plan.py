@@ -1,4 +1,11 @@
-"""The plan of an utterance: which visemes, weights and target shapes every frame uses."""
+"""The plan of an utterance: which visemes, weights and target shapes every frame uses.
+
+`plan` places each phone's viseme on the timeline and blends the targets with the head's
+coarticulation (`Coarticulation`, resolved once from whatever the caller gave), then applies its
+fitted corrections. The renderer synthesises frames from a plan (`jaxtalk.render`), and the cue
+builder reads the lips of one (`jaxtalk.cues.mouth_cues`), so it sits below both. `check_fps` is
+the one frame-rate rule of every way in.
+"""
 
 from __future__ import annotations
 

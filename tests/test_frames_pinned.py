@@ -46,7 +46,7 @@ import pytest
 
 from jaxtalk import render
 from jaxtalk.head import Head, default_head_path
-from jaxtalk.render._plan import plan
+from jaxtalk.plan import plan
 from jaxtalk.render._synth import Synthesiser
 from jaxtalk.speech.utterance import Interval, Utterance
 

@@ -140,9 +140,7 @@ def test_the_layers_cover_every_module():
 def test_imports_run_downward(name):
     table = {**layers(), "__main__": 99}
     own = table[layer_unit(MODULES[name])]
-    # the `jaxtalk` package itself is imported for its `__version__`: its `say` and the rest of
-    # its facade import the renderer lazily, only when called (as a front end, layer 4)
-    targets = sorted(imported(MODULES[name]) - {"jaxtalk"})
+    targets = sorted(imported(MODULES[name]))
     up = [f"{m} (layer {table[layer_unit(MODULES[m])]})" for m in targets
           if table[layer_unit(MODULES[m])] > own]  # fmt: skip
     assert not up, f"{name} (layer {own}) imports a higher layer: {', '.join(up)}"

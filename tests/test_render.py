@@ -469,7 +469,7 @@ def test_one_synthesiser_shared_by_two_threads(finishes):
 def test_a_render_of_text_ends_at_rest():
     """The last frame's shape is the head's rest, the shape a pause shows; the mouth eases onto it
     over the final silence (a smoothstep), not in a jump."""
-    from jaxtalk.render._plan import plan
+    from jaxtalk.plan import plan
     from jaxtalk.speech.utterance import Interval, Utterance
 
     head = render.load_head(None)
@@ -489,7 +489,7 @@ def test_a_render_of_text_ends_at_rest():
 
 
 def test_settle_is_a_smoothstep_onto_rest():
-    from jaxtalk.render._plan import settle
+    from jaxtalk.plan import settle
 
     times = np.linspace(0.0, 1.0, 11)
     pcs = np.ones((11, 2), np.float32)

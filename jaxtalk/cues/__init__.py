@@ -7,8 +7,9 @@ alignment) instead of Rhubarb's recogniser, and writes Rhubarb's own files.
 
 - `from_phones` — cues from the phone labels, through a phone → shape table (`load_cue_map`,
   TOML) with Rhubarb's conventions for short cues (`smooth`).
-- `from_shapes` — cues from a lip trajectory (the coarticulated shapes of `jaxtalk.render.plan`):
-  the nearest of the cues' reference shapes (`references`) at every centisecond.
+- `from_shapes` — cues from a lip trajectory (the coarticulated shapes of `jaxtalk.plan.plan`):
+  the nearest of the cues' reference shapes (`references`) at every centisecond; `mouth_cues`
+  plans a head's lips for an utterance and calls it.
 - `dumps` / `write`, `loads` / `read` — Rhubarb's TSV, XML, JSON and Moho DAT formats.
 
 ``python -m jaxtalk.speech "Hello there" --cues hello.tsv`` writes them from the command line.
@@ -22,6 +23,7 @@ from jaxtalk.cues._formats import format_of as format_of
 from jaxtalk.cues._formats import loads as loads
 from jaxtalk.cues._formats import read as read
 from jaxtalk.cues._formats import write as write
+from jaxtalk.cues._lips import mouth_cues as mouth_cues
 from jaxtalk.cues._shapes import BASIC as BASIC
 from jaxtalk.cues._shapes import BASIC_OF as BASIC_OF
 from jaxtalk.cues._shapes import DEFAULT_TABLE as DEFAULT_TABLE

@@ -229,8 +229,8 @@ def from_shapes(
     **Arguments:**
 
     - `shapes`: (T, n_points, 2), the shape at t = k / 100 s for k = 0 … T − 1, with T at least the
-      number of centiseconds of the recording (`jaxtalk.render.plan(…, fps=100).targets`;
-      `jaxtalk.render.mouth_cues` plans them and calls this).
+      number of centiseconds of the recording (`jaxtalk.plan.plan(…, fps=100).targets`;
+      `mouth_cues` plans them and calls this).
     - `phones`, `duration`: the timing, as in `from_phones`: pauses are its SIL phones.
     - `refs`: letter → reference shape (`references`).
     - `cue_map`, `extended_shapes`, `smoothing`: as in `from_phones`.

@@ -23,11 +23,11 @@ Frames are made in fixed-size chunks by jitted, vmapped programs (the last chunk
 streamed to ffmpeg as they are made, so memory does not grow with the utterance; the output is
 written to a temporary file beside the target and renamed at the end.
 
-The modules: `_plan` (the plan of an utterance), `_synth` (the `Synthesiser`'s programs), `_cache`
-(the process's heads and compiled synthesisers), `_settings` (`RenderSettings`, `Source` and `Job`:
-the rules of a render, for every way in), `_video` (mp4, gif, PNG and WAV files), `_jobs` (config
-and manifest files, the render of a job),
-`_batch` (manifest runs, in this process or on a Dask cluster) and `_cli` (the command line).
+The plan of an utterance is `jaxtalk.plan`'s (re-exported here). The modules: `_synth` (the
+`Synthesiser`'s programs), `_cache` (the process's heads and compiled synthesisers), `_settings`
+(`RenderSettings`, `Source` and `Job`: the rules of a render, for every way in), `_video` (mp4,
+gif, PNG and WAV files), `_jobs` (config and manifest files, the render of a job), `_batch`
+(manifest runs, in this process or on a Dask cluster) and `_cli` (the command line).
 """
 
 from __future__ import annotations
@@ -42,6 +42,12 @@ import numpy as np
 
 from jaxtalk import living
 from jaxtalk.head import Head
+from jaxtalk.plan import DEFAULT_FPS as DEFAULT_FPS
+from jaxtalk.plan import Coarticulation as Coarticulation
+from jaxtalk.plan import Plan as Plan
+from jaxtalk.plan import coarticulation_for as coarticulation_for
+from jaxtalk.plan import frame_times as frame_times
+from jaxtalk.plan import plan as plan
 from jaxtalk.render import _cache
 from jaxtalk.render._batch import Row as Row
 from jaxtalk.render._batch import Summary as Summary
@@ -58,12 +64,6 @@ from jaxtalk.render._jobs import check_job as check_job
 from jaxtalk.render._jobs import load_head as load_head
 from jaxtalk.render._jobs import read_config as read_config
 from jaxtalk.render._jobs import read_manifest as read_manifest
-from jaxtalk.render._plan import DEFAULT_FPS as DEFAULT_FPS
-from jaxtalk.render._plan import Coarticulation as Coarticulation
-from jaxtalk.render._plan import Plan as Plan
-from jaxtalk.render._plan import coarticulation_for as coarticulation_for
-from jaxtalk.render._plan import frame_times as frame_times
-from jaxtalk.render._plan import plan as plan
 from jaxtalk.render._settings import Aligned as Aligned
 from jaxtalk.render._settings import Job as Job
 from jaxtalk.render._settings import Recording as Recording

@@ -27,7 +27,7 @@ from pathlib import Path
 
 from jaxtalk.coarticulation import FittedParams
 from jaxtalk.head import Head, default_head_path, load_default
-from jaxtalk.render._plan import Coarticulation
+from jaxtalk.plan import Coarticulation
 from jaxtalk.render._synth import Synthesiser
 
 #: The synthesisers kept at most (each holds its head's images on the device).

@@ -9,8 +9,8 @@ from pathlib import Path
 
 from jaxtalk import _cli, _io, living, speech
 from jaxtalk.head import Head
+from jaxtalk.plan import plan
 from jaxtalk.render import _cache
-from jaxtalk.render._plan import plan
 from jaxtalk.render._settings import DEFAULT_FPS, Job, RenderSettings, utterance_of
 from jaxtalk.render._synth import DEFAULT_MODE
 from jaxtalk.render._video import video_output, write_video_to, write_wav

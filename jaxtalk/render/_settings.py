@@ -21,7 +21,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from jaxtalk import warp
-from jaxtalk.render._plan import DEFAULT_FPS, check_fps
+from jaxtalk.plan import DEFAULT_FPS, check_fps
 from jaxtalk.render._synth import DEFAULT_MODE, MODES
 
 #: The head's motion: the speaker's own (`jaxtalk.living`), or none at all.

@@ -11,8 +11,8 @@ import numpy as np
 
 from jaxtalk import morph, warp
 from jaxtalk.head import Head
+from jaxtalk.plan import Plan
 from jaxtalk.render import _select
-from jaxtalk.render._plan import Plan
 
 MODES = ("samples", "coarticulated", "paper", "linear", "crossfade", "nearest")
 #: The mode used unless another is asked for: the one nearest the recordings (docs/benchmarks.md).

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxtalk import _io
-from jaxtalk.render._plan import DEFAULT_FPS, check_fps
+from jaxtalk.plan import DEFAULT_FPS, check_fps
 
 
 def write_video(path: str | Path, frames, audio: np.ndarray, sample_rate: int, *, fps: float = DEFAULT_FPS,

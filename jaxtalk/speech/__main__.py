@@ -129,9 +129,7 @@ def _check_cue_options(args, parser) -> None:
 def _write_cues(args, utt, events, path) -> None:
     table = cues.load_cue_map(args.cue_map)
     if args.cues_from == "lips":
-        from jaxtalk import render
-
-        made = render.mouth_cues(utt, args.head, cue_map=table, extended_shapes=args.extended_shapes)
+        made = cues.mouth_cues(utt, args.head, cue_map=table, extended_shapes=args.extended_shapes)
     else:
         made = cues.from_phones(utt.phones, utt.duration, cue_map=table, extended_shapes=args.extended_shapes)
     events.progress(0.9)
