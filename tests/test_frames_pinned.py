@@ -45,7 +45,7 @@ import numpy as np
 import pytest
 
 from jaxtalk import render
-from jaxtalk.head import Head, default_head_path
+from jaxtalk.head import Head, colour_unmatched, default_head_path
 from jaxtalk.plan import plan
 from jaxtalk.render._synth import Synthesiser
 from jaxtalk.speech.utterance import Interval, Utterance
@@ -186,22 +186,6 @@ def test_the_selection_matches_its_pin():
     assert not wrong, "the samples mode's selection differs from its pin:\n  " + "\n  ".join(wrong[:8])
 
 
-def _colour_unmatched(head: Head) -> Head:
-    """The head's samples with the colour shift that the head builder's matching removed put back
-    on (build-report.json records each sample's shift of the skin's mean CIE Lab)."""
-    from skimage.color import lab2rgb, rgb2lab
-
-    report = json.loads((default_head_path() / "build-report.json").read_text(encoding="utf-8"))
-    samples = {}
-    for phone, items in head.samples.items():
-        samples[phone] = []
-        for k, (image, points) in enumerate(items, start=1):
-            shift = report["visemes"][phone][k]["colour_shift"] or [0.0, 0.0, 0.0]
-            lab = rgb2lab(image) + np.asarray(shift)
-            samples[phone].append((np.clip(lab2rgb(lab) * 255 + 0.5, 0, 255).astype(np.uint8), points))
-    return dataclasses.replace(head, samples=samples)
-
-
 def _moved(head: Head, phone: str, by: float) -> Head:
     """`phone`'s points moved by `by` px right and down: its own image's too, where the head's
     shape model is not fitted to (a fitted head's parameters hold its shape model fixed)."""
@@ -232,7 +216,7 @@ def test_a_small_change_is_caught(what, which, mode):
         assert selection_mismatches(got, pinned), f"{what}: the selection still matches its pin"
         return
     if "colour" in what:
-        got = frames_of(which, mode, head=_colour_unmatched(head_of(which)))
+        got = frames_of(which, mode, head=colour_unmatched(head_of(which)))
     else:
         got = frames_of(which, mode, head=_moved(head_of(which), "AA", 0.5))
     pinned = read_pin(pin_path(which, mode), got.shape[1:3])

@@ -30,7 +30,7 @@ def head_with_samples(size=96) -> Head:
 def test_samples_round_trip_and_stack(tmp_path):
     head = head_with_samples()
     head.save(tmp_path / "h")
-    assert (tmp_path / "h" / "samples.json").is_file() and (tmp_path / "h" / "samples" / "AA-3.jpg").is_file()
+    assert (tmp_path / "h" / "samples.json").is_file() and (tmp_path / "h" / "samples" / "AA-3.webp").is_file()
     loaded = Head.load(tmp_path / "h")
     assert [len(v) for v in loaded.samples.values()] == [3]
     images, points, rows = loaded.stack_samples()
@@ -39,8 +39,7 @@ def test_samples_round_trip_and_stack(tmp_path):
     assert list(rows[n_own:]) == [phones.VISEME_INDEX["AA"]] * 3
     for k, o in enumerate(OPENINGS):
         np.testing.assert_allclose(points[n_own + k], synthetic.face_points(96, opening=o), atol=0.006)
-        drawn = synthetic.draw_face(synthetic.face_points(96, opening=o), 96) * 255
-        assert np.abs(images[n_own + k].astype(float) - drawn).mean() < 2.0  # JPEG, quality 95
+        assert np.array_equal(images[n_own + k], head.samples["AA"][k][0])  # stored losslessly
     aa = loaded.sample_rows()[phones.VISEME_INDEX["AA"]]
     assert len(aa) == 4 and aa[0] == loaded.phones.index("AA")
     # a phone that borrows (B from M) has the samples of the one it borrows
@@ -50,8 +49,9 @@ def test_samples_round_trip_and_stack(tmp_path):
     # the appearance distances are cached in the folder, and are those measured afresh
     assert (tmp_path / "h" / "samples-appearance.npy").is_file()
     np.testing.assert_allclose(loaded.sample_appearance(), head.sample_appearance(), rtol=1e-5)
-    fresh = sample_appearance(images, points, loaded.anchors)  # from the JPEG-decoded images
-    assert np.abs(fresh - loaded.sample_appearance()).max() < 0.1 * loaded.sample_appearance().max()
+    fresh = sample_appearance(images, points, loaded.anchors)  # from the images read back
+    # (the viseme images are floats rounded on their way to PNG: a level at most)
+    assert np.abs(fresh - loaded.sample_appearance()).max() < 0.01 * loaded.sample_appearance().max()
     assert small.sample_appearance().shape == (n_own + 3, n_own + 3)
 
 
@@ -278,3 +278,62 @@ def _face_landmarks(size):
     brows = np.stack([np.linspace(0.25, 0.75, 10) * size, np.full(10, 0.3 * size)], 1)
     rest = np.tile([[size / 2, size / 2]], (41, 1))
     return np.concatenate([jaw, brows, rest])
+
+
+# ------------------------------------------------------------------------------ one continuous face
+
+
+def _still_face_utterance() -> Utterance:
+    return Utterance(np.zeros(16000, np.float32), 16000, (
+        Interval("SIL", 0.0, 0.1), Interval("M", 0.1, 0.25), Interval("AA", 0.25, 0.55),
+        Interval("IY", 0.55, 0.8), Interval("SIL", 0.8, 1.0),
+    ))  # fmt: skip
+
+
+def test_the_mouth_mask_holds_every_lip_and_chin_point_and_spares_the_eyes():
+    head = head_with_samples()
+    mask = head.mouth_mask()
+    assert mask.shape == head.size and mask.dtype == np.float32 and 0.0 <= mask.min() and mask.max() <= 1.0
+    pts = np.concatenate([head.stack_points().reshape(-1, 2), *(p for _, p in head.samples["AA"])])
+    assert np.all(mask[np.round(pts[:, 1]).astype(int), np.round(pts[:, 0]).astype(int)] == 1.0)
+    eyes = np.round(head.anchors[:2]).astype(int)  # the synthetic face's eyes
+    assert np.all(mask[eyes[:, 1], eyes[:, 0]] == 0.0)
+    assert np.any((mask > 0.1) & (mask < 0.9)), "the seam fades rather than cuts"
+    bigger = head_with_samples(size=192)
+    assert bigger.mouth_mask().sum() == pytest.approx(4 * mask.sum(), rel=0.1)  # the margins scale
+
+
+def test_a_continuous_face_is_the_silence_image_away_from_the_mouth():
+    """Away from the mouth's mask a continuous face's frames are the silence image, every frame,
+    exactly; the whole face of each chosen sample differs there (the samples are other drawings)."""
+    import dataclasses
+
+    whole = head_with_samples()
+    moved = {p: [(np.roll(im, 3, axis=1), pt) for im, pt in items] for p, items in whole.samples.items()}
+    whole = dataclasses.replace(whole, samples=moved)  # the samples' eyes sit elsewhere
+    continuous = dataclasses.replace(whole, face="continuous")
+    utt = _still_face_utterance()
+    away = continuous.mouth_mask() == 0.0
+    silence = np.clip(np.round(continuous.images["SIL"] * 255), 0, 255).astype(np.uint8)
+    frames = render.render_utterance(utt, continuous, params="uniform", motion="still", blinks=False).frames
+    assert np.all(frames[:, away] == silence[away])
+    inside = continuous.mouth_mask() == 1.0
+    assert len({frames[t][inside].tobytes() for t in range(len(frames))}) > 3, "the mouth moves"
+    plain = render.render_utterance(utt, whole, params="uniform", motion="still", blinks=False).frames
+    assert np.abs(plain[:, away].astype(int) - silence[away]).max() > 20
+
+
+def test_the_face_setting_round_trips_and_a_bad_one_is_named(tmp_path):
+    import dataclasses
+
+    head = dataclasses.replace(head_with_samples(), face="continuous")
+    head.save(tmp_path / "h")
+    assert Head.load(tmp_path / "h").face == "continuous"
+    assert 'face = "continuous"' in (tmp_path / "h" / "head.toml").read_text()
+    head_with_samples().save(tmp_path / "old")
+    assert "face" not in (tmp_path / "old" / "head.toml").read_text()
+    assert Head.load(tmp_path / "old").face == "whole"  # a head without the key renders as before
+    toml = tmp_path / "h" / "head.toml"
+    toml.write_text(toml.read_text().replace('face = "continuous"', 'face = "half"'))
+    with pytest.raises(HeadError, match=r"head\.toml: face must be one of whole, continuous, got 'half'"):
+        Head.load(tmp_path / "h")

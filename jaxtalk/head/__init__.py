@@ -5,7 +5,9 @@
 - ``head.toml`` — the manifest: ``name``, ``source``, ``licence``, ``attribution``,
   ``image_size = [width, height]``, ``point_names`` (the 22 MPEG-4 FDP ids, in order, see
   `jaxtalk.features`), and ``anchors = [[x, y], …]``: points that stay fixed while speaking (eye
-  corners, nose, image border).
+  corners, nose, image border). Optional: ``face = "continuous"``, where the ``samples`` mode takes
+  only the mouth, jaw and chin from each chosen sample and the rest of the face from
+  ``SIL.png`` (`Head.mouth_mask`); without it (``"whole"``) each sample's whole face is shown.
 - ``<PHONE>.png`` — one RGB image per viseme, named by ARPAbet phone (``AA.png`` … ``Z.png``)
   plus ``SIL.png`` for silence. A head may lack some phones: they borrow from their viseme class
   (`jaxtalk.phones.borrow`), but every phone must be covered.
@@ -16,7 +18,7 @@
   unless told otherwise.
 - ``samples.json`` and ``samples/`` (optional) — more real frames of each phone, for the
   renderer's ``samples`` mode (unit selection): ``{"format": 1, "samples": {"AA": [{"image":
-  "samples/AA-1.jpg", "points": [[x, y], …22]}, …], …}}``. A phone's viseme image (``AA.png``) is
+  "samples/AA-1.webp", "points": [[x, y], …22]}, …], …}}``. A phone's viseme image (``AA.png``) is
   always its sample 0; ``samples.json`` lists the others, of phones that have their own image, each
   an RGB image of the head's size (JPEG or PNG) with its 22 points. A head without the file has one
   sample per viseme. ``samples-appearance.npy`` (optional, written with them) caches
@@ -33,6 +35,7 @@ The modules: `_model` (`Head` and its checks), `_folder` (the folder format, rea
 (``python -m jaxtalk.head show``, `main`).
 """
 
+from jaxtalk.head._appearance import colour_unmatched as colour_unmatched
 from jaxtalk.head._appearance import sample_appearance as sample_appearance
 from jaxtalk.head._cli import main as main
 from jaxtalk.head._folder import APPEARANCE as APPEARANCE

@@ -32,3 +32,27 @@ def sample_appearance(images: np.ndarray, points: np.ndarray, anchors=None, *, m
     flat = half.reshape(len(box), -1)
     sq = (flat**2).sum(axis=1)
     return np.maximum(sq[:, None] + sq[None, :] - 2.0 * flat @ flat.T, 0.0) / flat.shape[1]
+
+
+def colour_unmatched(head):
+    """`head` with each sample's colour matching undone, to first order: the shift of the skin's
+    mean CIE Lab that the head builder removed (its ``build-report.json`` records it per sample)
+    put back over the whole image. For measuring what the matching does (the pinned-frames test,
+    `benchmarks/realism.py`); a head without a build report is returned as it is."""
+    import dataclasses
+    import json
+
+    from skimage.color import lab2rgb, rgb2lab
+
+    report_file = head.path / "build-report.json" if head.path is not None else None
+    if report_file is None or not report_file.exists():
+        return head
+    report = json.loads(report_file.read_text(encoding="utf-8"))
+    samples = {}
+    for phone, items in head.samples.items():
+        samples[phone] = []
+        for k, (image, points) in enumerate(items, start=1):
+            shift = report["visemes"][phone][k]["colour_shift"] or [0.0, 0.0, 0.0]
+            lab = rgb2lab(image) + np.asarray(shift)
+            samples[phone].append((np.clip(lab2rgb(lab) * 255 + 0.5, 0, 255).astype(np.uint8), points))
+    return dataclasses.replace(head, samples=samples)

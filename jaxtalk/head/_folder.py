@@ -19,6 +19,10 @@ PARAMS = "coarticulation.npz"
 SAMPLES = "samples.json"
 SAMPLES_FORMAT = 1
 APPEARANCE = "samples-appearance.npy"
+#: How a head's samples mode composes a frame (``face`` in the manifest): "whole" shows each
+#: chosen sample's whole face; "continuous" takes the mouth, jaw and chin from the sample and the
+#: rest of the face from the silence image, one still source (`jaxtalk.head.Head.mouth_mask`).
+FACES = ("whole", "continuous")
 #: Feature points closer than this (px) count as coincident.
 MIN_SEPARATION = 0.5
 
@@ -118,6 +122,9 @@ def read(path: str | Path, *, fitted: bool = True) -> tuple[dict, Path, np.ndarr
         raise HeadError(
             f"{manifest_path}: image_size must be [width, height] and anchors [[x, y], …]"
         ) from None
+    face = manifest.get("face", "whole")
+    if face not in FACES:
+        raise HeadError(f"{manifest_path}: face must be one of {', '.join(FACES)}, got {face!r}")
     points_path = folder / POINTS
     if not points_path.is_file():
         raise HeadError(f"{points_path}: missing points file")
@@ -171,6 +178,7 @@ def read(path: str | Path, *, fitted: bool = True) -> tuple[dict, Path, np.ndarr
         fitted=params,
         samples=samples,
         idle=idle,
+        face=str(face),
     )
     return fields, points_path, cached
 
@@ -196,6 +204,7 @@ def write(head, path: str | Path) -> None:
             f"image_size = [{w}, {h}]",
             "point_names = [" + ", ".join(q(n) for n in head.point_names) + "]",
             f"anchors = [\n  {anchors},\n]",
+            *([f"face = {q(head.face)}"] if head.face != "whole" else []),
             "",
         ]
     )
@@ -214,8 +223,10 @@ def write(head, path: str | Path) -> None:
         for p in head.phones:
             entries = []
             for k, (img, pt) in enumerate(head.samples.get(p, []), start=1):
-                name = f"samples/{p}-{k}.jpg"
-                iio.imwrite(folder / name, np.asarray(img, np.uint8), quality=95, subsampling=0)
+                # losslessly: the frames have been compressed once already, by the recording, and a
+                # second lossy step (JPEG, even at quality 95) is what most gives the mouth away
+                name = f"samples/{p}-{k}.webp"
+                iio.imwrite(folder / name, np.asarray(img, np.uint8), extension=".webp", lossless=True)
                 entries.append({"image": name, "points": np.round(np.asarray(pt, np.float64), 2).tolist()})
             if entries:
                 listing[p] = entries

@@ -19,6 +19,9 @@ from jaxtalk.shape import ShapeModel
 
 #: Feature points closer than this (px) count as coincident.
 MIN_SEPARATION = 0.5
+#: `Head.mouth_mask`'s full-weight margin around the lips and chin, and its fade, at 256 px high
+#: (both scale with the head's height).
+MASK_GROW, MASK_FEATHER = 10.0, 12.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -36,6 +39,9 @@ class Head:
     - `samples`: phone → further real frames of it, a list of `(image, points)` pairs: (H, W, 3)
       uint8 and (22, 2) float32 (the viseme image is sample 0 and is not listed).
     - `idle`: the speaker's blinks and head motion (`jaxtalk.living.Idle`), or None.
+    - `face`: "whole" (the samples mode shows each chosen sample's whole face) or "continuous"
+      (only the mouth, jaw and chin come from the chosen sample, inside `mouth_mask`; the rest of
+      the face is the silence image's, still).
     """
 
     name: str
@@ -50,6 +56,7 @@ class Head:
     fitted: FittedParams | None = None
     samples: dict[str, list[tuple[np.ndarray, np.ndarray]]] = dataclasses.field(default_factory=dict)
     idle: _living.Idle | None = None
+    face: str = "whole"
 
     @property
     def size(self) -> tuple[int, int]:
@@ -111,6 +118,36 @@ class Head:
         return dataclasses.replace(
             self, images=images, points=points, anchors=anchors, samples=samples, idle=idle
         )
+
+    def mouth_mask(self, *, grow: float | None = None, feather: float | None = None) -> np.ndarray:
+        """(H, W) float32 weights in [0, 1]: where a frame of a ``continuous`` face shows the chosen
+        sample (1) rather than the silence image (0).
+
+        The region is the convex hull of the lip and chin points of every viseme and sample (so
+        every opening of the mouth and drop of the jaw lies inside it), grown by `grow` pixels at
+        full weight, then fading to 0 over `feather` more with a smoothstep (defaults:
+        `MASK_GROW` and `MASK_FEATHER`, scaled to the head's height), half as far sideways: the
+        seam runs over skin and neck, which look alike in every sample, and not along the jaw
+        line.
+        """
+        from scipy import ndimage
+        from scipy.spatial import ConvexHull
+        from skimage.draw import polygon
+
+        h, w = self.size
+        grow = MASK_GROW * h / 256.0 if grow is None else float(grow)
+        feather = MASK_FEATHER * h / 256.0 if feather is None else float(feather)
+        pts = [self.stack_points().reshape(-1, 2)]
+        pts += [np.asarray(p, np.float64) for items in self.samples.values() for _, p in items]
+        pts = np.concatenate(pts).astype(np.float64)
+        corners = pts[ConvexHull(pts).vertices]
+        hull = np.zeros((h, w), bool)
+        hull[polygon(corners[:, 1], corners[:, 0], (h, w))] = True
+        # sideways the region grows half as far: the jaw line by the cheeks lies close beside the
+        # chin's corners, and it must come from one image, the silence image
+        outside = ndimage.distance_transform_edt(~hull, sampling=(1.0, 2.0))
+        x = np.clip((outside - grow) / max(feather, 1e-6), 0.0, 1.0)
+        return (1.0 - x * x * (3.0 - 2.0 * x)).astype(np.float32)
 
     def stack_points(self) -> np.ndarray:
         """Points (40, 22, 2) of every viseme in `VISEMES` order, borrowed ones filled in."""

@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxtalk import morph, warp
+from jaxtalk import phones as _phones
 from jaxtalk.head import Head
 from jaxtalk.plan import Plan
 from jaxtalk.render import _select
@@ -85,6 +86,13 @@ class Synthesiser:
                 np.ceil(np.asarray(points).reshape(-1, 2).max(axis=0) + margin).astype(int), [w, h]
             )
             self._mouth = (int(lo[1]), int(lo[0]), int(hi[1] - lo[1]), int(hi[0] - lo[0]))
+            # a continuous face: the mouth, jaw and chin from the warped sample, the rest from the
+            # silence image, still (`Head.mouth_mask`)
+            self._face = None
+            if self.head.face == "continuous":
+                mask = jnp.asarray(self.head.mouth_mask())[..., None]
+                base = jnp.asarray(np.asarray(self.head.image(_phones.SILENCE), np.float32) * 255.0)
+                self._face = (mask, base)
             self._one_fields_prog = jax.jit(jax.vmap(self._one_fields))
             self._one_maps = jax.jit(jax.vmap(self._one_map))
             self._one_draw_prog = jax.jit(jax.vmap(self._one_draw))
@@ -142,6 +150,17 @@ class Synthesiser:
         box = coords[row : row + rows, col : col + cols]
         return warp.sample_bilinear(image, coords), warp.sample_bicubic(image, box)
 
+    def _composed(self, full, box):
+        """`full` and `box` (floats) as uint8, on the silence image outside the mouth's mask where
+        the face is continuous."""
+        if self._face is not None:
+            mask, base = self._face
+            row, col, rows, cols = self._mouth
+            full = base + mask * (full - base)
+            m, b = mask[row : row + rows, col : col + cols], base[row : row + rows, col : col + cols]
+            box = b + m * (box - b)
+        return _to_uint8(full), _to_uint8(box)
+
     def _one_fields(self, a, target):
         return self._map_fields(self._points[a], target)
 
@@ -149,15 +168,14 @@ class Synthesiser:
         return self._maps(fields)[0]
 
     def _one_draw(self, a, coords):
-        return tuple(_to_uint8(x) for x in self._sharp(self._images[a], coords))
+        return self._composed(*self._sharp(self._images[a], coords))
 
     def _pair_fields(self, a, b, target):
         return self._map_fields(jnp.concatenate([self._points[a], self._points[b]], axis=1), target)
 
     def _pair_draw(self, a, b, weight, m0, m1):
         (full0, box0), (full1, box1) = self._sharp(self._images[a], m0), self._sharp(self._images[b], m1)
-        blend = (1 - weight) * full0 + weight * full1, (1 - weight) * box0 + weight * box1
-        return tuple(_to_uint8(x) for x in blend)
+        return self._composed((1 - weight) * full0 + weight * full1, (1 - weight) * box0 + weight * box1)
 
     def _samples_chunk(self, a, b, weight, target):
         """Frames of one kind (one sample each, or two cross-faded), `chunk` of them."""
