@@ -355,6 +355,19 @@ def matched_colour(
     return np.clip(out + 0.5, 0, 255).astype(np.uint8), [round(float(v), 2) for v in mu - mu_r]
 
 
+def usual_colour_gain(clips: list[Clip], usable: np.ndarray, reference: Clip) -> np.ndarray:
+    """(3,) per-channel gains that bring the `reference` clip's mean colour to the median of the
+    `usable` clips' (`consistent_colour`): a white balance from the recording the faces were
+    matched to onto the corpus' usual one."""
+    colours = np.stack([c.colour for c, ok in zip(clips, usable, strict=True) if ok])
+    return np.median(colours, axis=0) / np.maximum(np.asarray(reference.colour, np.float64), 1.0)
+
+
+def apply_gain(image: np.ndarray, gain: np.ndarray) -> np.ndarray:
+    """uint8 `image` with each channel scaled by `gain`, rounded."""
+    return np.clip(image.astype(np.float64) * np.asarray(gain)[None, None, :] + 0.5, 0, 255).astype(np.uint8)
+
+
 def _spread(shapes: np.ndarray, k: int) -> list[int]:
     """Up to `k` typical shapes of one phone that span its variation, the medoid first.
 
@@ -568,6 +581,14 @@ def build_head(
             crop = shared_background(crop, landmarks, silence)
             background[key] = "silence"
         crops[key] = crop
+    gain = None
+    if match_colour:
+        # every face now has the silence frame's colour; the whole head is then brought to the
+        # corpus' usual white balance, so that it looks like a typical recording, not like the one
+        # the silence frame came from
+        silence_clip = clips[chosen[_phones.SILENCE][0][0]]
+        gain = usual_colour_gain(clips, usable, silence_clip)
+        crops = {key: apply_gain(crop, gain) for key, crop in crops.items()}
     images = {label: crops[(label, 0)] for label in chosen}
     points = {label: shapes[(label, 0)] for label in chosen}
     extra = {
@@ -584,7 +605,7 @@ def build_head(
     except ValueError as err:  # too few frames for a motion model: the head is still, and says why
         print(f"warning: no blinks or head motion: {err}", file=sys.stderr)
     head = Head(name=name, images=images, points=points, anchors=anchors, source=source, licence=licence,
-                attribution=attribution, samples=extra, idle=living)  # fmt: skip
+                attribution=attribution, samples=extra, idle=living, face="continuous")  # fmt: skip
     head.validate(name)
     report = quality(clips)
     report["idle"] = living.stats if living is not None else None
@@ -606,6 +627,7 @@ def build_head(
     report["inner_lips"] = "dlib" if lips is None else {"redness": lips[0], "darkness": lips[1]}
     report["pose_normalised"] = normalise_pose
     report["shared_background"] = share_background
+    report["colour_gain"] = None if gain is None else [round(float(g), 4) for g in gain]
     report["skipped"] = failures
     report["coverage"] = covered
     report["same_person"] = (
