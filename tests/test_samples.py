@@ -271,6 +271,20 @@ def test_colour_matching_brings_a_face_to_the_reference_colour():
     assert np.array_equal(out[0, 0], warm[0, 0])  # the corner lies outside the face
 
 
+def test_the_usual_white_balance_is_the_median_clip_colour():
+    """The gains take the reference clip's mean colour to the median of the usable clips' (an
+    unusable clip, of another white balance, left out), and scale each channel of an image."""
+    import types
+
+    clips = [types.SimpleNamespace(colour=np.asarray(c, float)) for c in
+             ([100, 120, 90], [110, 118, 80], [104, 122, 86], [30, 200, 200])]  # fmt: skip
+    usable = np.array([True, True, True, False])
+    gain = build.usual_colour_gain(clips, usable, clips[0])
+    np.testing.assert_allclose(gain * clips[0].colour, [104, 120, 86])
+    image = np.full((2, 2, 3), 100, np.uint8)
+    assert build.apply_gain(image, gain)[0, 0].tolist() == [104, 100, 96]
+
+
 def _face_landmarks(size):
     """dlib-like 68 landmarks of the synthetic face: a jaw line and eyebrows around it."""
     t = np.linspace(0, np.pi, 17)
