@@ -85,14 +85,18 @@ class Synthesiser:
             hi = np.minimum(
                 np.ceil(np.asarray(points).reshape(-1, 2).max(axis=0) + margin).astype(int), [w, h]
             )
-            self._mouth = (int(lo[1]), int(lo[0]), int(hi[1] - lo[1]), int(hi[0] - lo[0]))
             # a continuous face: the mouth, jaw and chin from the warped sample, the rest from the
-            # silence image, still (`Head.mouth_mask`)
+            # silence image, still (`Head.mouth_mask`); the cubic box then covers the whole mask,
+            # and nothing outside it is sampled at all
             self._face = None
             if self.head.face == "continuous":
-                mask = jnp.asarray(self.head.mouth_mask())[..., None]
+                mask = self.head.mouth_mask()
+                rows_, cols_ = np.nonzero(mask > 0)
+                lo = np.minimum(lo, [cols_.min(), rows_.min()])
+                hi = np.maximum(hi, [cols_.max() + 1, rows_.max() + 1])
                 base = jnp.asarray(np.asarray(self.head.image(_phones.SILENCE), np.float32) * 255.0)
-                self._face = (mask, base)
+                self._face = (jnp.asarray(mask)[..., None], base)
+            self._mouth = (int(lo[1]), int(lo[0]), int(hi[1] - lo[1]), int(hi[0] - lo[0]))
             self._one_fields_prog = jax.jit(jax.vmap(self._one_fields))
             self._one_maps = jax.jit(jax.vmap(self._one_map))
             self._one_draw_prog = jax.jit(jax.vmap(self._one_draw))
@@ -145,18 +149,19 @@ class Synthesiser:
     # dynamic-update-slice), XLA's CPU backend ran the pair 2× slower.
 
     def _sharp(self, image, coords):
-        """(the whole frame sampled bilinearly, the mouth's box sampled cubically), floats."""
+        """(the whole frame sampled bilinearly, the mouth's box sampled cubically), floats; a
+        continuous face's whole frame is its still silence image."""
         row, col, rows, cols = self._mouth
         box = coords[row : row + rows, col : col + cols]
-        return warp.sample_bilinear(image, coords), warp.sample_bicubic(image, box)
+        full = self._face[1] if self._face is not None else warp.sample_bilinear(image, coords)
+        return full, warp.sample_bicubic(image, box)
 
     def _composed(self, full, box):
         """`full` and `box` (floats) as uint8, on the silence image outside the mouth's mask where
         the face is continuous."""
-        if self._face is not None:
+        if self._face is not None:  # `full` is the silence image already
             mask, base = self._face
             row, col, rows, cols = self._mouth
-            full = base + mask * (full - base)
             m, b = mask[row : row + rows, col : col + cols], base[row : row + rows, col : col + cols]
             box = b + m * (box - b)
         return _to_uint8(full), _to_uint8(box)
