@@ -30,7 +30,9 @@ def head_with_samples(size=96) -> Head:
 def test_samples_round_trip_and_stack(tmp_path):
     head = head_with_samples()
     head.save(tmp_path / "h")
-    assert (tmp_path / "h" / "samples.json").is_file() and (tmp_path / "h" / "samples" / "AA-3.webp").is_file()
+    assert (tmp_path / "h" / "samples.json").is_file() and (
+        tmp_path / "h" / "samples" / "AA-3.webp"
+    ).is_file()
     loaded = Head.load(tmp_path / "h")
     assert [len(v) for v in loaded.samples.values()] == [3]
     images, points, rows = loaded.stack_samples()
@@ -263,26 +265,12 @@ def test_colour_matching_brings_a_face_to_the_reference_colour():
     ref = np.clip(synthetic.draw_face(pts, size) * 255 + 0.5, 0, 255).astype(np.uint8)
     warm = np.clip(ref.astype(float) * [1.08, 0.97, 0.9] + [6, 0, -4], 0, 255).astype(np.uint8)
     landmarks = _face_landmarks(size)
-    out, shift = build.matched_colour(warm, landmarks, pts, ref, landmarks, pts)
+    out, shift = build.matched_colour(warm, landmarks, pts, build.skin_colour(ref, landmarks, pts))
     skin = build._skin(landmarks, pts, (size, size))
     before = np.abs(warm[skin].mean(0) - ref[skin].mean(0)).max()
     after = np.abs(out[skin].mean(0) - ref[skin].mean(0)).max()
     assert before > 5 and after < 1.0 and max(abs(v) for v in shift) > 1
     assert np.array_equal(out[0, 0], warm[0, 0])  # the corner lies outside the face
-
-
-def test_the_usual_white_balance_is_the_median_clip_colour():
-    """The gains take the reference clip's mean colour to the median of the usable clips' (an
-    unusable clip, of another white balance, left out), and scale each channel of an image."""
-    import types
-
-    clips = [types.SimpleNamespace(colour=np.asarray(c, float)) for c in
-             ([100, 120, 90], [110, 118, 80], [104, 122, 86], [30, 200, 200])]  # fmt: skip
-    usable = np.array([True, True, True, False])
-    gain = build.usual_colour_gain(clips, usable, clips[0])
-    np.testing.assert_allclose(gain * clips[0].colour, [104, 120, 86])
-    image = np.full((2, 2, 3), 100, np.uint8)
-    assert build.apply_gain(image, gain)[0, 0].tolist() == [104, 100, 96]
 
 
 def _face_landmarks(size):

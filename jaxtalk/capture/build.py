@@ -326,46 +326,69 @@ def _skin(landmarks: np.ndarray, points: np.ndarray, shape: tuple[int, int]) -> 
     return inside
 
 
+def skin_colour(
+    image: np.ndarray, landmarks: np.ndarray, points: np.ndarray
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The CIE Lab mean and standard deviation (3,) of `image`'s skin (`_skin`: the face without
+    the mouth), or None where too little of it shows."""
+    from skimage.color import rgb2lab
+
+    own = _skin(landmarks, points, image.shape[:2])
+    if own.sum() < 100:
+        return None
+    lab = rgb2lab(image)[own]
+    return lab.mean(axis=0), lab.std(axis=0)
+
+
 def matched_colour(
-    image: np.ndarray, landmarks: np.ndarray, points: np.ndarray, reference: np.ndarray,
-    reference_landmarks: np.ndarray, reference_points: np.ndarray,
-) -> tuple[np.ndarray, list[float]]:  # fmt: skip
-    """`image` (H, W, 3) uint8 with its face brought to the colour of `reference`'s face.
+    image: np.ndarray, landmarks: np.ndarray, points: np.ndarray, target: tuple[np.ndarray, np.ndarray]
+) -> tuple[np.ndarray, list[float]]:
+    """`image` (H, W, 3) uint8 with its face brought to the `target` skin colour (Lab mean and
+    standard deviation, as `skin_colour` gives; `usual_skin`: the recordings' usual one).
 
     The sentences a head's samples come from are lit and white-balanced a little differently, so
     its face changes colour from one sample to the next. Each channel of CIE Lab is moved to the
-    reference's mean and standard deviation, both measured on the skin (`_skin`: the face without
-    the mouth), and the change is applied to the face (`face_mask`), fading out with it.
+    target's mean and standard deviation, measured on the skin (`_skin`: the face without the
+    mouth), and the change is applied to the face (`face_mask`), fading out with it.
 
     **Returns:** the image and the shift of the skin's mean Lab (L, a, b) that was removed.
     """
     from skimage.color import lab2rgb, rgb2lab
 
-    lab = rgb2lab(image)
-    ref = rgb2lab(reference)
-    own = _skin(landmarks, points, image.shape[:2])
-    theirs = _skin(reference_landmarks, reference_points, reference.shape[:2])
-    if own.sum() < 100 or theirs.sum() < 100:
+    own = skin_colour(image, landmarks, points)
+    if own is None:
         return image, [0.0, 0.0, 0.0]
-    mu, sd = lab[own].mean(axis=0), lab[own].std(axis=0) + 1e-6
-    mu_r, sd_r = ref[theirs].mean(axis=0), ref[theirs].std(axis=0)
+    mu, sd = own[0], own[1] + 1e-6
+    mu_r, sd_r = target
+    lab = rgb2lab(image)
     moved = (lab - mu) * (sd_r / sd) + mu_r
     weight = face_mask(landmarks, image.shape[:2])[..., None]
     out = lab2rgb(weight * moved + (1.0 - weight) * lab) * 255.0
     return np.clip(out + 0.5, 0, 255).astype(np.uint8), [round(float(v), 2) for v in mu - mu_r]
 
 
-def usual_colour_gain(clips: list[Clip], usable: np.ndarray, reference: Clip) -> np.ndarray:
-    """(3,) per-channel gains that bring the `reference` clip's mean colour to the median of the
-    `usable` clips' (`consistent_colour`): a white balance from the recording the faces were
-    matched to onto the corpus' usual one."""
-    colours = np.stack([c.colour for c, ok in zip(clips, usable, strict=True) if ok])
-    return np.median(colours, axis=0) / np.maximum(np.asarray(reference.colour, np.float64), 1.0)
-
-
-def apply_gain(image: np.ndarray, gain: np.ndarray) -> np.ndarray:
-    """uint8 `image` with each channel scaled by `gain`, rounded."""
-    return np.clip(image.astype(np.float64) * np.asarray(gain)[None, None, :] + 0.5, 0, 255).astype(np.uint8)
+def usual_skin(
+    clips: list[Clip], usable: np.ndarray, size: int, per_clip: int = 3
+) -> tuple[np.ndarray, np.ndarray]:
+    """The recordings' usual skin colour: the median over the `usable` clips (`consistent_colour`)
+    of the skin's Lab mean and standard deviation (`skin_colour`) in `per_clip` tracked frames of
+    each, stabilised as the head's images are. Every face of the head is matched to it, so that
+    the head looks like a typical recording of the speaker rather than like one of them."""
+    means, sds = [], []
+    for clip, ok in zip(clips, usable, strict=True):
+        tracked = np.flatnonzero(clip.tracked) if ok and clip.landmarks is not None else []
+        if len(tracked) == 0:
+            continue
+        frames = clip_frames(clip)
+        for i in tracked[np.linspace(0, len(tracked) - 1, per_clip).round().astype(int)]:
+            crop = tracking.crop(frames[i], clip.matrices[i], size)
+            stats = skin_colour(crop, tracking.apply(clip.matrices[i], clip.landmarks[i]), clip.points[i])
+            if stats is not None:
+                means.append(stats[0])
+                sds.append(stats[1])
+    if not means:
+        raise ValueError("no tracked frame shows enough skin to measure the face's colour")
+    return np.median(means, axis=0), np.median(sds, axis=0)
 
 
 def _spread(shapes: np.ndarray, k: int) -> list[int]:
@@ -564,31 +587,21 @@ def build_head(
             crops[key] = crop
     background, colour = {}, {}
     silence = crops[(_phones.SILENCE, 0)]
-    silence_landmarks = tracker.landmarks(np.ascontiguousarray(silence)) if match_colour else None
+    target = usual_skin(clips, usable, size) if match_colour else None
     for key, crop in crops.items():
-        if key == (_phones.SILENCE, 0) or not (share_background or match_colour):
+        if not (share_background or match_colour):
             continue
         landmarks = tracker.landmarks(np.ascontiguousarray(crop))
         if landmarks is None:  # keep the frame as it is rather than guess where its face is
             print(f"warning: {key[0]} sample {key[1]}: no face found in its crop; kept as it is",
                   file=sys.stderr)  # fmt: skip
             continue
-        if match_colour and silence_landmarks is not None:
-            crop, colour[key] = matched_colour(
-                crop, landmarks, shapes[key], silence, silence_landmarks, shapes[(_phones.SILENCE, 0)]
-            )
-        if share_background:
+        if target is not None:
+            crop, colour[key] = matched_colour(crop, landmarks, shapes[key], target)
+        if share_background and key != (_phones.SILENCE, 0):
             crop = shared_background(crop, landmarks, silence)
             background[key] = "silence"
         crops[key] = crop
-    gain = None
-    if match_colour:
-        # every face now has the silence frame's colour; the whole head is then brought to the
-        # corpus' usual white balance, so that it looks like a typical recording, not like the one
-        # the silence frame came from
-        silence_clip = clips[chosen[_phones.SILENCE][0][0]]
-        gain = usual_colour_gain(clips, usable, silence_clip)
-        crops = {key: apply_gain(crop, gain) for key, crop in crops.items()}
     images = {label: crops[(label, 0)] for label in chosen}
     points = {label: shapes[(label, 0)] for label in chosen}
     extra = {
@@ -627,7 +640,7 @@ def build_head(
     report["inner_lips"] = "dlib" if lips is None else {"redness": lips[0], "darkness": lips[1]}
     report["pose_normalised"] = normalise_pose
     report["shared_background"] = share_background
-    report["colour_gain"] = None if gain is None else [round(float(g), 4) for g in gain]
+    report["colour_target"] = None if target is None else [[round(float(v), 3) for v in t] for t in target]
     report["skipped"] = failures
     report["coverage"] = covered
     report["same_person"] = (
