@@ -22,6 +22,9 @@ MIN_SEPARATION = 0.5
 #: `Head.mouth_mask`'s full-weight margin around the lips and chin, and its fade, at 256 px high
 #: (both scale with the head's height).
 MASK_GROW, MASK_FEATHER = 10.0, 12.0
+#: How far beyond the outer eye corners `Head.mouth_mask` reaches for the jaw line, as a share of
+#: the distance between them.
+JAW_REACH = 0.15
 
 
 @dataclasses.dataclass(frozen=True)
@@ -119,7 +122,9 @@ class Head:
             self, images=images, points=points, anchors=anchors, samples=samples, idle=idle
         )
 
-    def mouth_mask(self, *, grow: float | None = None, feather: float | None = None) -> np.ndarray:
+    def mouth_mask(
+        self, *, grow: float | None = None, feather: float | None = None, jaw: bool = True
+    ) -> np.ndarray:
         """(H, W) float32 weights in [0, 1]: where a frame of a ``continuous`` face shows the chosen
         sample (1) rather than the silence image (0).
 
@@ -140,6 +145,16 @@ class Head:
         pts = [self.stack_points().reshape(-1, 2)]
         pts += [np.asarray(p, np.float64) for items in self.samples.values() for _, p in items]
         pts = np.concatenate(pts).astype(np.float64)
+        if jaw and len(self.anchors) >= 8:
+            # the jaw line, from the chin's corners up to below the cheekbones, moves with the jaw:
+            # it comes from the sample too, the region reaching out beside the outer eye corners
+            # (the first and fourth anchors) at the height of the mouth's corners
+            eyes = np.asarray(self.anchors[[0, 3]], np.float64)
+            span = eyes[1, 0] - eyes[0, 0]
+            corners = self.stack_points()[:, [2, 3]].reshape(-1, 2)
+            level = float(corners[:, 1].min())
+            pts = np.concatenate([pts, [[eyes[0, 0] - JAW_REACH * span, level],
+                                        [eyes[1, 0] + JAW_REACH * span, level]]])  # fmt: skip
         corners = pts[ConvexHull(pts).vertices]
         hull = np.zeros((h, w), bool)
         hull[polygon(corners[:, 1], corners[:, 0], (h, w))] = True
