@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import hashlib
 import io
 import time
 import warnings
@@ -65,7 +66,9 @@ def load_sentence(grid: Path, name: str, head: Head, tracker, cache: Path | None
     """A held-out sentence, tracked and stabilised onto the head's layout (or read from `cache`)."""
     path = grid / "video" / f"{name}.mpg"
     audio, rate = read_audio(path)
-    stored = cache / f"{name}.npz" if cache else None
+    # the crops are stabilised onto the head's layout (its first anchors): a cache per layout
+    layout = hashlib.sha1(np.round(np.asarray(head.anchors, np.float64), 2).tobytes()).hexdigest()[:8]
+    stored = cache / f"{name}-{layout}.npz" if cache else None
     if stored is not None and stored.exists():
         z = np.load(stored)
         phone_list = tuple(Interval(str(lab), float(a), float(b)) for lab, a, b in

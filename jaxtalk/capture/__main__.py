@@ -197,8 +197,15 @@ def _write_notes(folder: Path, args, head, report: dict, meta: dict) -> None:
             "viseme came from and the tracking figures."
             + (
                 " Every viseme keeps its face from its own frame and takes the hair, background and "
-                "shoulders of `SIL.png`, so that they stay still while the head speaks.\n"
+                "shoulders of `SIL.png`, so that they stay still while the head speaks."
                 if report.get("shared_background")
+                else ""
+            )
+            + (
+                " Every face is matched to the recordings' usual skin colour, and the samples are"
+                " stored losslessly. When it speaks, only the mouth, jaw and chin come from each"
+                " frame's sample; the eyes, brows, hair and cheeks are `SIL.png`'s.\n"
+                if head.face == "continuous"
                 else "\n"
             )
         )
