@@ -205,8 +205,8 @@ def _jpeg(frame: np.ndarray) -> np.ndarray:
 
 
 def warped_real(s: Sentence, head: Head) -> np.ndarray:
-    """Each real frame warped from its tracked points onto the next frame's (the renderer's warp
-    options, one resampling): real appearance, resampled as a rendered frame is."""
+    """Each real frame warped from its tracked points onto the next frame's (`warp.warp_image`:
+    one bilinear resampling): real appearance, resampled once more."""
     out = s.real.copy()
     for t in np.flatnonzero(s.speech[:-1] & s.speech[1:]):
         img = s.real[t].astype(np.float32) / 255.0
