@@ -21,8 +21,9 @@
   "samples/AA-1.webp", "points": [[x, y], …22]}, …], …}}``. A phone's viseme image (``AA.png``) is
   always its sample 0; ``samples.json`` lists the others, of phones that have their own image, each
   an RGB image of the head's size (lossless WebP as written; JPEG or PNG are read too) with its 22
-  points. A head without the file has one sample per viseme. ``samples-appearance.npy`` (optional, written with them) caches
-  `Head.sample_appearance`, which the renderer's unit selection reads.
+  points. A head without the file has one sample per viseme. ``samples-appearance.npy``
+  (optional, written with them) caches `Head.sample_appearance`, which the renderer's unit
+  selection reads.
 - ``idle.npz`` (optional) — the speaker's blinks and head motion, measured on the recordings the
   head was built from (`jaxtalk.living`, written by ``python -m jaxtalk.capture idle`` and
   ``capture build``); without it the head neither blinks nor moves.
