@@ -371,3 +371,31 @@ def test_cli_failure_is_one_machine_readable_event(tmp_path):
     last = json.loads(proc.stderr.splitlines()[-1])
     assert last["type"] == "failure" and "does not exist" in last["reason"]
     assert last["log"]["level"] == "Fatal"
+
+
+def test_without_idle_a_leading_pause_is_not_a_protected_closure():
+    """Without X in the set, espeak-ng's 1 cs of idle before "Hello" is timed as idle (merged as
+    any short cue is) and only then becomes A: it is not a protected 1 cs closure, which made
+    Moho's DAT file at 24 fps drop the first real shape (``1 A``, then ``5 E``)."""
+    utt = speech.say_text("Hello there")
+    assert utt.phones[0].label == "SIL" and utt.phones[0].end <= 0.02
+    made = cues.from_phones(utt.phones, utt.duration, extended_shapes="")
+    assert made[0].value == "A" and made[0].duration <= 0.07 + 1e-9
+    spoken = made[1].value
+    assert spoken != "A"
+    dat = [line.split() for line in cues.dumps(made, "dat", dat_fps=24).splitlines()[1:]]
+    assert dat[0] == ["1", "A"] and dat[1][1] == spoken and int(dat[1][0]) <= 3
+    assert made[-1].value == "A"  # the closing pause
+
+
+def test_a_stand_in_shape_is_not_pinned():
+    """Lips that sit at B's reference through EH and L show B, with or without H in the set:
+    without H, its stand-in C is not forced onto the phones the table maps to H or C."""
+    refs = {k: np.full((22, 2), 10.0 * i) for i, k in enumerate("ABCDEFGH")}
+    phones = [Interval("SIL", 0.0, 0.1), Interval("EH", 0.1, 0.4), Interval("L", 0.4, 0.6),
+              Interval("SIL", 0.6, 0.8)]  # fmt: skip
+    shapes = np.repeat(refs["B"][None], 80, axis=0)
+    plain = cues.from_shapes(shapes, phones, 0.8, refs, extended_shapes="")
+    assert [c.value for c in plain] == ["A", "B", "A"]
+    full = cues.from_shapes(shapes, phones, 0.8, refs, extended_shapes="GHX")
+    assert [c.value for c in full] == ["X", "B", "H", "X"]  # H is in the set: L shows it

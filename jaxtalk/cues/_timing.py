@@ -19,7 +19,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from jaxtalk import phones as _phones
-from jaxtalk.cues._shapes import NEXT, CueMap, check_extended, closing, load_cue_map, to_set
+from jaxtalk.cues._shapes import NEXT, CueMap, check_extended, load_cue_map, to_set
 
 #: Cue times are whole centiseconds: Rhubarb's animation rate.
 RATE = 100
@@ -133,6 +133,9 @@ def _check_phones(phones: Sequence, duration: float) -> None:
 
 
 def _finish(runs: list[_Run], end: int, extended: str, do_smooth: bool) -> list[Cue]:
+    """Runs of shapes brought into the set (`to_set`), timed and smoothed. Idle (X) is brought in
+    only after the smoothing, as Rhubarb does: a pause stays idle while the short cues are merged,
+    so that the A that stands in for it in a set without X is never protected as a closure."""
     runs = [(min(max(s, 0), end), min(max(e, 0), end), v) for s, e, v in runs]
     runs = _merge(runs)
     if not runs:
@@ -140,10 +143,10 @@ def _finish(runs: list[_Run], end: int, extended: str, do_smooth: bool) -> list[
     # the phones tile the recording; rounding must not leave the first or last centisecond out
     runs[0] = (0, runs[0][1], runs[0][2])
     runs[-1] = (runs[-1][0], end, runs[-1][2])
-    runs = [(s, e, to_set(v, extended)) for s, e, v in runs]
+    runs = _merge([(s, e, v if v == "X" else to_set(v, extended)) for s, e, v in runs])
     if do_smooth:
         runs = _smooth_runs(runs, _cs(MIN_CUE), _cs(MIN_CLOSURE), _cs(MAX_ANTICIPATION))
-    return _cues(_merge(runs))
+    return _cues(_merge([(s, e, to_set(v, extended)) for s, e, v in runs]))
 
 
 def from_phones(
@@ -236,7 +239,8 @@ def from_shapes(
     - `cue_map`, `extended_shapes`, `smoothing`: as in `from_phones`.
     - `phone_shapes`: the shapes that say how a consonant is made rather than how open the mouth
       is: A (lips closed), G (teeth on the lower lip), H (tongue behind the teeth). The phones the
-      table maps to one of them show it, whatever shape is nearest, and no other frame does. The
+      table maps to one of them that the set has show it, whatever shape is nearest, and no other
+      frame does (a stand-in for a shape the set lacks is not pinned). The
       lips must close on a bilabial, and a blend of dominance functions may fall short of it (on
       GRID s1 a tenth of the bilabials show open without this); a nearly closed vowel is not a
       closure.
@@ -247,7 +251,8 @@ def from_shapes(
     x = np.asarray(shapes, np.float64)
     if x.ndim != 3 or x.shape[0] < end:
         raise ValueError(f"shapes: expected ({end}, n_points, 2) shapes, one per centisecond, got {x.shape}")
-    own = {to_set(k, extended) for k in phone_shapes.upper()}
+    # only shapes of the set are pinned: a stand-in (C for a missing H, A for a missing G) is not
+    own = {k for k in phone_shapes.upper() if to_set(k, extended) == k}
     letters = [k for k in refs if to_set(k, extended) == k and k not in own]
     if not letters:
         raise ValueError("refs: no reference shape in the shape set")
@@ -261,12 +266,12 @@ def from_shapes(
     starts = np.array([_cs(p.start) for p in phones])
     idx = np.clip(np.searchsorted(starts, np.arange(end), side="right") - 1, 0, len(phones) - 1)
     pause = np.array([phones[i].label == _phones.SILENCE for i in idx])
-    labels = np.where(pause, closing(extended), nearest)
+    labels = np.where(pause, "X", nearest)  # idle while timing; `_finish` brings it into the set
     table = load_cue_map() if cue_map is None else cue_map
 
     def own_shape(phone: str) -> str:
         entry = table.shapes_of(phone)
-        single = to_set(entry[0], extended) if len(entry) == 1 and entry[0] != NEXT else ""
+        single = entry[0] if len(entry) == 1 and entry[0] != NEXT else ""
         return single if single in own else ""
 
     fixed = np.array([own_shape(p.label) for p in phones])[idx]
