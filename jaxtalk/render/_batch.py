@@ -236,6 +236,11 @@ def render_row(job: Job) -> Row:
 
     global _renderer
     where = job.where
+    if not job.force and _complete(job):
+        # The client skipped the rows that were complete when the run began, so only this run can
+        # have finished this one since: Dask runs a finished row again when the worker holding its
+        # result dies before the result is gathered.
+        return Row(where, "done", f"{job.out}: complete already (an earlier attempt in this run)")
     with _lock:  # one render at a time in a process: TTS engines are not reentrant, and XLA is busy
         if _renderer is None:
             # imageio-ffmpeg starts ffmpeg with subprocess (fork + exec at once): JAX's warning does not apply
