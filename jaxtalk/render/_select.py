@@ -8,7 +8,7 @@ its coarticulated shape, and blends two similar images (or one) rather than two 
 warped far from where it was taken.
 
 - **Candidates** of a frame: the samples of the phones around it (the two whose centres enclose
-  it and the one it falls in).
+  it and the one it falls in); inside a bilabial, only the bilabial's own.
 - **Target cost**: the mean squared distance (px²) over the 22 points from a sample's shape to the
   frame's coarticulated shape (the PCA space's distance: the components are orthonormal), plus
   `opening` × the squared difference of their inner-lip openings: two of the 22 points carry the
@@ -120,9 +120,16 @@ def select(
       weight of the inner-lip opening (module docstring).
     """
     from jaxtalk import features
+    from jaxtalk import phones as _phones
 
+    # a frame inside a bilabial shows one of its samples only: the lips must close on B, P and M,
+    # and a nearly closed sample of a neighbouring vowel, warped shut, still shows its cavity
+    closures = np.isin(near[-1], [_phones.VISEME_INDEX[p] for p in ("B", "P", "M")])
     lists = [
-        np.unique(np.concatenate([table.viseme_samples[v[t]] for v in near])) for t in range(len(targets))
+        table.viseme_samples[near[-1][t]]
+        if closures[t]
+        else np.unique(np.concatenate([table.viseme_samples[v[t]] for v in near]))
+        for t in range(len(targets))
     ]
     width = max(len(c) for c in lists)
     candidates = np.zeros((len(targets), width), np.int64)
