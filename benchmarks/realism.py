@@ -42,11 +42,12 @@ from pathlib import Path
 
 import imageio.v3 as iio
 import numpy as np
+from fidelity import _speech_frames, mouth_box  # benchmarks/: the same box and speech frames
 from skimage.color import rgb2gray
 from skimage.feature import hog, local_binary_pattern
 from skimage.filters import laplace
 
-from jaxtalk import phones, render, warp
+from jaxtalk import render, warp
 from jaxtalk.head import Head, colour_unmatched, load_default
 from jaxtalk.speech import Interval, Utterance, grid_transcript, read_audio
 
@@ -82,8 +83,7 @@ def load_sentence(grid: Path, name: str, head: Head, tracker, cache: Path | None
     frames, _ = build.read_frames(path)
     real = np.stack([tracking.crop(f, m, head.size[0]) if ok else np.zeros((*head.size, 3), np.uint8)
                      for f, m, ok in zip(frames, clip.matrices, clip.tracked, strict=True)])  # fmt: skip
-    spoken = [p for p in clip.phones if p.label != phones.SILENCE]
-    speech = (clip.times >= spoken[0].start) & (clip.times <= spoken[-1].end) & clip.tracked
+    speech = _speech_frames(clip)
     utt = Utterance(audio=audio, sample_rate=rate, phones=clip.phones, words=clip.words, source=name)
     if stored is not None:
         stored.parent.mkdir(parents=True, exist_ok=True)
@@ -236,7 +236,7 @@ def main() -> None:
     tracker = tracking.Tracker()
     sentences = [load_sentence(args.grid, n, head, tracker, args.cache) for n in names]
     print(f"{len(sentences)} held-out sentences loaded in {time.perf_counter() - t0:.0f} s")
-    ys, xs = _box(head)
+    ys, xs = mouth_box(head)
     box = (ys, xs)
 
     def speech_features(s: Sentence, frames: np.ndarray) -> dict[str, np.ndarray]:
@@ -349,14 +349,6 @@ def _figures(a: list[dict], b: list[dict], halves) -> dict[str, float]:
         xb = [np.hstack([r[f] for f in fams]) for r in b]
         out[key] = two_way_auc(xa, xb, halves)
     return out
-
-
-def _box(head: Head, margin: int = 12) -> tuple[slice, slice]:
-    pts = head.stack_points().reshape(-1, 2)
-    h, w = head.size
-    x0, y0 = np.maximum(pts.min(axis=0) - margin, 0).astype(int)
-    x1, y1 = np.minimum(pts.max(axis=0) + margin, [w - 1, h - 1]).astype(int)
-    return slice(int(y0), int(y1) + 1), slice(int(x0), int(x1) + 1)
 
 
 if __name__ == "__main__":
