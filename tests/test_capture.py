@@ -451,3 +451,71 @@ def test_inner_lip_thresholds_and_dlib_option(tmp_path):
     assert np.all(gap(refined) <= np.maximum(gap(raw), tracking.MIN_LIP_GAP) + 1e-9)
     assert np.any(gap(refined) < gap(raw) - 0.5)
     np.testing.assert_array_equal(refined.points[:, :10], raw.points[:, :10])  # outer lips untouched
+
+
+def _spoiled_clip(tmp_path):
+    """The test clip with a hand over the mouth in frames 30–32 and frames 50–52 blurred, its own
+    audio muxed back in."""
+    import imageio_ffmpeg
+    from skimage.filters import gaussian
+
+    frames, fps = build.read_frames(CLIP)
+    frames = np.array(frames)
+    lm = tracking.Tracker(average=False).landmarks(frames[30])
+    lo, hi = lm[48:68].min(axis=0).astype(int) - 5, lm[48:68].max(axis=0).astype(int) + 5
+    frames[30:33, lo[1] : hi[1], lo[0] : hi[0]] = (205, 160, 140)
+    for i in range(50, 53):
+        frames[i] = np.clip(gaussian(frames[i] / 255.0, sigma=3, channel_axis=-1) * 255 + 0.5, 0, 255)
+    silent = tmp_path / "silent.mp4"
+    make_video(silent, frames, fps=fps)
+    video = tmp_path / "spoiled.mp4"
+    subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-loglevel", "error", "-i", str(silent), "-i", str(CLIP),
+                    "-map", "0:v", "-map", "1:a", "-c:v", "copy", "-c:a", "aac", str(video)], check=True)  # fmt: skip
+    return video
+
+
+def test_refined_tracking_keeps_dlibs_points_where_it_cannot_fit_and_says_where(tmp_path):
+    """`Tracker(refine=head)`: the clip's speaker is the default head's, so its samples are the
+    references. The refined lips move a little; a hand over the mouth and blurred frames keep
+    the plain tracker's points exactly, and the report lists them."""
+    from jaxtalk.head import load_default
+
+    head = load_default()
+    video = _spoiled_clip(tmp_path)
+    layout = np.asarray(head.anchors[: len(tracking.RIGID)], np.float64)
+    clip, _ = build.process_clip(video, TRANSCRIPT, tracking.Tracker(refine=head), layout, head.size[0])
+    plain, _ = build.process_clip(video, TRANSCRIPT, tracking.Tracker(), layout, head.size[0])
+    assert clip.tracked.all() and plain.refined is None
+    kept = np.flatnonzero(~clip.refined)
+    assert {30, 31, 32, 50, 51, 52} <= set(kept.tolist()) and len(kept) <= 12
+    np.testing.assert_array_equal(clip.points[kept], plain.points[kept])
+    move = np.linalg.norm(clip.points[:, :18] - plain.points[:, :18], axis=-1)[clip.refined]
+    assert 0.2 < move.mean() < 2.0 and move.max() < 5.0
+    np.testing.assert_array_equal(clip.points[:, 18:], plain.points[:, 18:])  # the chin is dlib's
+    report = build.refinement_report([clip])
+    assert report["kept_dlib"] == {"spoiled": kept.tolist()}
+    assert report["refined_frames"] == 75 - len(kept) and report["tracked_frames"] == 75
+
+
+def test_build_with_refined_lips(tmp_path):
+    """`build_head(refine=True)`: a first head's samples refine the lips, and the head and tracks
+    are made from the refined points."""
+    head, report = build.build_head([(CLIP, TRANSCRIPT)], size=128, samples=3, refine=True,
+                                    tracks=tmp_path / "tracks")  # fmt: skip
+    r = report["refinement"]
+    assert r["tracked_frames"] == 75 and r["refined_fraction"] >= 0.9
+    tracks = np.load(tmp_path / "tracks" / "bbaf2n.npz")
+    assert tracks["refined"].sum() == r["refined_frames"]
+    # each viseme's points are its frame's refined points (inner lips kept apart, as always)
+    for ph, items in report["visemes"].items():
+        frame = items[0]["frame"]
+        want = tracking.separate_inner_lips(tracks["points"][frame].astype(np.float64))
+        np.testing.assert_allclose(head.points[ph], want, atol=1e-3)
+    assert build.build_head([(CLIP, TRANSCRIPT)], size=128, samples=1)[1]["refinement"] is None
+
+
+def test_refine_settings_are_named():
+    with pytest.raises(ValueError, match="refine: expected True, a Head or a Refiner, got str"):
+        tracking.Tracker(refine="yes")
+    with pytest.raises(ValueError, match="refine_lips: this Tracker was made without refine"):
+        tracking.Tracker().refine_lips(np.zeros((1, 64, 64, 3), np.uint8), np.zeros((1, 22, 2)))

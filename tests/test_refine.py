@@ -109,6 +109,25 @@ def test_a_frame_it_cannot_fit_keeps_the_trackers_points_and_is_flagged(refiner,
     np.testing.assert_array_equal(out.points[0], p)
 
 
+def test_the_appearance_model_flags_them_too(head, known):
+    """The default reference (a linear appearance model, which gain and bias let fit more) also
+    keeps the tracker's points for a frame of noise, a hand over the mouth and a blurred frame."""
+    from skimage.filters import gaussian
+
+    frames, _, start, _ = known
+    p = start[0]
+    lo, hi = p[:18].min(axis=0).astype(int) - 6, p[:18].max(axis=0).astype(int) + 6
+    hand = frames[0].copy()
+    hand[lo[1] : hi[1], lo[0] : hi[0]] = (205, 160, 140)
+    blurred = np.clip(gaussian(frames[0] / 255.0, sigma=8, channel_axis=-1) * 255, 0, 255).astype(np.uint8)
+    noise = np.random.default_rng(0).integers(0, 256, frames[0].shape, dtype=np.uint8)
+    out = refine.Refiner(head).refine(
+        np.stack([noise, hand, blurred, frames[1]]), np.stack([p, p, p, start[1]])
+    )
+    assert out.ok.tolist() == [False, False, False, True]
+    np.testing.assert_array_equal(out.points[:3], np.stack([p, p, p]))
+
+
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [

@@ -72,6 +72,11 @@ def main(argv: list[str] | None = None) -> int:
         help="keep dlib's inner-lip landmarks as they are (they never quite close)",
     )  # fmt: skip
     b.add_argument(
+        "--refine", action="store_true",
+        help="refine the lip points by analysis-by-synthesis against a first build's own samples "
+        "(about twice the time; frames it cannot fit keep dlib's, listed in build-report.json)",
+    )  # fmt: skip
+    b.add_argument(
         "--keep-pose", action="store_true",
         help="keep each viseme's plain stabilised crop (default: its outline by the ears is warped "
         "onto the usual one)",
@@ -152,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
                 lips=None if args.dlib_inner_lips else (args.cavity_redness, args.cavity_darkness),
                 normalise_pose=not args.keep_pose, share_background=not args.keep_background,
                 samples=args.samples, match_colour=not args.keep_colour, allow_mixed=args.allow_mixed,
-                strict=args.strict,
+                strict=args.strict, refine=args.refine,
             )  # fmt: skip
             head.save(folder)
             if found_script is not None:
@@ -167,6 +172,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"wrote {args.out}: {len(head.phones)} visemes, {n_samples} samples; "
               f"missing (borrowed): {report['missing_phones']}")  # fmt: skip
         print(f"tracked {report['tracked_fraction'] * 100:.2f} % of {report['frames']} frames")
+        if report["refinement"] is not None:
+            r = report["refinement"]
+            kept = sum(len(v) for v in r["kept_dlib"].values())
+            share = f"{r['refined_fraction'] * 100:.2f} % of {r['tracked_frames']} tracked frames"
+            print(f"lips refined in {share}"
+                  + (f"; {kept} kept dlib's (build-report.json: refinement)" if kept else ""))  # fmt: skip
         cover = report["coverage"]["phones"]
         few = sorted(p for p, c in cover.items() if p in head.phones and c["samples"] < 3)
         print(f"coverage: {len(head.phones)} of {len(cover)} visemes of their own"

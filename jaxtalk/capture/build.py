@@ -94,6 +94,10 @@ class Segment:
 #: the speech.
 OUTLINE = (0, 1, 2, 14, 15, 16)
 
+#: Rounds of congealing of the first head's samples before they refine the lips (`build_head`'s
+#: `refine`; `jaxtalk.capture.refine.Refiner.congeal`).
+CONGEAL = 2
+
 #: The default `lips` of `process_clip` and `build_head`: (redness, darkness) of `tracking.mouth_is_open`.
 CAVITY = (tracking.CAVITY_REDNESS, tracking.CAVITY_DARKNESS)
 
@@ -141,12 +145,17 @@ def process_clip(
     outline = np.full((len(frames), len(OUTLINE), 2), np.nan)
     raw = tracking.fdp_points(landmarks)
     raw = tracking.smooth_zero_phase(raw, found, 3)
+    crops = {}
     for i in np.flatnonzero(found):
         pts[i] = tracking.apply(mats[i], raw[i])
         outline[i] = tracking.apply(mats[i], landmarks[i, list(OUTLINE)])
+        if lips is not None or tracker.refiner is not None:
+            crops[i] = tracking.crop(frames[i], mats[i], size)
         if lips is not None:  # the inner lips from the pixels, where dlib's landmarks cannot close them
-            crop = tracking.crop(frames[i], mats[i], size)
-            pts[i] = tracking.refine_inner_lips(crop, pts[i], redness=lips[0], darkness=lips[1])
+            pts[i] = tracking.refine_inner_lips(crops[i], pts[i], redness=lips[0], darkness=lips[1])
+    refined = None
+    if tracker.refiner is not None:  # then by analysis-by-synthesis, from there
+        pts, refined = refine_points(pts, found, crops.__getitem__, tracker)
     times = np.arange(len(frames)) / fps
     ear = eye_aspect_ratio(landmarks)
     eyes_open = found & (ear >= 0.75 * np.nanmedian(ear[found]))
@@ -169,8 +178,53 @@ def process_clip(
         landmarks,
         tracker.descriptor(frames[int(np.flatnonzero(found)[0])]),
         first,
+        refined,
     )
     return clip, reference
+
+
+def refine_points(points: np.ndarray, tracked: np.ndarray, crop_of, tracker: tracking.Tracker):
+    """A clip's lip points (T, 22, 2) refined by `tracker.refine_lips` on its tracked frames, whose
+    stabilised crops `crop_of(i)` gives: the new points and the (T,) mask of the frames refined
+    (the others keep their points)."""
+    idx = np.flatnonzero(tracked)
+    out, kept = points.copy(), np.zeros(len(points), bool)
+    if idx.size:
+        done = tracker.refine_lips(np.stack([crop_of(i) for i in idx]), points[idx])
+        out[idx], kept[idx] = done.points, done.ok
+    return out, kept
+
+
+def refine_clips(
+    clips: list[Clip], tracker: tracking.Tracker, size: int, *, progress: bool = False
+) -> list[Clip]:
+    """Every clip with its lip points refined (`refine_points`), from its video read again."""
+    out = []
+    for k, c in enumerate(clips):
+        frames = clip_frames(c)
+        points, refined = refine_points(
+            c.points, c.tracked, lambda i, f=frames, c=c: tracking.crop(f[i], c.matrices[i], size), tracker
+        )
+        out.append(dataclasses.replace(c, points=points, refined=refined))
+        if progress:
+            print(f"\rrefined {k + 1}/{len(clips)} {c.name}", end="", file=sys.stderr, flush=True)
+    if progress:
+        print(file=sys.stderr)
+    return out
+
+
+def refinement_report(clips: list[Clip]) -> dict:
+    """The build report's ``refinement``: how many tracked frames were refined, and, per clip, the
+    frames that kept dlib's points because the refinement could not fit them."""
+    tracked = sum(int(c.tracked.sum()) for c in clips)
+    refined = sum(int(c.refined.sum()) for c in clips if c.refined is not None)
+    kept = {c.name: np.flatnonzero(c.tracked & ~c.refined).tolist() for c in clips if c.refined is not None}
+    return {
+        "tracked_frames": tracked,
+        "refined_frames": refined,
+        "refined_fraction": refined / tracked if tracked else 0.0,
+        "kept_dlib": {name: frames for name, frames in kept.items() if frames},
+    }
 
 
 _APEX = {
@@ -512,6 +566,7 @@ def write_tracks(clips: list[Clip], folder: Path, size: int) -> None:
             word_start=np.array([w.start for w in c.words]),
             word_end=np.array([w.end for w in c.words]),
             size=np.array(size),
+            **({} if c.refined is None else {"refined": c.refined}),
         )
         index.append({"name": c.name, "frames": len(c.times), "tracked_fraction": float(c.tracked.mean())})
     (folder / "index.json").write_text(json.dumps({"size": size, "clips": index}, indent=1) + "\n")
@@ -534,6 +589,7 @@ def build_head(
     match_colour: bool = True,
     allow_mixed: bool = False,
     strict: bool = False,
+    refine: bool = False,
 ) -> tuple[Head, dict]:
     """Build a `Head` from (video, transcript) pairs; optionally write the lip tracks.
 
@@ -544,13 +600,39 @@ def build_head(
     per phone (`choose_samples`; the first is the viseme image). `match_colour`: bring every
     sample's face to the colour of the silence frame's (`matched_colour`). `allow_mixed`: accept
     videos of other people than the first video's (`same_person`). `strict`: a critical viseme
-    class without a sample of its own (`coverage`) is a `ValueError`, not a warning.
+    class without a sample of its own (`coverage`) is a `ValueError`, not a warning. `refine`:
+    build the head twice, the second time from lip points refined by analysis-by-synthesis
+    against the first head's samples, congealed (`jaxtalk.capture.refine`, `CONGEAL` rounds);
+    the tracks are the refined points too, and frames the refinement cannot fit keep dlib's
+    (the report's ``refinement`` lists them).
 
     **Returns:** the head and the quality report (`quality`, with the `coverage`).
     """
     tracker = tracking.Tracker()
     clips, reference, failures = process_clips(sources, None, size, lips, progress=progress, tracker=tracker,
                                                allow_mixed=allow_mixed)  # fmt: skip
+    options = dict(size=size, name=name, source=source, licence=licence, attribution=attribution, lips=lips,
+                   normalise_pose=normalise_pose, share_background=share_background, samples=samples,
+                   match_colour=match_colour, allow_mixed=allow_mixed, strict=strict)  # fmt: skip
+    if refine:
+        from jaxtalk.capture.refine import Refiner
+
+        first, _ = _assemble(clips, reference, failures, tracker, first_pass=True, **options)
+        refining = tracking.Tracker(refine=Refiner(first, congeal=CONGEAL))
+        clips = refine_clips(clips, refining, size, progress=progress)
+    head, report = _assemble(clips, reference, failures, tracker, **options)
+    report["refinement"] = refinement_report(clips) if refine else None
+    if tracks is not None:
+        write_tracks(clips, Path(tracks), size)
+    return head, report
+
+
+def _assemble(clips, reference, failures, tracker, *, size, name, source, licence, attribution, lips,
+              normalise_pose, share_background, samples, match_colour, allow_mixed, strict,
+              first_pass=False) -> tuple[Head, dict]:  # fmt: skip
+    """`build_head` from its tracked clips: the samples chosen, cropped and matched, the head and
+    its report. A `first_pass` (the references of `refine`) says nothing and measures no living
+    face."""
     usable = consistent_colour(clips)  # computed once: the selection, the warp and the report use them
     usual = usual_outline(clips, usable)
     pose = pose_deviation(clips, usable, usual)
@@ -565,7 +647,8 @@ def build_head(
                f"{COVER[cls]!r}")  # fmt: skip
         if strict:
             raise ValueError(f"{why} (--strict)")
-        print(f"warning: {why}", file=sys.stderr)
+        if not first_pass:
+            print(f"warning: {why}", file=sys.stderr)
     crops: dict[tuple[str, int], np.ndarray] = {}
     shapes: dict[tuple[str, int], np.ndarray] = {}
     by_clip: dict[int, list[tuple[tuple[str, int], int]]] = {}
@@ -593,8 +676,9 @@ def build_head(
             continue
         landmarks = tracker.landmarks(np.ascontiguousarray(crop))
         if landmarks is None:  # keep the frame as it is rather than guess where its face is
-            print(f"warning: {key[0]} sample {key[1]}: no face found in its crop; kept as it is",
-                  file=sys.stderr)  # fmt: skip
+            if not first_pass:
+                print(f"warning: {key[0]} sample {key[1]}: no face found in its crop; kept as it is",
+                      file=sys.stderr)  # fmt: skip
             continue
         if target is not None:
             crop, colour[key] = matched_colour(crop, landmarks, shapes[key], target)
@@ -614,7 +698,7 @@ def build_head(
     try:
         from jaxtalk.capture import living as _living
 
-        living = _living.measure(clips, size)
+        living = None if first_pass else _living.measure(clips, size)
     except ValueError as err:  # too few frames for a motion model: the head is still, and says why
         print(f"warning: no blinks or head motion: {err}", file=sys.stderr)
     head = Head(name=name, images=images, points=points, anchors=anchors, source=source, licence=licence,
@@ -647,8 +731,6 @@ def build_head(
         [round(same_person(clips[0], c), 3) for c in clips[1:]] if allow_mixed is False else None
     )
     report["clips_with_other_colour"] = [c.name for c, ok in zip(clips, usable, strict=True) if not ok]
-    if tracks is not None:
-        write_tracks(clips, Path(tracks), size)
     return head, report
 
 

@@ -33,6 +33,7 @@ class Clip:
     landmarks: np.ndarray | None = None  # (T, 68, 2) dlib's, in the frame (NaN where lost)
     descriptor: np.ndarray | None = None  # (128,) dlib's face descriptor of the first tracked frame
     first_frame: int = 0  # where the clip starts in its video (a `Segment` of a longer take)
+    refined: np.ndarray | None = None  # (T,) bool: lips refined (`jaxtalk.capture.refine`), else dlib's
 
 
 #: How far before a clip's first frame `read_frames` seeks the file; it decodes the rest.

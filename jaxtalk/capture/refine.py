@@ -53,6 +53,10 @@ BATCH = 32
 GREY = (0.299, 0.587, 0.114)
 #: Cauchy scale of the photometric residuals (in [0, 1] grey levels).
 ROBUST = 0.06
+#: The largest mean robust error per residual of a frame whose refinement is kept, by reference.
+#: The appearance model fits real GRID s1 frames of its speaker to at most 0.06 (median 0.023), a
+#: hand over the mouth to 0.2 and a frame blurred by 8 px to 0.11.
+MAX_COST = {"appearance": 0.08, "nearest": 0.12}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -88,7 +92,8 @@ class Refiner:
       frames' crops: the same speaker, size and stabilisation).
     - `prior`: the weight of the shape prior (0: none).
     - `steps`: Levenberg–Marquardt's most steps.
-    - `max_cost`, `max_move`: a frame whose mean robust error per residual ends above `max_cost`,
+    - `max_cost`, `max_move`: a frame whose mean robust error per residual ends above `max_cost`
+      (default: `MAX_COST`'s for the reference),
       or whose lip points move more than `max_move` px, keeps the tracker's points.
     - `reference`: ``"appearance"`` (a linear model of all samples' shape-free textures) or
       ``"nearest"`` (each frame's nearest sample).
@@ -105,7 +110,7 @@ class Refiner:
         reference: str = "appearance",
         prior: float = 1.0,
         steps: int = 12,
-        max_cost: float = 0.12,
+        max_cost: float | None = None,
         max_move: float = 4.0,
         without: tuple[int, ...] = (),
         congeal: int = 0,
@@ -115,7 +120,7 @@ class Refiner:
         self.reference = reference
         self.prior = _check("prior", prior, 0.0)
         self.steps = int(_check("steps", steps, 1, 1000))
-        self.max_cost = _check("max_cost", max_cost, 0.0)
+        self.max_cost = MAX_COST[reference] if max_cost is None else _check("max_cost", max_cost, 0.0)
         self.max_move = _check("max_move", max_move, 0.0)
         self.size = head.size
         self.anchors = np.asarray(head.anchors, np.float32)
@@ -241,7 +246,8 @@ class Refiner:
     def refine(self, crops, points, *, exclude=None) -> Refined:
         """Refine `points` (n, 22, 2) against the stabilised `crops` (n, H, W, 3) uint8."""
         crops = np.asarray(crops)
-        p0 = np.asarray(points, np.float32)
+        given = np.asarray(points, np.float64)
+        p0 = given.astype(np.float32)
         if crops.ndim != 4 or crops.shape[1:3] != self.size or crops.shape[3] != 3:
             want = f"(n, {self.size[0]}, {self.size[1]}, 3)"
             raise ValueError(f"crops: expected {want} uint8 frames, got {crops.shape}")
@@ -250,15 +256,16 @@ class Refiner:
         if not np.isfinite(p0).all():
             raise ValueError("points: expected finite points (frames without a face have none to refine)")
         if len(crops) == 0:
-            return Refined(p0.astype(np.float64), np.zeros(0, bool), np.zeros(0), np.zeros(0))
+            return Refined(given, np.zeros(0, bool), np.zeros(0), np.zeros(0))
         parts = [
             self._solve(crops[i : i + BATCH], p0[i : i + BATCH], exclude, i) for i in range(0, len(p0), BATCH)
         ]
-        out, cost = (np.concatenate(x) for x in zip(*parts, strict=True))
-        out = out.astype(np.float64)
+        solved, cost = (np.concatenate(x) for x in zip(*parts, strict=True))
+        out = given.copy()  # only the lips move; the other points are kept as given
+        out[:, LIPS] = solved[:, LIPS]
         moved = np.abs(out[:, LIPS] - p0[:, LIPS]).max(axis=(1, 2))
         ok = np.isfinite(cost) & (cost <= self.max_cost) & (moved <= self.max_move)
-        final = np.where(ok[:, None, None], out, p0.astype(np.float64))
+        final = np.where(ok[:, None, None], out, given)  # a frame not fitted keeps its points exactly
         return Refined(final, ok, cost, moved)
 
 
@@ -275,8 +282,19 @@ def lip_model(points: np.ndarray, variance: float = 0.98):
     k = int(np.searchsorted(np.cumsum(var) / var.sum(), variance) + 1)
     rest = var[k:].sum() / max(flat.shape[1] - k, 1)
     perp = float(np.sqrt(max(rest, 1e-4)))
-    return (mean.reshape(-1, 2).astype(np.float32), vt[:k].reshape(k, -1, 2).astype(np.float32),
-            np.sqrt(var[:k]).astype(np.float32), perp)  # fmt: skip
+    # padded with components of zero (whose residuals are zero) to a size of `_bucket`'s, so that
+    # the solve's program is compiled once for models of about as many components
+    size = _bucket(k)
+    comps = np.zeros((size, flat.shape[1]), np.float32)
+    comps[:k] = vt[:k]
+    sd = np.ones(size, np.float32)
+    sd[:k] = np.sqrt(var[:k])
+    return mean.reshape(-1, 2).astype(np.float32), comps.reshape(size, -1, 2), sd, perp
+
+
+def _bucket(k: int) -> int:
+    """The padded size of `k` components: the next power of two, at least 8."""
+    return max(8, 1 << max(int(k) - 1, 0).bit_length())
 
 
 def _cauchy(r: jax.Array) -> jax.Array:
@@ -364,35 +382,43 @@ def appearance_model(images: np.ndarray, points: np.ndarray, anchors: np.ndarray
     """
     mean_shape = np.asarray(points, np.float64).mean(axis=0).astype(np.float32)
     xy = texture_grid(mean_shape, margin)
-    grey = jnp.asarray(GREY, jnp.float32)
     anchors = jnp.asarray(anchors, jnp.float32)
-
-    @jax.jit
-    def texture(image, pts):
-        rbf = warp_rbf(pts, jnp.asarray(mean_shape), anchors=anchors, kernel="imq")
-        return sample_bilinear(image, evaluate(rbf, jnp.asarray(xy))) @ grey / 255.0
-
-    tex = np.stack(
-        [np.asarray(texture(jnp.asarray(i), jnp.asarray(p))) for i, p in zip(images, points, strict=True)]
-    )
+    tex = np.stack([
+        np.asarray(_texture(jnp.asarray(i), jnp.asarray(p, jnp.float32), jnp.asarray(mean_shape),
+                            jnp.asarray(xy), anchors))
+        for i, p in zip(images, points, strict=True)
+    ])  # fmt: skip
     mean = tex.mean(axis=0)
     _, s, vt = np.linalg.svd(tex - mean, full_matrices=False)
     var = s**2
     m = int(np.searchsorted(np.cumsum(var) / var.sum(), TEXTURE_VARIANCE) + 1)
-    comps = vt[:m] * (s[:m, None] / np.sqrt(max(len(tex) - 1, 1)))  # scaled to one standard deviation
+    # scaled to one standard deviation, and padded with zero components (whose coefficients the
+    # unit prior holds at 0) to `_bucket`'s size: one compiled solve for models of about as many
+    comps = np.zeros((_bucket(m), tex.shape[1]))
+    comps[:m] = vt[:m] * (s[:m, None] / np.sqrt(max(len(tex) - 1, 1)))
 
     # the forward map mean shape → S at the grid: linear in S (fixed centres), one column a point
-    def place(shape):
-        rbf = warp_rbf(jnp.asarray(shape), jnp.asarray(mean_shape), anchors=anchors, kernel="imq")
-        return np.asarray(evaluate(rbf, jnp.asarray(xy)), np.float64)
-
-    base = place(mean_shape)
-    weights = np.empty((len(xy), len(mean_shape)))
-    for j in range(len(mean_shape)):
-        moved = mean_shape.copy()
-        moved[j, 0] += 1.0
-        weights[:, j] = place(moved)[:, 0] - base[:, 0]
+    # (each point moved by a pixel in x, all in one program)
+    moved = np.repeat(mean_shape[None], len(mean_shape) + 1, axis=0)
+    moved[np.arange(1, len(moved)), np.arange(len(mean_shape)), 0] += 1.0
+    placed = _place(jnp.asarray(moved), jnp.asarray(mean_shape), jnp.asarray(xy), anchors)
+    placed = np.asarray(placed, np.float64)
+    weights = (placed[1:, :, 0] - placed[0, :, 0]).T
     return (xy, mean_shape, weights.astype(np.float32), mean.astype(np.float32), comps.astype(np.float32))
+
+
+@jax.jit
+@functools.partial(jax.vmap, in_axes=(0, None, None, None))
+def _place(shape, mean_shape, xy, anchors):
+    """Where the grid `xy` over the mean shape lands on a frame whose points are `shape`."""
+    return evaluate(warp_rbf(shape, mean_shape, anchors=anchors, kernel="imq"), xy)
+
+
+@jax.jit
+def _texture(image, pts, mean_shape, xy, anchors):
+    """`image`'s grey on the grid `xy` over the mean shape, its lips `pts` warped onto it."""
+    rbf = warp_rbf(pts, mean_shape, anchors=anchors, kernel="imq")
+    return sample_bilinear(image, evaluate(rbf, xy)) @ jnp.asarray(GREY, xy.dtype) / 255.0
 
 
 def appearance_residuals(delta, p0, crop_grey, app, model, prior):
@@ -413,7 +439,7 @@ def _solve_appearance(crops, p0, app, model, prior, steps):
     unknowns = len(LIPS) * 2 + 2 + app[4].shape[0]
 
     def one(crop, p):
-        grey = (crop @ jnp.asarray(GREY, p.dtype) / 255.0)[..., None]
+        grey = (crop.astype(p.dtype) @ jnp.asarray(GREY, p.dtype) / 255.0)[..., None]
         args = (p, grey, app, model, prior)
         return _fit(lambda d, a: appearance_residuals(d, *a), args, app[0].shape[0], unknowns, p, steps)
 

@@ -179,9 +179,15 @@ class Tracker:
     at 1.4× the time of one run (18 against 13 ms a frame of GRID's 360 × 288 video). Fitted to
     such tracks and measured against them, the lip opening's correlation rises by 0.01 on held-out
     sentences (docs/benchmarks.md).
+
+    **Refined lips.** With `refine`, the lip points of every stabilised crop are refined by
+    analysis-by-synthesis against a head's own samples (`jaxtalk.capture.refine`; `refine_lips`,
+    which `jaxtalk.capture.build.process_clip` calls): True takes the default head's (its speaker's
+    crops only), or give a `Head` or a `Refiner`. A frame the refinement cannot fit keeps dlib's
+    points and is flagged.
     """
 
-    def __init__(self, *, average: bool = True) -> None:
+    def __init__(self, *, average: bool = True, refine=None) -> None:
         try:
             import dlib
             import face_recognition_models
@@ -195,6 +201,14 @@ class Tracker:
         self._dlib = dlib
         self._recogniser = None
         self.average = bool(average)
+        self.refiner = _refiner(refine)
+
+    def refine_lips(self, crops: np.ndarray, points: np.ndarray):
+        """`Refiner.refine` of the stabilised `crops` (n, H, W, 3) and their points (n, 22, 2): a
+        `Refined` (its `ok` False where dlib's points were kept). Needs `refine`."""
+        if self.refiner is None:
+            raise ValueError("refine_lips: this Tracker was made without refine")
+        return self.refiner.refine(crops, points)
 
     def landmarks(self, frame: np.ndarray, *, previous=None) -> np.ndarray | None:
         """(68, 2) landmarks of the largest face in `frame`, or None if no face is found.
@@ -255,6 +269,22 @@ class Tracker:
             out.append(lm if lm is not None else np.full((68, 2), np.nan))
             prev = lm
         return np.stack(out), np.array(found, bool)
+
+
+def _refiner(refine):
+    """`Tracker`'s `refine` as a `Refiner`, or None."""
+    if refine is None or refine is False:
+        return None
+    from jaxtalk.capture.refine import Refiner
+    from jaxtalk.head import Head, load_default
+
+    if refine is True:
+        return Refiner(load_default())
+    if isinstance(refine, Head):
+        return Refiner(refine)
+    if isinstance(refine, Refiner):
+        return refine
+    raise ValueError(f"refine: expected True, a Head or a Refiner, got {type(refine).__name__}")
 
 
 def smooth_zero_phase(x: np.ndarray, found: np.ndarray, width: int) -> np.ndarray:
