@@ -14,6 +14,11 @@ inner-lip opening's correlation, the articulation gain (the standard deviation o
 opening over the speaker's) and the mean-opening ratio.
 
     python benchmarks/fit_folds.py --tracks TRACKS/ [--folds 5] [--seed 0] [--head HEAD] [--config FILE]
+        [--against OTHER_TRACKS/]
+
+``--against`` scores the same held-out renderings against another tracker's tracks of the same
+sentences too (for example dlib's, when TRACKS are refined ones: ``capture build --refine``), on
+the frames both tracked, so that a gain is not only the fit agreeing with its own tracker.
 
 TRACKS from ``python -m jaxtalk.capture build --grid ../shared/data/grid_s1 --out H --tracks TRACKS``.
 """
@@ -117,6 +122,9 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--head", type=Path, help="a head folder (default: the shipped head)")
     ap.add_argument("--config", help="the fit's settings (default: configs/fit.toml)")
+    ap.add_argument(
+        "--against", type=Path, help="another tracker's tracks of the same sentences to score against"
+    )
     args = ap.parse_args()
     if args.folds < 2:
         ap.error(f"--folds: expected at least 2, got {args.folds}")
@@ -124,6 +132,16 @@ def main() -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         sentences = load_tracks(args.tracks, n_points=head.shape_model.n_points)
+        other = (
+            {s.name: s for s in load_tracks(args.against, n_points=head.shape_model.n_points)}
+            if args.against
+            else {}
+        )
+    lacking = sorted({s.name for s in sentences} - set(other)) if args.against else []
+    if lacking:
+        ap.error(
+            f"--against: {args.against} lacks tracks of {', '.join(lacking[:3])} and {len(lacking)} in all"
+        )
     fps = 1.0 / float(np.median(np.diff(sentences[0].times)))
     folds = folds_of(sentences, args.folds, args.seed)
     t0 = time.perf_counter()
@@ -132,7 +150,7 @@ def main() -> None:
     )
     print("| held out | sentences | speech frames | RMSE px | opening r | gain | mean opening |")
     print("|---|---|---|---|---|---|---|")
-    every = []
+    every, every_other = [], []
     for k, test in enumerate(folds):
         train = [s for j, f in enumerate(folds) if j != k for s in f]
         fitted = dataclasses.replace(head, fitted=fit_pipeline(train, head, args.config))
@@ -140,10 +158,18 @@ def main() -> None:
         for s in test:
             use = speech_frames(s)
             shown = rendered_points(s, fitted, fps)[: len(s.times)]
-            pairs.append((shown[use[: len(shown)]], s.points[: len(shown)][use[: len(shown)]]))
+            n = len(shown)
+            pairs.append((shown[use[:n]], s.points[:n][use[:n]]))
+            if other:
+                o = other[s.name]
+                m = min(n, len(o.times))
+                both = use[:m] & o.tracked[:m]
+                every_other.append((shown[:m][both], o.points[:m][both]))
         every += pairs
         print(row(f"fold {k + 1}", len(test), scores(pairs)))
     print(row("**all, pooled**", len(sentences), scores(every)))
+    if other:
+        print(row(f"all, against {args.against.name}", len(sentences), scores(every_other)))
     print(f"\n{time.perf_counter() - t0:.0f} s")
 
 
