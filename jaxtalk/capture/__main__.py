@@ -74,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument(
         "--refine", action="store_true",
         help="refine the lip points by analysis-by-synthesis against a first build's own samples "
-        "(about three times as long; frames it cannot fit keep dlib's, listed in build-report.json)",
+        "(about twice as long; frames it cannot fit keep dlib's, listed in build-report.json)",
     )  # fmt: skip
     b.add_argument(
         "--keep-pose", action="store_true",
