@@ -26,6 +26,7 @@ refinement's points smoothed over `SMOOTHING` frames, as the builder smooths dli
 from __future__ import annotations
 
 import argparse
+import copy
 import time
 from pathlib import Path
 
@@ -176,10 +177,13 @@ def real_video(args, head) -> None:
     size = head.size[0]
     names = head.fitted.info["held_out"][: args.clips]
     averaged, single = tracking.Tracker(), tracking.Tracker(average=False)
+    congealed = Refiner(head, congeal=args.congeal)
     refiners = {
         "refined": Refiner(head),
-        f"refined, congealed ×{args.congeal}": Refiner(head, congeal=args.congeal),
+        f"refined, congealed ×{args.congeal}": congealed,
+        f"refined, congealed ×{args.congeal}, temporal {args.temporal:g}": copy.copy(congealed),
     }
+    refiners[f"refined, congealed ×{args.congeal}, temporal {args.temporal:g}"].temporal = args.temporal
     smoothed = ("dlib, averaged, smoothed", f"refined, congealed ×{args.congeal}, smoothed")
     kinds = ("dlib, one run", "dlib, averaged (default)", *refiners, *smoothed)
     still = {k: [] for k in kinds}
@@ -209,7 +213,7 @@ def real_video(args, head) -> None:
             pts[kind] = np.stack([tracking.apply(clip.matrices[i], raw[i]) for i in idx])
         for kind, refiner in refiners.items():
             t0 = time.perf_counter()
-            pts[kind] = refiner.refine(crops, pts["dlib, averaged (default)"]).points
+            pts[kind] = refiner.refine(crops, pts["dlib, averaged (default)"], frames=idx).points
             spent[kind] += time.perf_counter() - t0
         # the build smooths dlib's points over time (zero phase, `SMOOTHING` frames) before it
         # uses them: the same, for the averaged tracker's and the congealed refinement's
@@ -254,6 +258,7 @@ def main() -> None:
     ap.add_argument("--clips", type=int, default=8, help="held-out sentences of the real-video measures")
     ap.add_argument("--real-only", action="store_true", help="only the real-video measures")
     ap.add_argument("--congeal", type=int, default=2, help="rounds of congealing the samples' points")
+    ap.add_argument("--temporal", type=float, default=1.0, help="the temporal pull's weight of one row")
     args = ap.parse_args()
     head = load_default()
     if not args.real_only:

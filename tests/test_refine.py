@@ -76,10 +76,18 @@ def test_photometric_gradients_agree_with_finite_differences(refiner, known, hea
     f = jnp.float64  # finite differences need the precision
     values = sample_bilinear(jnp.asarray(grey[..., None], f), jnp.asarray(grid, f))[:, 0]
     mean, comps, sd, perp = refiner.model
-    args = (jnp.asarray(start[0], f), values, jnp.asarray(refiner.images[picks[0]]),
-            jnp.asarray(refiner.points[picks[0]], f), jnp.asarray(grid, f),
-            (jnp.asarray(mean, f), jnp.asarray(comps, f), jnp.asarray(sd, f), jnp.asarray(perp, f)),
-            jnp.asarray(head.anchors, f), jnp.asarray(1.0, f))  # fmt: skip
+    args = (
+        jnp.asarray(start[0], f),
+        values,
+        jnp.asarray(refiner.images[picks[0]]),
+        jnp.asarray(refiner.points[picks[0]], f),
+        jnp.asarray(grid, f),
+        (jnp.asarray(mean, f), jnp.asarray(comps, f), jnp.asarray(sd, f), jnp.asarray(perp, f)),
+        jnp.asarray(head.anchors, f),
+        jnp.asarray(1.0, f),
+        jnp.asarray(start[0][:18] + 0.5, f),
+        jnp.asarray(0.3, f),
+    )  # fmt: skip (with a temporal pull)
     theta = jnp.asarray(np.random.default_rng(0).normal(0, 0.3, 38), f)
     jac = jax.jacfwd(refine.residuals)(theta, *args)
     for seed in range(3):

@@ -101,6 +101,9 @@ class Refiner:
       in `jaxtalk.phones.VISEMES` order) to leave out, to measure on frames made from them.
     - `congeal`: rounds of `congeal` first: the samples' own points refined against each other,
       so that the references agree with their pixels (two rounds move the lips 0.6, then 0.2 px).
+    - `temporal`: the weight (per px², against the photometric error's) of a second solve's pull
+      of each frame's lips toward the mean of its neighbours' first solves (`refine`'s `frames`
+      says which are neighbours); 0: none.
     """
 
     def __init__(
@@ -114,6 +117,7 @@ class Refiner:
         max_move: float = 4.0,
         without: tuple[int, ...] = (),
         congeal: int = 0,
+        temporal: float = 0.0,
     ) -> None:
         if reference not in REFERENCES:
             raise ValueError(f"reference: expected one of {', '.join(REFERENCES)}, got {reference!r}")
@@ -122,6 +126,7 @@ class Refiner:
         self.steps = int(_check("steps", steps, 1, 1000))
         self.max_cost = MAX_COST[reference] if max_cost is None else _check("max_cost", max_cost, 0.0)
         self.max_move = _check("max_move", max_move, 0.0)
+        self.temporal = _check("temporal", temporal, 0.0)
         self.size = head.size
         self.anchors = np.asarray(head.anchors, np.float32)
         images, points = [], []
@@ -200,12 +205,22 @@ class Refiner:
 
     # -------------------------------------------------------------------------------- solving
 
-    def _solve(self, crops, p0, exclude, offset):
+    def _batches(self, crops, p0, exclude, targets, weights):
+        parts = [
+            self._solve(crops[i : i + BATCH], p0[i : i + BATCH], exclude, i, targets[i : i + BATCH],
+                        weights[i : i + BATCH])
+            for i in range(0, len(p0), BATCH)
+        ]  # fmt: skip
+        return tuple(np.concatenate(x) for x in zip(*parts, strict=True))
+
+    def _solve(self, crops, p0, exclude, offset, targets, weights):
         """One batch of at most `BATCH` frames, padded to `BATCH` (one compiled program for all)."""
         n = len(p0)
         pad = BATCH - n
         crops = np.concatenate([crops, np.repeat(crops[-1:], pad, axis=0)])
         p0 = np.concatenate([p0, np.repeat(p0[-1:], pad, axis=0)])
+        targets = np.concatenate([targets, np.repeat(targets[-1:], pad, axis=0)])
+        weights = np.concatenate([weights, np.zeros(pad)])
         if exclude is not None:
             exclude = np.asarray(exclude)[offset : offset + n]
             exclude = np.concatenate([exclude, np.repeat(exclude[-1:], pad)])
@@ -230,6 +245,8 @@ class Refiner:
                 model,
                 arr(self.anchors),
                 arr(self.prior),
+                arr(targets),
+                arr(weights),
                 self.steps,
             )
         else:
@@ -239,12 +256,17 @@ class Refiner:
                 tuple(arr(a) for a in self.appearance),
                 model,
                 arr(self.prior),
+                arr(targets),
+                arr(weights),
                 self.steps,
             )
         return np.asarray(out)[:n], np.asarray(cost)[:n]
 
-    def refine(self, crops, points, *, exclude=None) -> Refined:
-        """Refine `points` (n, 22, 2) against the stabilised `crops` (n, H, W, 3) uint8."""
+    def refine(self, crops, points, *, exclude=None, frames=None) -> Refined:
+        """Refine `points` (n, 22, 2) against the stabilised `crops` (n, H, W, 3) uint8.
+
+        `frames` (n,): the frames' numbers in their video, so that with `temporal` a frame whose
+        previous and next frames are among them is drawn toward their first solves' mean."""
         crops = np.asarray(crops)
         given = np.asarray(points, np.float64)
         p0 = given.astype(np.float32)
@@ -257,10 +279,17 @@ class Refiner:
             raise ValueError("points: expected finite points (frames without a face have none to refine)")
         if len(crops) == 0:
             return Refined(given, np.zeros(0, bool), np.zeros(0), np.zeros(0))
-        parts = [
-            self._solve(crops[i : i + BATCH], p0[i : i + BATCH], exclude, i) for i in range(0, len(p0), BATCH)
-        ]
-        solved, cost = (np.concatenate(x) for x in zip(*parts, strict=True))
+        targets, weights = np.zeros((len(p0), len(LIPS), 2), np.float32), np.zeros(len(p0))
+        solved, cost = self._batches(crops, p0, exclude, targets, weights)
+        if self.temporal > 0 and frames is not None:
+            frames = np.asarray(frames, int)
+            if frames.shape != (len(p0),):
+                raise ValueError(f"frames: expected ({len(p0)},) frame numbers, got {frames.shape}")
+            inner = np.flatnonzero((frames[2:] - frames[:-2] == 2) & (frames[1:-1] - frames[:-2] == 1)) + 1
+            lips = solved[:, LIPS]
+            targets[inner] = 0.5 * (lips[inner - 1] + lips[inner + 1])
+            weights[inner] = self.temporal
+            solved, cost = self._batches(crops, p0, exclude, targets, weights)
         out = given.copy()  # only the lips move; the other points are kept as given
         out[:, LIPS] = solved[:, LIPS]
         moved = np.abs(out[:, LIPS] - p0[:, LIPS]).max(axis=(1, 2))
@@ -320,7 +349,12 @@ def _prior(lips: jax.Array, model, prior) -> jax.Array:
     return jnp.sqrt(prior) * jnp.concatenate([a / sd, (y - flat.T @ a) / perp])
 
 
-def residuals(delta, p0, frame_values, ref_image, ref_points, grid, model, anchors, prior):
+def _temporal(lips: jax.Array, target: jax.Array, weight) -> jax.Array:
+    """The pull toward the neighbours' mean `target` (px, times √`weight`; 0 without)."""
+    return jnp.sqrt(weight) * (lips - target).ravel()
+
+
+def residuals(delta, p0, frame_values, ref_image, ref_points, grid, model, anchors, prior, target, weight):
     """One frame's robust photometric residuals (rows·cols) and its shape prior, for lip points
     ``p0 + delta`` (`delta`: (18·2 + 2,), the lip points' moves, then the light's gain and bias)."""
     n = len(LIPS) * 2
@@ -329,7 +363,7 @@ def residuals(delta, p0, frame_values, ref_image, ref_points, grid, model, ancho
     coords = evaluate(rbf, grid)
     rendered = sample_bilinear(ref_image, coords) @ jnp.asarray(GREY, coords.dtype) / 255.0
     r = (jnp.exp(delta[n]) * rendered + delta[n + 1] - frame_values) / ROBUST
-    return jnp.concatenate([_cauchy(r), _prior(lips, model, prior)])
+    return jnp.concatenate([_cauchy(r), _prior(lips, model, prior), _temporal(lips, target, weight)])
 
 
 def _fit(fn, args, size: int, unknowns: int, p, steps: int):
@@ -346,14 +380,14 @@ def _fit(fn, args, size: int, unknowns: int, p, steps: int):
     return _moved(sol.value, p)[1], jnp.mean(r * r)
 
 
-@functools.partial(jax.jit, static_argnums=(8,))
-def _solve(crops, p0, ref_images, ref_points, grids, model, anchors, prior, steps):
-    def one(crop, p, ref_image, ref_pts, grid):
+@functools.partial(jax.jit, static_argnums=(10,))
+def _solve(crops, p0, ref_images, ref_points, grids, model, anchors, prior, targets, weights, steps):
+    def one(crop, p, ref_image, ref_pts, grid, target, weight):
         values = sample_bilinear(crop, grid) @ jnp.asarray(GREY, grid.dtype) / 255.0
-        args = (p, values, ref_image, ref_pts, grid, model, anchors, prior)
+        args = (p, values, ref_image, ref_pts, grid, model, anchors, prior, target, weight)
         return _fit(lambda d, a: residuals(d, *a), args, grid.shape[0], len(LIPS) * 2 + 2, p, steps)
 
-    return jax.vmap(one)(crops, p0, ref_images, ref_points, grids)
+    return jax.vmap(one)(crops, p0, ref_images, ref_points, grids, targets, weights)
 
 
 def texture_grid(points: np.ndarray, margin: float) -> np.ndarray:
@@ -421,7 +455,7 @@ def _texture(image, pts, mean_shape, xy, anchors):
     return sample_bilinear(image, evaluate(rbf, xy)) @ jnp.asarray(GREY, xy.dtype) / 255.0
 
 
-def appearance_residuals(delta, p0, crop_grey, app, model, prior):
+def appearance_residuals(delta, p0, crop_grey, app, model, prior, target, weight):
     """As `residuals`, with the appearance model's texture (``delta``'s last m entries its
     coefficients) read where the grid lands on the frame for lip points ``p0 + delta``."""
     xy, mean_shape, weights, mean_tex, comps_tex = app
@@ -431,16 +465,18 @@ def appearance_residuals(delta, p0, crop_grey, app, model, prior):
     model_tex = mean_tex + delta[n + 2 :] @ comps_tex
     r = (jnp.exp(delta[n]) * model_tex + delta[n + 1] - seen) / ROBUST
     # the texture's coefficients are in standard deviations: a unit prior keeps it a texture of these lips
-    return jnp.concatenate([_cauchy(r), _prior(lips, model, prior), delta[n + 2 :]])
+    return jnp.concatenate(
+        [_cauchy(r), _prior(lips, model, prior), delta[n + 2 :], _temporal(lips, target, weight)]
+    )
 
 
-@functools.partial(jax.jit, static_argnums=(5,))
-def _solve_appearance(crops, p0, app, model, prior, steps):
+@functools.partial(jax.jit, static_argnums=(7,))
+def _solve_appearance(crops, p0, app, model, prior, targets, weights, steps):
     unknowns = len(LIPS) * 2 + 2 + app[4].shape[0]
 
-    def one(crop, p):
+    def one(crop, p, target, weight):
         grey = (crop.astype(p.dtype) @ jnp.asarray(GREY, p.dtype) / 255.0)[..., None]
-        args = (p, grey, app, model, prior)
+        args = (p, grey, app, model, prior, target, weight)
         return _fit(lambda d, a: appearance_residuals(d, *a), args, app[0].shape[0], unknowns, p, steps)
 
-    return jax.vmap(one)(crops, p0)
+    return jax.vmap(one)(crops, p0, targets, weights)
