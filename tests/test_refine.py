@@ -136,6 +136,29 @@ def test_the_appearance_model_flags_them_too(head, known):
     np.testing.assert_array_equal(out.points[:3], np.stack([p, p, p]))
 
 
+def test_the_temporal_pull_steadies_a_still_mouth(refiner, known):
+    """With `temporal`, frames given as one run (`frames`) are solved again, each pulled toward its
+    neighbours' first solves: on one still frame tracked six times from starts a pixel off, the
+    lips move less from frame to frame; without `frames` it solves once, as without `temporal`."""
+    import copy
+
+    frames, truth, _, _ = known
+    still = np.repeat(frames[:1], 6, axis=0)
+    starts = np.round(truth[:1] + np.random.default_rng(5).normal(0, 0.8, (6, 22, 2)))
+    alone = refiner.refine(still, starts)
+    pulled = copy.copy(refiner)
+    pulled.temporal = 1.0
+    run = pulled.refine(still, starts, frames=np.arange(6))
+
+    def jitter(points):
+        return float(np.sqrt(np.mean(np.sum(np.diff(points[:, :18], axis=0) ** 2, axis=-1))))
+
+    assert run.ok[1:-1].all() and jitter(run.points[1:-1]) < 0.9 * jitter(alone.points[1:-1])
+    np.testing.assert_allclose(pulled.refine(still, starts).points, alone.points, atol=1e-4)
+    with pytest.raises(ValueError, match=r"frames: expected \(6,\) frame numbers"):
+        pulled.refine(still, starts, frames=np.arange(3))
+
+
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
@@ -144,6 +167,7 @@ def test_the_appearance_model_flags_them_too(head, known):
         ({"reference": "best"}, "reference: expected one of appearance, nearest"),
         ({"max_cost": "high"}, "max_cost: expected a number"),
         ({"without": tuple(range(10_000))}, "without: leaves 0 of"),
+        ({"temporal": -0.5}, "temporal: expected a number at least 0"),
     ],
 )
 def test_bad_settings_are_named(head, kwargs, match):
