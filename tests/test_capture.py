@@ -156,7 +156,7 @@ def test_build_a_head_and_tracks_from_one_clip(tmp_path):
     head, report = build.build_head(
         [(CLIP, TRANSCRIPT)], size=128, name="one-clip", tracks=tmp_path / "tracks"
     )
-    assert report["tracked_fraction"] >= 0.99
+    assert report["tracked_fraction"] >= 0.99 and report["refinement"] is None  # dlib's points
     assert "SIL" in head.phones and "B" in head.phones
     head.save(tmp_path / "head")
     again = Head.load(tmp_path / "head")
@@ -511,7 +511,6 @@ def test_build_with_refined_lips(tmp_path):
         frame = items[0]["frame"]
         want = tracking.separate_inner_lips(tracks["points"][frame].astype(np.float64))
         np.testing.assert_allclose(head.points[ph], want, atol=1e-3)
-    assert build.build_head([(CLIP, TRANSCRIPT)], size=128, samples=1)[1]["refinement"] is None
 
 
 def test_refine_settings_are_named():
