@@ -18,7 +18,7 @@ lip points from one frame to the next over frames 2–20 of the leading silence,
 pixels), whether B, P and M close (the inner gap at their centre frames, as a share of the mouth
 width, against AA and AE), and how often the gap agrees with the cavity check
 (`tracking.mouth_is_open`); and the same for the averaged tracker's and the congealed
-refinement's points smoothed over `SMOOTHING` frames, as the builder smooths dlib's.
+refinement's points smoothed over `build.SMOOTHING` frames, as the builder smooths dlib's.
 
     python benchmarks/tracking.py [--held-out 24] [--frames 8] [--grid ../shared/data/grid_s1] [--clips 8]
 """
@@ -45,8 +45,6 @@ SOURCE_SCALE = 0.5
 #: GRID's video: about 990 kb/s for 360 × 288 pixels at 25 fps.
 BIT_RATE = 990e3 / (360 * 288)
 INNER, OUTER = slice(10, 18), slice(0, 10)
-#: `jaxtalk.capture.build.process_clip`'s smoothing of the points over time (frames).
-SMOOTHING = 3
 
 
 def degrade(frames: np.ndarray, rng: np.random.Generator, folder: Path) -> np.ndarray:
@@ -215,13 +213,13 @@ def real_video(args, head) -> None:
             t0 = time.perf_counter()
             pts[kind] = refiner.refine(crops, pts["dlib, averaged (default)"], frames=idx).points
             spent[kind] += time.perf_counter() - t0
-        # the build smooths dlib's points over time (zero phase, `SMOOTHING` frames) before it
+        # the build smooths dlib's points over time (zero phase, `build.SMOOTHING` frames) before it
         # uses them: the same, for the averaged tracker's and the congealed refinement's
         for kind, of in zip(smoothed, ("dlib, averaged (default)", kinds[3]), strict=True):
             t0 = time.perf_counter()
             full = np.full((len(found), *pts[of].shape[1:]), np.nan)
             full[idx] = pts[of]
-            pts[kind] = tracking.smooth_zero_phase(full, found, SMOOTHING)[idx]
+            pts[kind] = tracking.smooth_zero_phase(full, found, build.SMOOTHING)[idx]
             spent[kind] = spent[of] + time.perf_counter() - t0
         phones = [(p.label, 0.5 * (p.start + p.end)) for p in clip.phones]
         frame_of = {int(i): k for k, i in enumerate(idx)}

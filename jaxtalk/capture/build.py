@@ -94,6 +94,9 @@ class Segment:
 #: the speech.
 OUTLINE = (0, 1, 2, 14, 15, 16)
 
+#: Frames over which `process_clip` smooths dlib's points (zero phase, `tracking.smooth_zero_phase`).
+SMOOTHING = 3
+
 #: Rounds of congealing of the first head's samples before they refine the lips (`build_head`'s
 #: `refine`; `jaxtalk.capture.refine.Refiner.congeal`).
 CONGEAL = 2
@@ -144,7 +147,7 @@ def process_clip(
     pts = np.full((len(frames), 22, 2), np.nan)
     outline = np.full((len(frames), len(OUTLINE), 2), np.nan)
     raw = tracking.fdp_points(landmarks)
-    raw = tracking.smooth_zero_phase(raw, found, 3)
+    raw = tracking.smooth_zero_phase(raw, found, SMOOTHING)
     crops = {}
     for i in np.flatnonzero(found):
         pts[i] = tracking.apply(mats[i], raw[i])
@@ -155,7 +158,7 @@ def process_clip(
             pts[i] = tracking.refine_inner_lips(crops[i], pts[i], redness=lips[0], darkness=lips[1])
     refined = None
     if tracker.refiner is not None:  # then by analysis-by-synthesis, from there
-        pts, refined = refine_points(pts, found, crops.__getitem__, tracker)
+        pts, refined = refine_points(pts, found, crops.__getitem__, tracker.refiner)
     times = np.arange(len(frames)) / fps
     ear = eye_aspect_ratio(landmarks)
     eyes_open = found & (ear >= 0.75 * np.nanmedian(ear[found]))
@@ -183,27 +186,26 @@ def process_clip(
     return clip, reference
 
 
-def refine_points(points: np.ndarray, tracked: np.ndarray, crop_of, tracker: tracking.Tracker):
-    """A clip's lip points (T, 22, 2) refined by `tracker.refine_lips` on its tracked frames, whose
-    stabilised crops `crop_of(i)` gives: the new points and the (T,) mask of the frames refined
-    (the others keep their points)."""
+def refine_points(points: np.ndarray, tracked: np.ndarray, crop_of, refiner):
+    """A clip's lip points (T, 22, 2) refined by `refiner` (a `jaxtalk.capture.refine.Refiner`) on
+    its tracked frames, whose stabilised crops `crop_of(i)` gives, their frame numbers telling it
+    which are neighbours: the new points and the (T,) mask of the frames refined (the others keep
+    their points)."""
     idx = np.flatnonzero(tracked)
     out, kept = points.copy(), np.zeros(len(points), bool)
     if idx.size:
-        done = tracker.refine_lips(np.stack([crop_of(i) for i in idx]), points[idx])
+        done = refiner.refine(np.stack([crop_of(i) for i in idx]), points[idx], frames=idx)
         out[idx], kept[idx] = done.points, done.ok
     return out, kept
 
 
-def refine_clips(
-    clips: list[Clip], tracker: tracking.Tracker, size: int, *, progress: bool = False
-) -> list[Clip]:
+def refine_clips(clips: list[Clip], refiner, size: int, *, progress: bool = False) -> list[Clip]:
     """Every clip with its lip points refined (`refine_points`), from its video read again."""
     out = []
     for k, c in enumerate(clips):
         frames = clip_frames(c)
         points, refined = refine_points(
-            c.points, c.tracked, lambda i, f=frames, c=c: tracking.crop(f[i], c.matrices[i], size), tracker
+            c.points, c.tracked, lambda i, f=frames, c=c: tracking.crop(f[i], c.matrices[i], size), refiner
         )
         out.append(dataclasses.replace(c, points=points, refined=refined))
         if progress:
@@ -618,8 +620,7 @@ def build_head(
         from jaxtalk.capture.refine import Refiner
 
         first, _ = _assemble(clips, reference, failures, tracker, first_pass=True, **options)
-        refining = tracking.Tracker(refine=Refiner(first, congeal=CONGEAL))
-        clips = refine_clips(clips, refining, size, progress=progress)
+        clips = refine_clips(clips, Refiner(first, congeal=CONGEAL), size, progress=progress)
     head, report = _assemble(clips, reference, failures, tracker, **options)
     report["refinement"] = refinement_report(clips) if refine else None
     if tracks is not None:

@@ -182,9 +182,9 @@ class Tracker:
 
     **Refined lips.** With `refine`, the lip points of every stabilised crop are refined by
     analysis-by-synthesis against a head's own samples (`jaxtalk.capture.refine`; `refine_lips`,
-    which `jaxtalk.capture.build.process_clip` calls): True takes the default head's (its speaker's
-    crops only), or give a `Head` or a `Refiner`. A frame the refinement cannot fit keeps dlib's
-    points and is flagged.
+    and `jaxtalk.capture.build.process_clip` with such a tracker): True takes the default head's
+    (its speaker's crops only), or give a `Head` or a `Refiner`. A frame the refinement cannot
+    fit keeps dlib's points and is flagged.
     """
 
     def __init__(self, *, average: bool = True, refine=None) -> None:
@@ -203,12 +203,13 @@ class Tracker:
         self.average = bool(average)
         self.refiner = _refiner(refine)
 
-    def refine_lips(self, crops: np.ndarray, points: np.ndarray):
-        """`Refiner.refine` of the stabilised `crops` (n, H, W, 3) and their points (n, 22, 2): a
-        `Refined` (its `ok` False where dlib's points were kept). Needs `refine`."""
+    def refine_lips(self, crops: np.ndarray, points: np.ndarray, *, frames=None):
+        """`Refiner.refine` of the stabilised `crops` (n, H, W, 3) and their points (n, 22, 2)
+        (`frames`: their frame numbers): a `Refined` (its `ok` False where dlib's points were
+        kept). Needs `refine`."""
         if self.refiner is None:
             raise ValueError("refine_lips: this Tracker was made without refine")
-        return self.refiner.refine(crops, points)
+        return self.refiner.refine(crops, points, frames=frames)
 
     def landmarks(self, frame: np.ndarray, *, previous=None) -> np.ndarray | None:
         """(68, 2) landmarks of the largest face in `frame`, or None if no face is found.
