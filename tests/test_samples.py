@@ -305,6 +305,27 @@ def test_the_mouth_mask_holds_every_lip_and_chin_point_and_spares_the_eyes():
     assert bigger.mouth_mask().sum() == pytest.approx(4 * mask.sum(), rel=0.1)  # the margins scale
 
 
+def test_the_default_heads_mouth_mask_leaves_out_the_neck_outline_that_jumps_between_samples():
+    """The shipped head's samples show the neck's side and the collar a little differently each
+    (the body turns under the stabilised face): the mask leaves out where that outline moves, so
+    there the frames keep the silence image's, and it keeps the lips and chin whole."""
+    from jaxtalk.head import load_default
+    from jaxtalk.head._model import OUTLINE_SHARE
+
+    head = load_default(fitted=False)
+    mask, before = head.mouth_mask(), head.mouth_mask(outline=False)
+    moving = (head.outline_motion() >= OUTLINE_SHARE) & (before > 0.9)
+    assert moving.sum() > 100, "the neck's outline lay inside the mask before"
+    assert np.all(mask[moving] == 0.0)
+    images, points, _ = head.stack_samples()
+    grey = images.astype(np.float32).mean(-1)
+    assert grey[:, moving].std(0).mean() > 2 * grey[:, mask == 1.0].std(0).mean()  # it jumps
+    pts = np.round(points.reshape(-1, 2)).astype(int)
+    assert np.all(mask[pts[:, 1], pts[:, 0]] == 1.0)
+    assert 0.85 < mask.sum() / before.sum() < 1.0
+    assert np.all(mask <= before + 1e-6)
+
+
 def test_a_continuous_face_is_the_silence_image_away_from_the_mouth():
     """Away from the mouth's mask a continuous face's frames are the silence image, every frame,
     exactly; the whole face of each chosen sample differs there (the samples are other drawings)."""

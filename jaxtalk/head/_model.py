@@ -25,6 +25,11 @@ MASK_GROW, MASK_FEATHER = 10.0, 12.0
 #: How far beyond the outer eye corners `Head.mouth_mask` reaches for the jaw line, as a share of
 #: the distance between them.
 JAW_REACH = 0.15
+#: `Head.mouth_mask` leaves out the places where the samples' outline moves: where, over the
+#: samples, the share that disagree with the silence image on being skin reaches this (blurred by
+#: `OUTLINE_BLUR` px at 256 px high). There the neck's side, the collar and the background come
+#: from the silence image, still. The cut fades over `OUTLINE_FADE` px (at 256 px high).
+OUTLINE_SHARE, OUTLINE_BLUR, OUTLINE_FADE = 0.15, 2.0, 3.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -123,8 +128,9 @@ class Head:
         )
 
     def mouth_mask(
-        self, *, grow: float | None = None, feather: float | None = None, jaw: bool = True
-    ) -> np.ndarray:
+        self, *, grow: float | None = None, feather: float | None = None, jaw: bool = True,
+        outline: bool = True,
+    ) -> np.ndarray:  # fmt: skip
         """(H, W) float32 weights in [0, 1]: where a frame of a ``continuous`` face shows the chosen
         sample (1) rather than the silence image (0).
 
@@ -134,10 +140,14 @@ class Head:
         `MASK_GROW` and `MASK_FEATHER`, scaled to the head's height), half as far sideways: the
         seam runs over skin and neck, which look alike in every sample, and not along the jaw
         line.
+
+        With `outline`, the mask then leaves out where the samples' outline moves
+        (`outline_motion`): the neck's sides, the collar and the background beside them sit a
+        little differently in every sample (the body turns under the stabilised face), so shown
+        from the sample they jumped at every change of sample. The lips and chin stay inside, and
+        only the part of the region joined to them is kept.
         """
         from scipy import ndimage
-        from scipy.spatial import ConvexHull
-        from skimage.draw import polygon
 
         h, w = self.size
         grow = MASK_GROW * h / 256.0 if grow is None else float(grow)
@@ -145,6 +155,8 @@ class Head:
         pts = [self.stack_points().reshape(-1, 2)]
         pts += [np.asarray(p, np.float64) for items in self.samples.values() for _, p in items]
         pts = np.concatenate(pts).astype(np.float64)
+        # the lips and chin of every viseme and sample, and the pixels they round to
+        mouth = ndimage.binary_dilation(_hull(pts, (h, w)))
         if jaw and len(self.anchors) >= 8:
             # the jaw line, from the chin's corners up to below the cheekbones, moves with the jaw:
             # it comes from the sample too, the region reaching out beside the outer eye corners
@@ -155,14 +167,55 @@ class Head:
             level = float(corners[:, 1].min())
             pts = np.concatenate([pts, [[eyes[0, 0] - JAW_REACH * span, level],
                                         [eyes[1, 0] + JAW_REACH * span, level]]])  # fmt: skip
-        corners = pts[ConvexHull(pts).vertices]
-        hull = np.zeros((h, w), bool)
-        hull[polygon(corners[:, 1], corners[:, 0], (h, w))] = True
+        hull = _hull(pts, (h, w))
         # sideways the region grows half as far: the jaw line by the cheeks lies close beside the
         # chin's corners, and it must come from one image, the silence image
         outside = ndimage.distance_transform_edt(~hull, sampling=(1.0, 2.0))
         x = np.clip((outside - grow) / max(feather, 1e-6), 0.0, 1.0)
-        return (1.0 - x * x * (3.0 - 2.0 * x)).astype(np.float32)
+        weight = 1.0 - x * x * (3.0 - 2.0 * x)
+        if outline:
+            weight = self._without_outline(weight, mouth)
+        return weight.astype(np.float32)
+
+    def outline_motion(self) -> np.ndarray:
+        """(H, W) float32 in [0, 1]: how often the samples' outline moves past each pixel, the
+        share of the samples (`stack_samples`) that disagree with the silence image on being
+        skin there, blurred by `OUTLINE_BLUR` px. Skin is told by warmth, (R + G) / 2 − B: the
+        lips, skin and beard are warm, a blue or grey background and a dark collar are not (a
+        background as warm as skin shows no outline here, and then nothing is left out)."""
+        from scipy import ndimage
+
+        cached = self.__dict__.get("_outline")
+        if cached is None:
+            images, _, _ = self.stack_samples()
+            silence = _skin(to_uint8(self.images[_phones.SILENCE]))
+            total = np.zeros(self.size, np.float64)
+            for img in images:
+                total += np.abs(_skin(img) - silence)
+            sigma = OUTLINE_BLUR * self.size[0] / 256.0
+            cached = ndimage.gaussian_filter(total / len(images), sigma).astype(np.float32)
+            object.__setattr__(self, "_outline", cached)
+        return cached
+
+    def _without_outline(self, weight: np.ndarray, mouth: np.ndarray) -> np.ndarray:
+        """`weight` without the moving outline (`mouth_mask`); `mouth` (H, W) bool holds the lips
+        and chin, which stay at full weight: the cut fades in over `OUTLINE_FADE` px outside
+        them, and each cut edge fades over as much."""
+        from scipy import ndimage
+
+        fade = OUTLINE_FADE * self.size[0] / 256.0
+        beyond = ndimage.distance_transform_edt(~mouth)  # 0 on the lips and chin
+        # the cut reaches `OUTLINE_FADE` px further in, so that its seam runs over the neck, which
+        # is skin in both, rather than along an outline that only one of them shows there
+        size = 2 * round(fade) + 1
+        motion = ndimage.maximum_filter(self.outline_motion(), size=size)
+        keep = np.maximum(1.0 - motion / OUTLINE_SHARE, 1.0 - beyond / fade).clip(0, 1)
+        # only the part joined to the mouth: what lies beyond the outline (the collar, the
+        # background) would otherwise still come from the sample, an island by the seam
+        parts, _ = ndimage.label((weight > 0.02) & (keep > 0.5))
+        joined = np.isin(parts, np.unique(parts[mouth & (parts > 0)])) & (parts > 0)
+        x = np.clip(ndimage.distance_transform_edt(joined) / fade, 0.0, 1.0)
+        return np.minimum(weight, np.where(mouth, 1.0, x * x * (3.0 - 2.0 * x))) * keep
 
     def stack_points(self) -> np.ndarray:
         """Points (40, 22, 2) of every viseme in `VISEMES` order, borrowed ones filled in."""
@@ -278,6 +331,25 @@ class Head:
     def save(self, path: str | Path) -> None:
         """Write the head folder format (see `jaxtalk.head`); the folder is created."""
         _folder.write(self, path)
+
+
+def _hull(points: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """(H, W) bool: the convex hull of `points` (n, 2)."""
+    from scipy.spatial import ConvexHull
+    from skimage.draw import polygon
+
+    corners = points[ConvexHull(points).vertices]
+    inside = np.zeros(shape, bool)
+    inside[polygon(corners[:, 1], corners[:, 0], shape)] = True
+    return inside
+
+
+def _skin(image: np.ndarray) -> np.ndarray:
+    """(H, W) in [0, 1]: how skin-like each pixel of a uint8 image is, by its warmth."""
+    rgb = image.astype(np.float32)
+    warmth = (rgb[..., 0] + rgb[..., 1]) / 2.0 - rgb[..., 2]
+    t = np.clip((warmth - 10.0) / 25.0, 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
 
 
 def default_head_path() -> Path:
