@@ -11,12 +11,13 @@ head's images are frames of this corpus, so a frame can equal one exactly and a 
 would be infinite), the RMS distance between the rendered lip points and the tracked ones (22
 points, pixels, no offset removed); the articulation gain (the standard deviation of the rendered
 inner-lip opening over the speaker's) and the mean-opening ratio; the mouth's sharpness (variance
-of the Laplacian of its grey levels) over the real frames'; and the colour flicker: the mean change
-of the mean colour (the largest of R, G, B, 0–255) from one frame to the next, of the upper face
-(from below the eyes to the nose's tip) and of the mouth region. Away from the mouth (outside its box
-widened by 30 px) it also measures how steady each video is: the mean absolute change of a pixel
-from one frame to the next (0–255), real frames included. A real head keeps still there but for
-camera noise and small movements; a synthetic one changes wherever two images differ.
+over the box of the frame's Laplacian of grey levels) over the real frames'; and the colour
+flicker: the mean change of the mean colour (the largest of R, G, B, 0–255) from one frame to the
+next, of the upper face (from below the eyes to the nose's tip) and of the mouth region. Away from
+the mouth (outside its box widened by 30 px) it also measures how steady each video is: the mean
+absolute change of a pixel from one frame to the next (0–255), real frames included. A real head
+keeps still there but for camera noise and small movements; a synthetic one changes wherever two
+images differ.
 
     python benchmarks/fidelity.py --grid ../shared/data/grid_s1 [--sentences 32] [--out fidelity/] [--head H]
 
@@ -127,7 +128,7 @@ def main() -> None:
             if real[i] is not None and real[i - 1] is not None:
                 steady["real"].append(_change(real[i - 1], real[i], away))
         _flicker(flicker["real"], [r for r in real if r is not None], upper, (rows_y, cols_x))
-        real_sharp += [_sharpness(real[i][rows_y, cols_x]) for i in range(len(real)) if speech[i]]
+        real_sharp += [_sharpness(real[i], (rows_y, cols_x)) for i in range(len(real)) if speech[i]]
         for row, mode, params, context, units, restore in ROWS:
             p = render.plan(utt, head, params=params, context=context, units=units, articulation=restore)
             synth = np.stack(list(synths[mode].frames(p)))
@@ -145,7 +146,7 @@ def main() -> None:
                 scores[row]["px"].append(np.sqrt(np.mean(d**2)))
                 scores[row]["gap"].append(float(features.inner_gap(shown[i])))
                 scores[row]["gap_real"].append(float(features.inner_gap(clip.points[i])))
-                scores[row]["sharp"].append(_sharpness(b))
+                scores[row]["sharp"].append(_sharpness(synth[i], (rows_y, cols_x)))
             if not example_written and row == ROWS[0][0] and clip.tracked.all():
                 write_examples(args.out, real[:n], synth[:n], utt)
                 example_written = name
@@ -188,9 +189,12 @@ def _speech_frames(clip) -> np.ndarray:
     return (t >= spoken[0].start) & (t <= spoken[-1].end) & clip.tracked
 
 
-def _sharpness(image: np.ndarray) -> float:
-    """Variance of the Laplacian of a uint8 image's grey levels (0–255)."""
-    return float(np.var(laplace(rgb2gray(image) * 255.0)))
+def _sharpness(frame: np.ndarray, box: tuple[slice, slice]) -> float:
+    """Variance over `box` of the Laplacian of a uint8 frame's grey levels (0–255). The Laplacian
+    is taken over the whole frame: taken over the cropped box, an edge lying along the box's
+    border is doubled by the border's reflection, and the figure then depends on where the box
+    happens to cut the collar."""
+    return float(np.var(laplace(rgb2gray(frame) * 255.0)[box]))
 
 
 def _flicker(into: dict, frames: list, upper, mouth) -> None:
