@@ -172,7 +172,7 @@ class Head:
         # chin's corners, and it must come from one image, the silence image
         outside = ndimage.distance_transform_edt(~hull, sampling=(1.0, 2.0))
         x = np.clip((outside - grow) / max(feather, 1e-6), 0.0, 1.0)
-        weight = 1.0 - x * x * (3.0 - 2.0 * x)
+        weight = 1.0 - _smoothstep(x)
         if outline:
             weight = self._without_outline(weight, mouth)
         return weight.astype(np.float32)
@@ -215,7 +215,7 @@ class Head:
         parts, _ = ndimage.label((weight > 0.02) & (keep > 0.5))
         joined = np.isin(parts, np.unique(parts[mouth & (parts > 0)])) & (parts > 0)
         x = np.clip(ndimage.distance_transform_edt(joined) / fade, 0.0, 1.0)
-        return np.minimum(weight, np.where(mouth, 1.0, x * x * (3.0 - 2.0 * x))) * keep
+        return np.minimum(weight, np.where(mouth, 1.0, _smoothstep(x))) * keep
 
     def stack_points(self) -> np.ndarray:
         """Points (40, 22, 2) of every viseme in `VISEMES` order, borrowed ones filled in."""
@@ -348,8 +348,12 @@ def _skin(image: np.ndarray) -> np.ndarray:
     """(H, W) in [0, 1]: how skin-like each pixel of a uint8 image is, by its warmth."""
     rgb = image.astype(np.float32)
     warmth = (rgb[..., 0] + rgb[..., 1]) / 2.0 - rgb[..., 2]
-    t = np.clip((warmth - 10.0) / 25.0, 0.0, 1.0)
-    return t * t * (3.0 - 2.0 * t)
+    return _smoothstep(np.clip((warmth - 10.0) / 25.0, 0.0, 1.0))
+
+
+def _smoothstep(x: np.ndarray) -> np.ndarray:
+    """3x² − 2x³ of `x` in [0, 1]: 0 to 1 with zero slope at both ends."""
+    return x * x * (3.0 - 2.0 * x)
 
 
 def default_head_path() -> Path:
