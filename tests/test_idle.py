@@ -155,6 +155,16 @@ def test_idle_file_round_trip_resize_and_errors(tmp_path):
     dataclasses.replace(face, motion=unstable).save(tmp_path / "bad.npz")
     with pytest.raises(ValueError, match=r"bad\.npz: motion_coef: the rest model of dx is not stationary"):
         living.load(tmp_path / "bad.npz", (96, 96))
+    posture = np.random.default_rng(3).normal(0.0, 2.0, (4, 22, 2)).astype(np.float32)
+    dataclasses.replace(face, posture=posture).save(tmp_path / "posed.npz")
+    posed = living.load(tmp_path / "posed.npz", (96, 96))
+    np.testing.assert_array_equal(posed.posture, posture)
+    np.testing.assert_allclose(posed.resized(0.5).posture, 0.5 * posture, rtol=1e-6)
+    assert back.posture is None and back.resized(0.5).posture is None
+    for bad in (posture[:1], posture[..., :1], np.full((4, 22, 2), np.nan, np.float32), posture + 50.0):
+        dataclasses.replace(face, posture=bad).save(tmp_path / "bad.npz")
+        with pytest.raises(ValueError, match=r"bad\.npz: posture_offsets: expected \(N ≥ 2, n, 2\) finite"):
+            living.load(tmp_path / "bad.npz", (96, 96))
 
 
 needs_idle = pytest.mark.skipif(
@@ -208,6 +218,58 @@ def test_heads_without_idle_data_are_still_and_bad_settings_are_named(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "jaxtalk.render", "--text", "hi", "-o", str(tmp_path / "x.mp4"),
                            "--motion", "wobbly"], capture_output=True, text=True)  # fmt: skip
     assert proc.returncode == 2 and "--motion: expected one of natural, still, got 'wobbly'" in proc.stderr
+
+
+def _posed_head(offsets) -> Head:
+    head = load_default()
+    idle = head.idle if head.idle is not None else living.Idle(None, None, head.size)
+    return dataclasses.replace(head, idle=dataclasses.replace(idle, posture=np.asarray(offsets, np.float32)))
+
+
+def test_each_take_sits_its_own_way_with_the_head_moving_and_still_heads_keep_the_mean():
+    """With the head moving, each utterance's plan is moved by one recorded take's posture, picked
+    by the seed and the utterance; a still head, and a head without postures, keep the fitted
+    mean; the frames follow the plan."""
+    offsets = np.zeros((3, 22, 2), np.float32)
+    offsets[0, :, 1], offsets[1, :, 0], offsets[2, :, 1] = 2.0, -2.0, -2.0  # lower, left, higher
+    head = _posed_head(offsets)
+    plain = dataclasses.replace(head, idle=dataclasses.replace(head.idle, posture=None))
+    utt = utterance(1.5)
+    mean = render.render_utterance(utt, plain, seed=1)
+    drawn = {}
+    for seed in range(12):
+        r = render.render_utterance(utt, head, seed=seed) if seed < 2 else None
+        offset = living.posture(head.idle, utt.phones, seed=seed)
+        k = int(np.argmin(np.abs(offsets - offset).sum(axis=(1, 2))))
+        np.testing.assert_array_equal(offset, offsets[k])
+        drawn[seed] = k
+        if r is not None:  # the rendered plan is the mean plan moved by that take's posture
+            np.testing.assert_array_equal(r.animation.posture, offsets[k])
+            np.testing.assert_allclose(r.plan.targets, mean.plan.targets + offsets[k], atol=1e-5)
+    assert len(set(drawn.values())) >= 2  # the seed picks among the takes
+    assert living.posture(head.idle, utt.phones, seed=3) is not None
+    np.testing.assert_array_equal(living.posture(head.idle, utt.phones, seed=3), offsets[drawn[3]])
+    again = render.render_utterance(utt, head, seed=1)
+    first = render.render_utterance(utt, head, seed=1)
+    np.testing.assert_array_equal(again.frames, first.frames)
+    # the same head motion and blinks (the same seed) with a posture: other frames
+    assert not np.array_equal(first.frames, mean.frames)
+    still = render.render_utterance(utt, head, motion="still", blinks=False)
+    frozen = render.render_utterance(utt, plain, motion="still", blinks=False)
+    assert still.animation.posture is None
+    np.testing.assert_array_equal(still.plan.targets, frozen.plan.targets)
+    np.testing.assert_array_equal(still.frames, frozen.frames)
+    assert living.posture(None, utt.phones) is None and living.posture(plain.idle, utt.phones) is None
+
+
+def test_postures_of_another_number_of_points_are_named_by_the_head(tmp_path):
+    import shutil
+
+    shutil.copytree(default_head_path(), tmp_path / "h")
+    idle = living.load(tmp_path / "h" / living.IDLE, Head.load(default_head_path()).size)
+    dataclasses.replace(idle, posture=np.zeros((3, 20, 2), np.float32)).save(tmp_path / "h" / living.IDLE)
+    with pytest.raises(HeadError, match=r"idle\.npz: posture_offsets: offsets of 20 points, the head has 22"):
+        Head.load(tmp_path / "h")
 
 
 def test_a_damaged_idle_file_is_named_by_the_head(tmp_path):

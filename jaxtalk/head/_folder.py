@@ -158,6 +158,11 @@ def read(path: str | Path, *, fitted: bool = True) -> tuple[dict, Path, np.ndarr
             idle = _living.load(folder / _living.IDLE, (height, width))
         except ValueError as err:
             raise HeadError(str(err)) from None
+        if idle.posture is not None and idle.posture.shape[1] != len(names):
+            raise HeadError(
+                f"{folder / _living.IDLE}: posture_offsets: offsets of {idle.posture.shape[1]} points, "
+                f"the head has {len(names)}"
+            )
     params = None
     if fitted and (folder / PARAMS).is_file():
         try:

@@ -1,7 +1,7 @@
 """A living face: blinks and head motion, learned from the recordings a head was built from.
 
 A head may carry ``idle.npz`` (written by ``python -m jaxtalk.capture idle`` and by ``capture
-build``), with two parts, each optional:
+build``), with three parts, each optional:
 
 - **Blinks**: short sequences of the eye region of the speaker's own blinks, in the head's
   stabilised crop (``blink_frames``, ``blink_lengths``: every sequence starts and ends with open
@@ -16,6 +16,12 @@ build``), with two parts, each optional:
   model of order p per number, fitted apart for rest and for speech (`fit_motion`), generates a
   new path for every utterance (`motion_path`), and each rendered frame is resampled by that
   small similarity (`move`), its border clamped to the frame's own edge (no black edges).
+- **Posture**: how each recorded take held the mouth at rest, as offsets of the feature points
+  from the takes' mean (``posture_offsets``). The speaker's jaw, lips and head pitch sit a little
+  differently in every take, by a few pixels, the same through the take. With the head moving,
+  each utterance takes one recorded take's posture (`posture`, picked by the seed): its plan's
+  targets move by it before synthesis (`posed`), so that every rendered take sits its own way
+  rather than all on the fitted mean.
 
 Conventions as in the engine: points (x, y) pixels; times in seconds; frames (H, W, 3) uint8.
 Everything random takes a `numpy.random.Generator`; the renderer seeds it from its ``seed``, so the
@@ -36,6 +42,8 @@ from jaxtalk.living._animate import composite_blink as composite_blink
 from jaxtalk.living._animate import living_frames as living_frames
 from jaxtalk.living._animate import move as move
 from jaxtalk.living._animate import place_blinks as place_blinks
+from jaxtalk.living._animate import posed as posed
+from jaxtalk.living._animate import posture as posture
 from jaxtalk.living._animate import speech_mask as speech_mask
 from jaxtalk.living._file import CLOSURES as CLOSURES
 from jaxtalk.living._file import FORMAT as FORMAT

@@ -56,12 +56,15 @@ class Motion:
 @dataclasses.dataclass(frozen=True)
 class Idle:
     """What ``idle.npz`` holds: `blinks` and `motion` (either may be None), `size` (height, width)
-    of the head it belongs to, and `stats`: the figures measured on the corpus (a dict)."""
+    of the head it belongs to, `stats`: the figures measured on the corpus (a dict), and
+    `posture`: (N, n, 2) float32, how each of N recorded takes held the n feature points at rest,
+    from the takes' mean (or None)."""
 
     blinks: Blinks | None
     motion: Motion | None
     size: tuple[int, int]
     stats: dict = dataclasses.field(default_factory=dict)
+    posture: np.ndarray | None = None
 
     def save(self, path: str | Path) -> None:
         from jaxtalk import _io
@@ -87,6 +90,8 @@ class Idle:
                 "motion_pivot": np.asarray(m.pivot, np.float64),
                 "motion_fps": np.float64(m.fps),
             }
+        if self.posture is not None:
+            arrays["posture_offsets"] = np.asarray(self.posture, np.float32)
         with _io.atomic_path(path) as tmp:
             with open(tmp, "wb") as f:
                 np.savez_compressed(f, **arrays)
@@ -121,7 +126,8 @@ class Idle:
             sigma = m.sigma.copy()
             sigma[:, :2] *= scale
             motion = dataclasses.replace(m, sigma=sigma, pivot=m.pivot * scale)
-        return Idle(blinks, motion, (h, w), self.stats)
+        posture = None if self.posture is None else (self.posture * scale).astype(np.float32)
+        return Idle(blinks, motion, (h, w), self.stats, posture)
 
 
 def stationary(coef: np.ndarray) -> bool:
@@ -143,7 +149,7 @@ def load(path: str | Path, size: tuple[int, int]) -> Idle:
     p = Path(path)
     numeric = ("format", "size", "blink_frames", "blink_lengths", "blink_box", "blink_mask",
                "blink_rate", "blink_durations", "blink_fps", "motion_coef", "motion_sigma",
-               "motion_pivot", "motion_fps")  # fmt: skip
+               "motion_pivot", "motion_fps", "posture_offsets")  # fmt: skip
     data = _io.read_npz(p, "file of blinks and head motion", ("format", "size"), numeric=numeric)
 
     def bad(why: str) -> ValueError:
@@ -246,4 +252,17 @@ def load(path: str | Path, size: tuple[int, int]) -> Idle:
                     raise bad(f"motion_coef: the {STATES[s]} model of {PARAMS[j]} is not stationary")
         motion = Motion(coef.astype(np.float64), sigma.astype(np.float64), pivot.astype(np.float64),
                         scalar("motion_fps", 1, 1000))  # fmt: skip
-    return Idle(blinks, motion, tuple(size), stats)
+    posture = None
+    if "posture_offsets" in data:
+        posture = data["posture_offsets"]
+        reach = max(size) / 4.0
+        if (
+            posture.ndim != 3
+            or posture.shape[0] < 2
+            or posture.shape[2] != 2
+            or not np.all(np.isfinite(posture))
+            or np.abs(posture).max() > reach
+        ):
+            raise bad(f"posture_offsets: expected (N ≥ 2, n, 2) finite offsets (px) within ±{reach:g}")
+        posture = posture.astype(np.float32)
+    return Idle(blinks, motion, tuple(size), stats, posture)
