@@ -228,6 +228,49 @@ def _clip(name, opening, eye_ratio, blink=False, turn=0.0):
     )  # fmt: skip
 
 
+def _resting_clip(name, offset, n=30, speech=(0.4, 0.8)):
+    """A synthetic tracked clip of `n` frames at 25 fps that says AA over `speech` (s), its points
+    moved by `offset` (x, y) px throughout, and more so while it speaks."""
+    from jaxtalk import synthetic
+    from jaxtalk.speech.utterance import Interval
+
+    times = np.arange(n) / 25
+    pts = np.repeat(synthetic.face_points(256, opening=0.2)[None], n, axis=0) + np.asarray(offset)
+    a, b = speech
+    speaking = (times >= a) & (times < b)
+    pts[speaking, :, 1] += 6.0  # the jaw drops while it speaks: not the take's posture
+    phones = (Interval("SIL", 0.0, a), Interval("AA", a, b), Interval("SIL", b, n / 25))
+    return build.Clip(
+        name, Path(f"{name}.mpg"), times, pts, np.ones(n, bool), np.ones(n, bool), np.full(n, 0.3),
+        np.zeros((n, 6, 2)), np.full(3, 128.0), np.repeat(np.eye(3)[None], n, axis=0), phones, (), 25.0,
+    )  # fmt: skip
+
+
+def test_each_takes_posture_is_its_rest_shape_from_the_takes_mean():
+    """`take_posture`: the mean points of each clip's rest frames (away from speech and blinks),
+    less the mean over the clips; a take whose offset is far beyond the others' is a fault and
+    left out; fewer than two takes at rest give none."""
+    from jaxtalk.capture import living as capture_living
+
+    offsets = [(0.0, 0.0), (2.0, -1.0), (-1.0, 4.0)]
+    clips = [_resting_clip(f"c{k}", o) for k, o in enumerate(offsets)]
+    got = capture_living.take_posture(clips, [])
+    want = np.asarray(offsets) - np.mean(offsets, axis=0)
+    assert got.shape == (3, 22, 2) and got.dtype == np.float32
+    np.testing.assert_allclose(got, np.repeat(want[:, None], 22, axis=1), atol=1e-4)
+    # a blink's frames are not rest frames: a blink in the first clip's lead-in moves nothing
+    blinking = capture_living.take_posture([_resting_clip("c0", (0.0, 0.0)), *clips[1:]], [(0, 0, 4)])
+    np.testing.assert_allclose(blinking, got, atol=1e-4)
+    # a take 40 px off (a tracking fault) is left out, and the rest are centred again
+    faulty = capture_living.take_posture([*clips, _resting_clip("bad", (40.0, 0.0))], [])
+    assert faulty.shape == (3, 22, 2)
+    np.testing.assert_allclose(faulty, got, atol=1e-4)
+    assert capture_living.take_posture(clips[:1], []) is None
+    # a clip that speaks throughout has no rest frames and no posture
+    talking = _resting_clip("talking", (1.0, 1.0), speech=(0.1, 1.1))
+    assert capture_living.take_posture([clips[0], talking], []) is None
+
+
 def test_viseme_frames_have_typically_open_eyes():
     """The medoid of an AA's occurrences is the middle opening; when its eyes are half closed
     (under 90 % of the corpus' usual eye aspect ratio) or blinking, another occurrence is taken."""

@@ -1,5 +1,6 @@
 """``python -m jaxtalk.capture build``: a head folder and lip tracks from videos with transcripts;
-``python -m jaxtalk.capture idle``: a head's blinks and head motion, measured on its videos.
+``python -m jaxtalk.capture idle``: a head's blinks, head motion and takes' postures, measured on its
+videos.
 
 Examples::
 
@@ -104,7 +105,10 @@ def main(argv: list[str] | None = None) -> int:
     )  # fmt: skip
     b.add_argument("--force", action="store_true", help="replace an existing head folder (and --tracks)")
     b.add_argument("-q", "--quiet", action="store_true")
-    i = sub.add_parser("idle", help="measure a head's blinks and head motion on its videos (writes idle.npz)")
+    i = sub.add_parser(
+        "idle",
+        help="measure a head's blinks, head motion and takes' postures on its videos (writes idle.npz)",
+    )
     i.add_argument("--head", required=True, type=Path, help="the head folder the videos built")
     i.add_argument("--grid", type=Path, help="a GRID speaker folder (video/*.mpg; transcripts from the ids)")
     i.add_argument("--limit", type=int, help="use only the first N GRID videos")
@@ -406,8 +410,10 @@ def _idle(args, parser) -> int:
                 f"{st['blink_rate']:.1f} a minute, {st['blink_mean_duration'] * 1000:.0f} ms on average"
                 if blinks is not None else "no blinks found")  # fmt: skip
         clips = f"{st['clips']} clip{'s' if st['clips'] != 1 else ''}"
+        posture = (f"; {st['posture_takes']} takes' postures, {st['posture_rms_px']:.2f} px RMS"
+                   if measured.posture is not None else "")  # fmt: skip
         print(f"wrote {target}: {said}; head motion {st['rms_translation']:.2f} px, "
-              f"{st['rms_rotation_deg']:.2f}° RMS over {clips}")  # fmt: skip
+              f"{st['rms_rotation_deg']:.2f}° RMS over {clips}{posture}")  # fmt: skip
     return 0
 
 

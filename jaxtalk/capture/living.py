@@ -17,6 +17,12 @@ phase) give its pose relative to its mean (`jaxtalk.living.motion_params`, about
 an autoregressive model is fitted to them, apart for rest and speech frames. The corpus' own
 figures (RMS translation and rotation, power in 0–1 Hz and 1–4 Hz, and the correlation of the
 motion with the speech energy) are stored with the model, for `benchmarks/living.py`.
+
+**Posture.** Each clip's mean feature points over its rest frames (tracked, in silence, more
+than `REST_GAP` frames from speech and from any blink; at least `REST_MIN` of them), less the mean
+over the clips: how that take held the mouth (`jaxtalk.living.posture`). A take further from the
+clips' median than `POSTURE_OUTLIER` times the typical take (at least 1 px) is left out: a
+tracking fault, not a posture.
 """
 
 from __future__ import annotations
@@ -38,6 +44,10 @@ GROW = 6.0
 FEATHER = 5.0
 #: Order of the autoregressive motion model.
 ORDER = 3
+#: The posture's rest frames: more than `REST_GAP` frames from speech and blinks, at least
+#: `REST_MIN` of them in a clip; a clip further from the clips' median than `POSTURE_OUTLIER` × the
+#: median distance (at least 1 px) is left out.
+REST_GAP, REST_MIN, POSTURE_OUTLIER = 2, 5, 3.0
 
 
 def eye_mask(landmarks: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
@@ -154,6 +164,7 @@ def measure(clips, size: int, *, progress: bool = False) -> living.Idle:
         energy.append(e)
         speed.append(v)
     motion = living.fit_motion(series, speech, order=ORDER, pivot=pivot, fps=fps)
+    posture = take_posture(clips, events)
     stats = {"fps": fps, "clips": len(clips), "tracked_minutes": tracked_seconds / 60.0}
     stats |= motion_stats(series, fps)
     if blinks is not None:
@@ -161,7 +172,35 @@ def measure(clips, size: int, *, progress: bool = False) -> living.Idle:
                   "blinks_complete": len(events), "blinks_cut": partial}  # fmt: skip
     if energy:
         stats["energy_correlation"] = energy_correlation(energy, speed)
-    return living.Idle(blinks, motion, shape, stats)
+    if posture is not None:
+        stats["posture_takes"] = len(posture)
+        stats["posture_rms_px"] = float(np.sqrt((posture**2).sum(-1).mean()))
+    return living.Idle(blinks, motion, shape, stats, posture)
+
+
+def take_posture(clips, events) -> np.ndarray | None:
+    """(N, n, 2) float32: the posture of each take (module docstring) of processed `clips`, whose
+    blinks are `events` ((clip, onset, offset) frames); None with fewer than two takes at rest."""
+    from scipy.ndimage import binary_dilation
+
+    means = []
+    for ci, c in enumerate(clips):
+        busy = living.speech_mask(c.phones, c.times)
+        for k, on, off in events:
+            if k == ci:
+                busy[max(on, 0) : off + 1] = True
+        rest = ~binary_dilation(busy, iterations=REST_GAP) & c.tracked
+        rest &= np.all(np.isfinite(c.points), axis=(1, 2))
+        if rest.sum() >= REST_MIN:
+            means.append(c.points[rest].mean(axis=0))
+    if len(means) < 2:
+        return None
+    means = np.stack(means)
+    away = np.sqrt(((means - np.median(means, axis=0)) ** 2).sum(-1).mean(-1))
+    keep = away <= POSTURE_OUTLIER * max(float(np.median(away)), 1.0)
+    if keep.sum() < 2:
+        return None
+    return (means[keep] - means[keep].mean(axis=0)).astype(np.float32)
 
 
 def nodding(params: np.ndarray, audio: np.ndarray, rate: int, times: np.ndarray):
