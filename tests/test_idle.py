@@ -183,6 +183,17 @@ def test_the_shipped_heads_blinks_stay_above_the_mouth():
 
 
 @needs_idle
+def test_the_shipped_heads_postures_are_centred_takes_of_a_few_pixels():
+    """The GRID s1 head's postures: its 128 training sentences' rest shapes, less their mean;
+    a few pixels each (GRID s1's spread is 2.5 px RMS), none a tracking fault."""
+    posture = load_default().idle.posture
+    assert posture.shape == (128, 22, 2)
+    assert np.abs(posture.mean(axis=0)).max() < 1e-3
+    each = np.sqrt((posture**2).sum(-1).mean(-1))
+    assert 1.5 < np.sqrt(np.mean(each**2)) < 4.0 and each.max() < 10.0
+
+
+@needs_idle
 def test_still_without_blinks_gives_the_frozen_heads_frames_and_natural_moves():
     head = load_default()
     frozen = dataclasses.replace(head, idle=None)
