@@ -39,26 +39,31 @@ from skimage.color import rgb2gray
 from skimage.filters import laplace
 from skimage.metrics import structural_similarity
 
-from jaxtalk import _io, features, render
+from jaxtalk import _io, features, living, render
 from jaxtalk.capture import build, tracking
 from jaxtalk.head import Head, load_default
 from jaxtalk.speech import Utterance, grid_transcript, read_audio
 
-ROWS = (  # (name, mode, params, context correction, triphone units, articulation restored)
-    ("samples, fitted, context, units, articulation restored", "samples", None, True, True, True),
-    ("samples, fitted, context, articulation restored", "samples", None, True, False, True),
-    ("samples, fitted, articulation restored", "samples", None, False, False, True),
-    ("samples, fitted", "samples", None, False, False, False),
-    ("coarticulated, fitted, context, units, articulation restored", "coarticulated", None, True, True, True),
-    ("coarticulated, fitted, context, articulation restored", "coarticulated", None, True, False, True),
-    ("coarticulated, fitted, articulation restored", "coarticulated", None, False, False, True),
-    ("coarticulated, fitted", "coarticulated", None, False, False, False),
-    ("coarticulated, default parameters", "coarticulated", "uniform", False, False, False),
-    ("paper (§6.1), fitted", "paper", None, False, False, False),
-    ("linear", "linear", None, False, False, False),
-    ("crossfade", "crossfade", None, False, False, False),
-    ("nearest", "nearest", None, False, False, False),
+# fmt: off
+ROWS = (  # (name, mode, params, context correction, triphone units, articulation restored, posture)
+    ("samples, fitted, context, units, articulation restored", "samples", None, True, True, True, False),
+    ("the same, in a recorded take's posture (living.posed)", "samples", None, True, True, True, True),
+    ("samples, fitted, context, articulation restored", "samples", None, True, False, True, False),
+    ("samples, fitted, articulation restored", "samples", None, False, False, True, False),
+    ("samples, fitted", "samples", None, False, False, False, False),
+    ("coarticulated, fitted, context, units, articulation restored", "coarticulated", None,
+     True, True, True, False),
+    ("coarticulated, fitted, context, articulation restored", "coarticulated", None,
+     True, False, True, False),
+    ("coarticulated, fitted, articulation restored", "coarticulated", None, False, False, True, False),
+    ("coarticulated, fitted", "coarticulated", None, False, False, False, False),
+    ("coarticulated, default parameters", "coarticulated", "uniform", False, False, False, False),
+    ("paper (§6.1), fitted", "paper", None, False, False, False, False),
+    ("linear", "linear", None, False, False, False, False),
+    ("crossfade", "crossfade", None, False, False, False, False),
+    ("nearest", "nearest", None, False, False, False, False),
 )
+# fmt: on
 
 
 def shapes_of(mode: str, p: render.Plan, points: np.ndarray) -> np.ndarray:
@@ -129,8 +134,10 @@ def main() -> None:
                 steady["real"].append(_change(real[i - 1], real[i], away))
         _flicker(flicker["real"], [r for r in real if r is not None], upper, (rows_y, cols_x))
         real_sharp += [_sharpness(real[i], (rows_y, cols_x)) for i in range(len(real)) if speech[i]]
-        for row, mode, params, context, units, restore in ROWS:
+        for row, mode, params, context, units, restore, posture in ROWS:
             p = render.plan(utt, head, params=params, context=context, units=units, articulation=restore)
+            if posture:  # as `render_utterance` does with the head moving: the seed is the sentence's
+                p = living.posed(p, head.idle, utt.phones, seed=k)
             synth = np.stack(list(synths[mode].frames(p)))
             shown = shapes_of(mode, p, stack)
             n = min(len(synth), len(real))

@@ -18,7 +18,9 @@ score it on other sentences:
 - the control: real crops of one half of the sentences against real crops of the other half
   (trained on half of each half), averaged over five random halvings; it must sit near 0.5.
 
-Rows: the modes, then the ablations, each a change to what the classifier is shown, to find what
+Rows: the modes (the samples mode also as the living face renders it, each sentence in one of the
+head's recorded takes' postures, `jaxtalk.living.posed`, where the head has them), then the
+ablations, each a change to what the classifier is shown, to find what
 gives the synthetic mouth away: the chosen samples unwarped; the samples mode with a two-frame fade
 where the choice changes; real frames warped onto the next frame's tracked shape (one resampling
 through the renderer's warp); real frames through the samples' JPEG (quality 95, 4:4:4); and the
@@ -47,7 +49,7 @@ from skimage.color import rgb2gray
 from skimage.feature import hog, local_binary_pattern
 from skimage.filters import laplace
 
-from jaxtalk import render, warp
+from jaxtalk import living, render, warp
 from jaxtalk.head import Head, colour_unmatched, load_default
 from jaxtalk.speech import Interval, Utterance, grid_transcript, read_audio
 
@@ -253,12 +255,18 @@ def main() -> None:
 
     variants: dict[str, list] = {}
 
-    def rendered(mode: str, h: Head = head, **selection) -> list[np.ndarray]:
+    def rendered(mode: str, h: Head = head, posture: bool = False, **selection) -> list[np.ndarray]:
         synth = render.Synthesiser(h, mode=mode, selection=selection)
-        return [np.stack(list(synth.frames(render.plan(s.utt, h)))) for s in sentences]
+        plans = [render.plan(s.utt, h) for s in sentences]
+        if posture:  # as `render_utterance` does with the head moving; the seed is the sentence's number
+            pairs = enumerate(zip(plans, sentences, strict=True))
+            plans = [living.posed(p, h.idle, s.utt.phones, seed=k) for k, (p, s) in pairs]
+        return [np.stack(list(synth.frames(p))) for p in plans]
 
     whole, continuous = (dataclasses.replace(head, face=f) for f in ("whole", "continuous"))
     variants[f"samples (the default; this head's face is {head.face})"] = rendered("samples")
+    if head.idle is not None and head.idle.posture is not None:
+        variants["samples, in a recorded take's posture (living.posed)"] = rendered("samples", posture=True)
     other = continuous if head.face == "whole" else whole
     variants[f"samples, face {other.face}"] = rendered("samples", other)
     variants["coarticulated"] = rendered("coarticulated")

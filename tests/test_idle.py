@@ -237,40 +237,33 @@ def _posed_head(offsets) -> Head:
     return dataclasses.replace(head, idle=dataclasses.replace(idle, posture=np.asarray(offsets, np.float32)))
 
 
-def test_each_take_sits_its_own_way_with_the_head_moving_and_still_heads_keep_the_mean():
-    """With the head moving, each utterance's plan is moved by one recorded take's posture, picked
-    by the seed and the utterance; a still head, and a head without postures, keep the fitted
-    mean; the frames follow the plan."""
+def test_a_posed_plan_sits_as_one_recorded_take_picked_by_the_seed():
+    """`living.posed` moves every target of a plan by one of the head's recorded postures, picked
+    by the seed and the utterance; a head without postures keeps the plan; the renderer does not
+    pose by default, and the frames follow the plan they are given."""
     offsets = np.zeros((3, 22, 2), np.float32)
     offsets[0, :, 1], offsets[1, :, 0], offsets[2, :, 1] = 2.0, -2.0, -2.0  # lower, left, higher
     head = _posed_head(offsets)
     plain = dataclasses.replace(head, idle=dataclasses.replace(head.idle, posture=None))
     utt = utterance(1.5)
-    mean = render.render_utterance(utt, plain, seed=1)
-    drawn = {}
+    mean = render.plan(utt, head)
+    drawn = set()
     for seed in range(12):
-        r = render.render_utterance(utt, head, seed=seed) if seed < 2 else None
         offset = living.posture(head.idle, utt.phones, seed=seed)
         k = int(np.argmin(np.abs(offsets - offset).sum(axis=(1, 2))))
         np.testing.assert_array_equal(offset, offsets[k])
-        drawn[seed] = k
-        if r is not None:  # the rendered plan is the mean plan moved by that take's posture
-            np.testing.assert_array_equal(r.animation.posture, offsets[k])
-            np.testing.assert_allclose(r.plan.targets, mean.plan.targets + offsets[k], atol=1e-5)
-    assert len(set(drawn.values())) >= 2  # the seed picks among the takes
-    assert living.posture(head.idle, utt.phones, seed=3) is not None
-    np.testing.assert_array_equal(living.posture(head.idle, utt.phones, seed=3), offsets[drawn[3]])
-    again = render.render_utterance(utt, head, seed=1)
-    first = render.render_utterance(utt, head, seed=1)
-    np.testing.assert_array_equal(again.frames, first.frames)
-    # the same head motion and blinks (the same seed) with a posture: other frames
-    assert not np.array_equal(first.frames, mean.frames)
-    still = render.render_utterance(utt, head, motion="still", blinks=False)
-    frozen = render.render_utterance(utt, plain, motion="still", blinks=False)
-    assert still.animation.posture is None
-    np.testing.assert_array_equal(still.plan.targets, frozen.plan.targets)
-    np.testing.assert_array_equal(still.frames, frozen.frames)
-    assert living.posture(None, utt.phones) is None and living.posture(plain.idle, utt.phones) is None
+        np.testing.assert_array_equal(offset, living.posture(head.idle, utt.phones, seed=seed))
+        p = living.posed(mean, head.idle, utt.phones, seed=seed)
+        np.testing.assert_allclose(p.targets, mean.targets + offsets[k], atol=1e-5)
+        np.testing.assert_array_equal(p.times, mean.times)
+        drawn.add(k)
+    assert len(drawn) >= 2  # the seed picks among the takes
+    assert living.posed(mean, plain.idle, utt.phones) is mean and living.posed(mean, None, utt.phones) is mean
+    rendered = render.render_utterance(utt, head, seed=1)
+    np.testing.assert_array_equal(rendered.plan.targets, mean.targets)
+    synth = render.Synthesiser(head)
+    moved = np.stack(list(synth.frames(living.posed(mean, head.idle, utt.phones, seed=1))))
+    assert not np.array_equal(moved, np.stack(list(synth.frames(mean))))
 
 
 def test_postures_of_another_number_of_points_are_named_by_the_head(tmp_path):

@@ -18,10 +18,10 @@ build``), with three parts, each optional:
   small similarity (`move`), its border clamped to the frame's own edge (no black edges).
 - **Posture**: how each recorded take held the mouth at rest, as offsets of the feature points
   from the takes' mean (``posture_offsets``). The speaker's jaw, lips and head pitch sit a little
-  differently in every take, by a few pixels, the same through the take. With the head moving,
-  each utterance takes one recorded take's posture (`posture`, picked by the seed): its plan's
-  targets move by it before synthesis (`posed`), so that every rendered take sits its own way
-  rather than all on the fitted mean.
+  differently in every take, by a few pixels, the same through the take. `posed` moves a plan's
+  targets by one recorded take's posture (`posture`, picked by the seed and the utterance), so
+  that a rendered take sits its own way rather than on the fitted mean; the renderer does not
+  apply it by default.
 
 Conventions as in the engine: points (x, y) pixels; times in seconds; frames (H, W, 3) uint8.
 Everything random takes a `numpy.random.Generator`; the renderer seeds it from its ``seed``, so the

@@ -141,12 +141,10 @@ def closures(phones, labels=CLOSURES) -> list[tuple[float, float]]:
 @dataclasses.dataclass(frozen=True)
 class Animation:
     """What the renderer adds to an utterance's frames: the blinks placed ((first frame, sequence)
-    pairs), the pose of each frame ((T, 3, 3) matrices, or None for a still head) and the take's
-    posture ((n, 2) offsets of the feature points, `posture`, or None)."""
+    pairs), the pose of each frame ((T, 3, 3) matrices, or None for a still head)."""
 
     blinks: list[tuple[int, int]]
     poses: np.ndarray | None
-    posture: np.ndarray | None = None
 
 
 def _said(phones) -> int:
@@ -157,27 +155,27 @@ def _said(phones) -> int:
     return zlib.crc32(repr([(p.label, round(p.start, 4), round(p.end, 4)) for p in phones]).encode())
 
 
-def posture(idle: Idle | None, phones, *, motion: bool = True, seed: int = 0) -> np.ndarray | None:
+def posture(idle: Idle | None, phones, *, seed: int = 0) -> np.ndarray | None:
     """The posture of one take: (n, 2) offsets of the feature points, one of the head's recorded
-    takes' (`Idle.posture`) drawn by `seed` and the utterance; None for a still head (`motion`
-    off) or a head without them.
+    takes' (`Idle.posture`) drawn by `seed` and the utterance; None for a head without them.
 
     A speaker never holds the mouth quite the same way in two recordings: the jaw's rest, the lips'
     set and the head's pitch (which the stabilisation, a similarity, cannot take out) move every
     point of a take by a few pixels against the eyes and nose, the same through the take. The
-    fitted coarticulation gives every take the mean; the living face gives each take its own, as
-    the recordings do.
+    fitted coarticulation gives every take the mean; `posed` gives a take one of the recorded ones.
     """
-    if idle is None or not motion or idle.posture is None:
+    if idle is None or idle.posture is None:
         return None
     rng = np.random.default_rng([seed, _said(phones), 4])
     return idle.posture[int(rng.integers(len(idle.posture)))]
 
 
-def posed(plan, idle: Idle | None, phones, *, motion: bool = True, seed: int = 0):
-    """`plan` (a `jaxtalk.plan.Plan`) with every frame's target moved by the take's `posture`
-    (the same one `animate` reports); the plan itself where there is none."""
-    offset = posture(idle, phones, motion=motion, seed=seed)
+def posed(plan, idle: Idle | None, phones, *, seed: int = 0):
+    """`plan` (a `jaxtalk.plan.Plan`) with every frame's target moved by the take's `posture`; the
+    plan itself where the head has none. The renderer does not apply it by default: a random
+    take cannot sit as a given recording did, so it costs the lip RMSE against the recordings
+    what it gains in looking like one (docs/benchmarks.md)."""
+    offset = posture(idle, phones, seed=seed)
     if offset is None:
         return plan
     return dataclasses.replace(plan, targets=(plan.targets + offset).astype(plan.targets.dtype))
@@ -185,10 +183,9 @@ def posed(plan, idle: Idle | None, phones, *, motion: bool = True, seed: int = 0
 
 def animate(idle: Idle | None, phones, times: np.ndarray, fps: float, *, motion: bool = True,
             blinks: bool = True, seed: int = 0) -> Animation:  # fmt: skip
-    """The blinks, head motion and posture of one utterance (its `phones` and frame `times`), from
-    `seed` and the utterance itself: the same seed and utterance, the same animation. Without
-    `idle` data, or with both off, nothing moves. The posture (`posture`) goes with `motion`: it
-    is put on the plan before synthesis (`posed`); the animation says which it was."""
+    """The blinks and head motion of one utterance (its `phones` and frame `times`), from `seed`
+    and the utterance itself: the same seed and utterance, the same animation. Without `idle`
+    data, or with both off, nothing moves."""
     said = _said(phones)
     placed: list[tuple[int, int]] = []
     poses = None
@@ -199,7 +196,7 @@ def animate(idle: Idle | None, phones, times: np.ndarray, fps: float, *, motion:
         rng = np.random.default_rng([seed, said, 2])
         path = motion_path(idle.motion, speech_mask(phones, times), fps, rng)
         poses = pose_matrix(path, idle.motion.pivot)
-    return Animation(placed, poses, posture(idle, phones, motion=motion, seed=seed))
+    return Animation(placed, poses)
 
 
 def living_frames(frames, idle: Idle | None, phones, times: np.ndarray, fps: float, *, motion: bool = True,

@@ -146,8 +146,7 @@ def _render(utterance, head, params, s: RenderSettings) -> Rendering:
         co = _cache.coarticulation(head, params)
     else:
         co = Coarticulation.resolve(head, params)
-    p = living.posed(plan(utterance, head, fps=s.fps, params=co), head.idle, utterance.phones,
-                     motion=s.moving, seed=s.seed)  # fmt: skip
+    p = plan(utterance, head, fps=s.fps, params=co)
     made = _cache.synthesiser(head, s.mode, s.kernel, s.grid).frames(p)
     frames, anim = living.living_frames(made, head.idle, utterance.phones, p.times, s.fps, motion=s.moving,
                                       blinks=s.blinks, seed=s.seed)  # fmt: skip

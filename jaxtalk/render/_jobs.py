@@ -160,8 +160,7 @@ class Renderer:
             utt = utterance_of(job.source)
             _cli.check_interrupted()
             synth = _cache.synthesiser(head, s.mode, s.kernel, s.grid)
-            p = living.posed(plan(utt, head, fps=s.fps, params=_cache.coarticulation(head, s.params)),
-                             head.idle, utt.phones, motion=s.moving, seed=s.seed)  # fmt: skip
+            p = plan(utt, head, fps=s.fps, params=_cache.coarticulation(head, s.params))
             _cli.check_interrupted()
             frames, anim = living.living_frames(synth.frames(p), head.idle, utt.phones, p.times, s.fps,
                                               motion=s.moving, blinks=s.blinks, seed=s.seed)  # fmt: skip

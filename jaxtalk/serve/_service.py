@@ -307,10 +307,7 @@ class Service:
         utt = self._utterance(req)
         head = self.heads[req.head]
         synth = self.synthesiser(req.head, req.mode)
-        s = req.settings
-        p = living.posed(plan(utt, head, params=coarticulation(head)), head.idle, utt.phones, motion=s.moving,
-                         seed=s.seed)  # fmt: skip
-        return Prepared(utt, p, head, synth, s)
+        return Prepared(utt, plan(utt, head, params=coarticulation(head)), head, synth, req.settings)
 
     def _utterance(self, req: Request):
         from jaxtalk import speech
