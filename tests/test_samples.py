@@ -302,7 +302,10 @@ def test_the_mouth_mask_holds_every_lip_and_chin_point_and_spares_the_eyes():
     assert np.all(mask[eyes[:, 1], eyes[:, 0]] == 0.0)
     assert np.any((mask > 0.1) & (mask < 0.9)), "the seam fades rather than cuts"
     bigger = head_with_samples(size=192)
-    assert bigger.mouth_mask().sum() == pytest.approx(4 * mask.sum(), rel=0.1)  # the margins scale
+    # the margins scale (the moving outline that a mask leaves out is the drawing's own at each size)
+    assert bigger.mouth_mask(outline=False).sum() == pytest.approx(
+        4 * head.mouth_mask(outline=False).sum(), rel=0.1
+    )
 
 
 def test_the_default_heads_mouth_mask_leaves_out_the_neck_outline_that_jumps_between_samples():
@@ -322,8 +325,26 @@ def test_the_default_heads_mouth_mask_leaves_out_the_neck_outline_that_jumps_bet
     assert grey[:, moving].std(0).mean() > 2 * grey[:, mask == 1.0].std(0).mean()  # it jumps
     pts = np.round(points.reshape(-1, 2)).astype(int)
     assert np.all(mask[pts[:, 1], pts[:, 0]] == 1.0)
-    assert 0.85 < mask.sum() / before.sum() < 1.0
+    assert 0.8 < mask.sum() / before.sum() < 1.0
     assert np.all(mask <= before + 1e-6)
+
+
+def test_the_default_heads_mouth_mask_takes_in_the_skin_up_to_the_nostrils_but_not_the_nose():
+    """The skin between the lips and the nose moves with the lips (and carries the camera's grain,
+    new every frame): it comes from the sample, at full weight; the nose's tip and the eyes stay
+    the silence image's."""
+    from jaxtalk.head import load_default
+
+    head = load_default(fitted=False)
+    mask = head.mouth_mask()
+    lip = head.points["SIL"][head.point_names.index("8.1")]  # the upper lip's outer middle
+    tip = head.anchors[7]  # the nose's tip
+    between = np.round((lip + tip) / 2).astype(int)
+    assert mask[between[1], between[0]] == 1.0
+    assert mask[round(float(tip[1])), round(float(tip[0]))] == 0.0
+    eyes = np.round(head.anchors[:4]).astype(int)
+    assert np.all(mask[eyes[:, 1], eyes[:, 0]] == 0.0)
+    assert mask.sum() > 1.2 * head.mouth_mask(grow=10.0).sum()  # more than the lips' near margin
 
 
 def test_a_continuous_face_is_the_silence_image_away_from_the_mouth():

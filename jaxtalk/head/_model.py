@@ -20,8 +20,12 @@ from jaxtalk.shape import ShapeModel
 #: Feature points closer than this (px) count as coincident.
 MIN_SEPARATION = 0.5
 #: `Head.mouth_mask`'s full-weight margin around the lips and chin, and its fade, at 256 px high
-#: (both scale with the head's height).
-MASK_GROW, MASK_FEATHER = 10.0, 12.0
+#: (both scale with the head's height). The margin takes in the skin around the mouth up to the
+#: nostrils: shown from the still silence image, that skin froze beside a moving mouth (no camera
+#: grain changing from frame to frame, the lips' neighbours not moving with them), which the
+#: realism benchmark's change features read at once; from the sample it moves as a recording's
+#: does, and no more (docs/benchmarks.md).
+MASK_GROW, MASK_FEATHER = 24.0, 12.0
 #: How far beyond the outer eye corners `Head.mouth_mask` reaches for the jaw line, as a share of
 #: the distance between them.
 JAW_REACH = 0.15
