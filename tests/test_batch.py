@@ -118,8 +118,13 @@ def test_a_killed_worker_loses_no_row_and_a_row_that_kills_twice_fails(tmp_path)
         run.start()
         killed: dict[str, list[int]] = {name: [] for name in want}
         seen: dict[str, set[str]] = {name: set() for name in want}
+        # the most rows any one worker held at once before the first kill (a worker that dies takes
+        # all it holds); after one, the scheduler renders a finished row again if its result died
+        held = 0
         deadline = time.monotonic() + 240
         while run.is_alive() and time.monotonic() < deadline:
+            if not any(killed.values()):
+                held = max([held, *(len(keys) for keys in client.processing().values())])
             for name in want:
                 if len(killed[name]) == want[name]:
                     continue
@@ -137,6 +142,7 @@ def test_a_killed_worker_loses_no_row_and_a_row_that_kills_twice_fails(tmp_path)
         client.close()
         client.cluster.close()
     assert {name: len(pids) for name, pids in killed.items()} == want
+    assert held == 1
     assert not any(psutil.pid_exists(pid) for pids in killed.values() for pid in pids)
     summary = result["s"]
     assert [r.status for r in summary.rows] == ["done", "failed", "done", "done"], summary.rows

@@ -2,15 +2,18 @@
 cluster (``--workers N``) or on an existing one (``--scheduler ADDRESS``).
 
 The client reads and checks the rows, skips those whose outputs are complete already, sends the
-rest out and reports each one as done, failed or skipped. A worker keeps one `Renderer` for its
-process (heads, parameter files and compiled programs cached, keyed by head, size and setting)
-and writes every output atomically where its row says, so a cluster needs a filesystem shared
-with the client.
+rest out (no more at once than the cluster has threads) and reports each one as done, failed or
+skipped. A worker keeps one `Renderer` for its process (heads, parameter files and compiled
+programs cached, keyed by head, size and setting) and writes every output atomically where its
+row says, so a cluster needs a filesystem shared with the client.
 
-A worker that dies (killed, out of memory) takes its row with it: the scheduler gives the row to
-another worker once, and reports it as failed if that worker dies too (the local cluster's
-``allowed-failures`` is 1; an existing scheduler keeps its own setting). Ctrl-C cancels the rows
-that are left, stops a local cluster and removes the temporary files of unfinished rows.
+A worker that dies (killed, out of memory) takes its row with it, and only its row: the row is
+given to another worker once, and reported as failed if that worker dies too. On the local
+cluster the client retries the row itself (its scheduler's ``allowed-failures`` is 0), since a
+scheduler would hand the row at once to a worker that is busy with another, where one more death
+would count against both; an existing scheduler keeps its own setting and retries. Ctrl-C
+cancels the rows that are left, stops a local cluster and removes the temporary files of
+unfinished rows.
 """
 
 from __future__ import annotations
@@ -77,15 +80,14 @@ class Summary:
 
 def start_cluster(workers: int):
     """A `distributed.Client` of a new local cluster of `workers` processes, one thread each (a
-    render already uses every core XLA is given), without a dashboard, each row retried once when
-    its worker dies, and one row at a time given to each worker."""
+    render already uses every core XLA is given), without a dashboard, whose scheduler gives up on
+    a row at its worker's first death (the client then retries it once)."""
     dask, distributed = _dask("--workers")
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"--workers: expected a positive number of processes, got {workers!r}")
     import logging
 
-    config = {"distributed.scheduler.allowed-failures": 1, "distributed.scheduler.worker-saturation": 1.0}
-    with dask.config.set(config):
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}):  # `_on_cluster` retries
         cluster = distributed.LocalCluster(
             n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
             silence_logs=logging.CRITICAL, preload=[__name__],
@@ -261,37 +263,69 @@ def _here(pending: list[tuple[int, Job]]) -> Iterator[tuple[int, Row]]:
         yield k, render_row(job)
 
 
+#: A row's error where its worker died, and the worker it was given to next died too.
+DIED = "the worker rendering it died, and so did the one it was retried on"
+
+
 def _on_cluster(client, pending: list[tuple[int, Job]]) -> Iterator[tuple[int, Row]]:
+    """Each row as a task of its own, and no more of them out at once than the cluster has threads:
+    the scheduler sends every task it has to some worker at once (a few rows are too few for its
+    queueing), so a worker would hold rows it has not begun, and a worker that dies counts against
+    every row it holds. A row whose worker died is sent again once, here, where the scheduler does
+    not retry (``allowed-failures`` 0)."""
+    import collections
     import uuid
 
     import distributed
 
     _check_workers(client)
+    retries = 1 if client.run_on_scheduler(_allowed_failures) == 0 else 0
     token = uuid.uuid4().hex[:8]
-    futures = {}
-    for k, job in pending:
-        key = f"jaxtalk-row {job.where} {token}"
-        futures[client.submit(render_row, job, key=key, pure=False)] = (k, job.where)
+    waiting = collections.deque((k, job, 0) for k, job in pending)
+    futures: dict = {}
+    done = distributed.as_completed()
+
+    def send() -> None:
+        # the threads are counted each time: a cluster's workers come, go and restart
+        while waiting and done.count() < max(1, sum(client.nthreads().values())):
+            k, job, tries = waiting.popleft()
+            key = f"jaxtalk-row {job.where} {token}" + (f" retry {tries}" if tries else "")
+            future = client.submit(render_row, job, key=key, pure=False)
+            futures[future] = (k, job, tries)
+            done.add(future)
+
     try:
-        done = distributed.as_completed(futures)
-        while not done.is_empty():
+        send()
+        while waiting or not done.is_empty():
             _cli.check_interrupted()  # a Ctrl-C under `_cli.interruptible` ends the wait
             if not done.has_ready():
                 time.sleep(0.05)
+                send()
                 continue
             future = next(done)
-            k, where = futures[future]
-            if future.status == "finished":
-                yield k, future.result()
-                continue
-            err = future.exception()
-            if isinstance(err, distributed.KilledWorker):
-                why = "the worker rendering it died, and so did the one it was retried on"
-            else:
-                why = f"{type(err).__name__}: {err}"
-            yield k, Row(where, "failed", why)
+            k, job, tries = futures[future]
+            # gathered first: a finished row's result lives on its worker, and if that worker has
+            # died since, the scheduler renders the row again (its output is complete: at once)
+            try:
+                row = future.result()
+            except distributed.KilledWorker:
+                row = None
+            except Exception as err:  # a row's failure is its own: reported, the others go on
+                row = Row(job.where, "failed", f"{type(err).__name__}: {err}")
+            if row is None and tries < retries:
+                waiting.appendleft((k, job, tries + 1))
+            elif row is None:
+                row = Row(job.where, "failed", DIED)
+            send()
+            if row is not None:
+                yield k, row
     finally:
         client.cancel(list(futures), force=True)
+
+
+def _allowed_failures(dask_scheduler) -> int:
+    """The scheduler's ``allowed-failures``: how many deaths of a row's workers it lets pass."""
+    return int(dask_scheduler.allowed_failures)
 
 
 def _check_workers(client) -> None:
