@@ -12,6 +12,11 @@ run), dlib averaged (the default `Tracker`), and the refinement starting from th
 are scored against the known points: inner- and outer-lip RMSE (px) and the mean absolute error
 of the inner-lip gap.
 
+**Still frames.** Where the truth is still: each held-out sample shown for `STILL` frames without
+a move, degraded as above (fresh noise on every frame, one MPEG-1 video), then tracked. The
+jitter (as on real video, below) is then the tracker's own, with no lip moving under it; the
+refinement's references leave the held-out samples out.
+
 **Real video** (``--grid``, GRID s1's folder): the first `--clips` of the fit's held-out sentences,
 stabilised onto the head's layout as the builder does: still-frame jitter (the RMS move of the 18
 lip points from one frame to the next over frames 2–20 of the leading silence, in the crop's
@@ -21,6 +26,7 @@ width, against AA and AE), and how often the gap agrees with the cavity check
 refinement's points smoothed over `build.SMOOTHING` frames, as the builder smooths dlib's.
 
     python benchmarks/tracking.py [--held-out 24] [--frames 8] [--grid ../shared/data/grid_s1] [--clips 8]
+                                  [--real-only | --still-only]
 """
 
 from __future__ import annotations
@@ -45,6 +51,8 @@ SOURCE_SCALE = 0.5
 #: GRID's video: about 990 kb/s for 360 × 288 pixels at 25 fps.
 BIT_RATE = 990e3 / (360 * 288)
 INNER, OUTER = slice(10, 18), slice(0, 10)
+#: Frames of each still sequence: the jitter is measured over frames 2–20, as on real video.
+STILL = 22
 
 
 def degrade(frames: np.ndarray, rng: np.random.Generator, folder: Path) -> np.ndarray:
@@ -160,6 +168,38 @@ def known_shapes(args, head) -> None:
     table(rows, truth)
 
 
+def still_frames(args, head) -> None:
+    rng = np.random.default_rng(args.seed + 1)
+    congealed = Refiner(head, congeal=args.congeal)
+    held = rng.choice(len(congealed.images), args.held_out, replace=False)
+    refiner = congealed.subset(np.setdiff1d(np.arange(len(congealed.images)), held))
+    pulled = copy.copy(refiner)
+    pulled.temporal = args.temporal
+    kinds = ("dlib, one run", "dlib, averaged (default)", f"refined, congealed ×{args.congeal}",
+             f"refined, congealed ×{args.congeal}, temporal {args.temporal:g}")  # fmt: skip
+    still = {k: [] for k in kinds}
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in held:
+            seen = degrade(np.repeat(congealed.images[i][None], STILL, axis=0), rng, Path(tmp))
+            rows = dlib_rows(seen)
+            start, found, _ = rows["dlib, averaged (default)"]
+            if not found.all():
+                continue
+            pts = {k: rows[k][0] for k in kinds[:2]}
+            pts[kinds[2]] = refiner.refine(seen, start).points
+            pts[kinds[3]] = pulled.refine(seen, start, frames=np.arange(STILL)).points
+            for kind, p in pts.items():
+                still[kind].append(jitter(p))
+    print(f"Still frames: {len(still[kinds[0]])} held-out samples, each shown still for {STILL} frames "
+          "and degraded as GRID's video")  # fmt: skip
+    base = np.mean(still[kinds[1]])
+    print(f"{'':44} {'jitter px':>9} {'/ averaged':>10}")
+    for kind in kinds:
+        print(f"{kind:44} {np.mean(still[kind]):9.3f} {np.mean(still[kind]) / base:10.2f}")
+
+
 def jitter(points: np.ndarray) -> float:
     """RMS move of the lip points from one frame to the next over frames 2–20 (px)."""
     p = points[2:20, :18]
@@ -255,12 +295,18 @@ def main() -> None:
     ap.add_argument("--grid", help="GRID s1's folder (video/, align/): the real-video measures")
     ap.add_argument("--clips", type=int, default=8, help="held-out sentences of the real-video measures")
     ap.add_argument("--real-only", action="store_true", help="only the real-video measures")
+    ap.add_argument("--still-only", action="store_true", help="only the still frames")
     ap.add_argument("--congeal", type=int, default=2, help="rounds of congealing the samples' points")
     ap.add_argument("--temporal", type=float, default=1.0, help="the temporal pull's weight of one row")
     args = ap.parse_args()
     head = load_default()
+    if args.still_only:
+        still_frames(args, head)
+        return
     if not args.real_only:
         known_shapes(args, head)
+        print()
+        still_frames(args, head)
     if args.grid:
         print()
         real_video(args, head)
