@@ -138,7 +138,7 @@ def table(rows: dict, truth: np.ndarray) -> None:
         print(f"{name:34} {score(pts, truth, both)} {fps:9.1f}")
 
 
-def known_shapes(args, head) -> None:
+def known_shapes(args, head, congealed: Refiner) -> None:
     rng = np.random.default_rng(args.seed)
     everything = Refiner(head, reference="nearest")
     held = rng.choice(len(everything.images), args.held_out, replace=False)
@@ -157,7 +157,6 @@ def known_shapes(args, head) -> None:
 
     # the samples' points congealed first, every sample's against the rest: the known points of a
     # frame are then its sample's congealed ones
-    congealed = Refiner(head, congeal=args.congeal)
     seen, truth = made_frames(congealed, held, head, args, rng)
     rows = dlib_rows(seen)
     start, found, _ = rows["dlib, averaged (default)"]
@@ -168,9 +167,8 @@ def known_shapes(args, head) -> None:
     table(rows, truth)
 
 
-def still_frames(args, head) -> None:
+def still_frames(args, congealed: Refiner) -> None:
     rng = np.random.default_rng(args.seed + 1)
-    congealed = Refiner(head, congeal=args.congeal)
     held = rng.choice(len(congealed.images), args.held_out, replace=False)
     refiner = congealed.subset(np.setdiff1d(np.arange(len(congealed.images)), held))
     pulled = copy.copy(refiner)
@@ -206,7 +204,7 @@ def jitter(points: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum(np.diff(p, axis=0) ** 2, axis=-1))))
 
 
-def real_video(args, head) -> None:
+def real_video(args, head, congealed: Refiner) -> None:
     from jaxtalk.capture import build
     from jaxtalk.capture.clips import read_frames
     from jaxtalk.speech import grid_transcript
@@ -215,7 +213,6 @@ def real_video(args, head) -> None:
     size = head.size[0]
     names = head.fitted.info["held_out"][: args.clips]
     averaged, single = tracking.Tracker(), tracking.Tracker(average=False)
-    congealed = Refiner(head, congeal=args.congeal)
     refiners = {
         "refined": Refiner(head),
         f"refined, congealed ×{args.congeal}": congealed,
@@ -300,16 +297,19 @@ def main() -> None:
     ap.add_argument("--temporal", type=float, default=1.0, help="the temporal pull's weight of one row")
     args = ap.parse_args()
     head = load_default()
+    # every sample's points congealed against the others: the same for every part (its folds are
+    # seeded), and no part changes it, so it is congealed once
+    congealed = Refiner(head, congeal=args.congeal)
     if args.still_only:
-        still_frames(args, head)
+        still_frames(args, congealed)
         return
     if not args.real_only:
-        known_shapes(args, head)
+        known_shapes(args, head, congealed)
         print()
-        still_frames(args, head)
+        still_frames(args, congealed)
     if args.grid:
         print()
-        real_video(args, head)
+        real_video(args, head, congealed)
 
 
 if __name__ == "__main__":
