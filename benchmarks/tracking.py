@@ -1,16 +1,18 @@
 """Lip tracking against known shapes, and on real video: dlib, dlib averaged, and the
 analysis-by-synthesis refinement (`jaxtalk.capture.refine.Refiner`).
 
-**Known shapes.** Held-out samples of the default head (a random `--held-out` of its viseme
-images and samples, left out of the refiner's references) are warped by the renderer's own warp
+**Known shapes.** Every sample of the default head is held out once: its viseme images and
+samples split at random into folds of about `--held-out` (`--folds N` takes the first N), each
+fold left out of the refiner's references while its samples are warped by the renderer's own warp
 onto known shapes: for each, `--frames` frames moving smoothly from the sample's points to a
 shape drawn from the head's shape model (0.3 standard deviations a mode). They are given what
 GRID's video does to a face: the crop is brought down to the video's own scale (`SOURCE_SCALE`),
 noise of 2 levels is added, the frames are coded as one MPEG-1 video at GRID's bit rate for that
 area (`BIT_RATE` bits a pixel a second) through ffmpeg and decoded, and brought back up. dlib (one
 run), dlib averaged (the default `Tracker`), and the refinement starting from the averaged points
-are scored against the known points: inner- and outer-lip RMSE (px) and the mean absolute error
-of the inner-lip gap.
+are scored against the known points, pooled over the folds: inner- and outer-lip RMSE (px), the
+mean absolute error of the inner-lip gap, and over each sample's frames as a sequence the inner
+lips' motion error and motion gain (`Pooled.table`), which no error in the samples' labels moves.
 
 **Still frames.** Where the truth is still: each held-out sample shown for `STILL` frames without
 a move, degraded as above (fresh noise on every frame, one MPEG-1 video), then tracked. The
@@ -26,7 +28,7 @@ width, against AA and AE), and how often the gap agrees with the cavity check
 refinement's points smoothed over `build.SMOOTHING` frames, as the builder smooths dlib's.
 
     python benchmarks/tracking.py [--held-out 24] [--frames 8] [--grid ../shared/data/grid_s1] [--clips 8]
-                                  [--real-only | --still-only]
+                                  [--folds N] [--real-only | --still-only | --known-only]
 """
 
 from __future__ import annotations
@@ -131,40 +133,109 @@ def refined_row(refiner: Refiner, seen, start, found) -> tuple:
     return pts, found.copy(), fps
 
 
-def table(rows: dict, truth: np.ndarray) -> None:
-    both = np.all([ok for _, ok, _ in rows.values()], axis=0)
-    print(f"{'':34} {'inner RMSE':>9} {'outer':>9} {'gap err':>9} {'frames/s':>9}")
-    for name, (pts, _, fps) in rows.items():
-        print(f"{name:34} {score(pts, truth, both)} {fps:9.1f}")
+AVERAGED = "dlib, averaged (default)"
+
+
+class Pooled:
+    """Rows of the known-shape tables pooled over the folds: each row's points and whether the
+    tracker found the face, the known points, and the frames' and seconds' totals."""
+
+    def __init__(self) -> None:
+        self.rows: dict[str, list] = {}
+        self.truth: list[np.ndarray] = []
+        self.folds: list[dict[str, float]] = []
+
+    def add(self, rows: dict, truth: np.ndarray) -> None:
+        both = np.all([ok for _, ok, _ in rows.values()], axis=0)
+        self.truth.append(truth)
+        for name, (pts, ok, fps) in rows.items():
+            entry = self.rows.setdefault(name, [[], [], 0, 0.0])
+            entry[0].append(pts)
+            entry[1].append(ok)
+            entry[2] += int(ok.sum())
+            entry[3] += ok.sum() / fps
+        self.folds.append({name: inner_rmse(pts, truth, both) for name, (pts, _, _) in rows.items()})
+
+    def table(self, ratio_of: str, frames: int) -> None:
+        """The pooled table, and `ratio_of`'s inner-lip RMSE over the averaged tracker's, by fold.
+
+        Beside the errors, each held-out sample's `frames` frames as a sequence: the inner lips'
+        error once each sequence's mean is taken from both the points and the truth (its motion
+        error), and the share of the known motion the tracker follows (its motion gain, the
+        regression of the found motion on the known). A sample's labels are wrong by about the same
+        amount in each of its frames, so neither depends on which labels are taken as the truth."""
+        truth = np.concatenate(self.truth)
+        rows = {
+            name: (np.concatenate(p), np.concatenate(ok), n / max(s, 1e-9))
+            for name, (p, ok, n, s) in self.rows.items()
+        }
+        both = np.all([ok for _, ok, _ in rows.values()], axis=0)
+        title = f"{'inner RMSE':>9} {'outer':>9} {'gap err':>9} {'motion err':>10} {'motion gain':>11}"
+        print(f"{'':44} {title} {'frames/s':>9}")
+        for name, (pts, _, fps) in rows.items():
+            err, gain = motion(pts, truth, both, frames)
+            print(f"{name:44} {score(pts, truth, both)} {err:10.3f} {gain:11.2f} {fps:9.1f}")
+        base = inner_rmse(rows[AVERAGED][0], truth, both)
+        pooled = inner_rmse(rows[ratio_of][0], truth, both) / base
+        by_fold = [f[ratio_of] / f[AVERAGED] for f in self.folds]
+        print(
+            f"{ratio_of}, inner-lip RMSE / the averaged tracker's: {pooled:.2f} pooled; by fold "
+            + " ".join(f"{r:.2f}" for r in by_fold)
+        )
+
+
+def motion(points: np.ndarray, truth: np.ndarray, ok: np.ndarray, frames: int) -> tuple[float, float]:
+    """(motion error, motion gain) of the inner lips over sequences of `frames` frames
+    (`Pooled.table`); a sequence with a frame not in `ok` is left out."""
+    keep = ok.reshape(-1, frames).all(axis=1)
+    p = points.reshape(-1, frames, *points.shape[1:])[keep][:, :, INNER]
+    t = truth.reshape(-1, frames, *truth.shape[1:])[keep][:, :, INNER]
+    dp, dt = p - p.mean(axis=1, keepdims=True), t - t.mean(axis=1, keepdims=True)
+    return float(np.sqrt(np.mean(np.sum((dp - dt) ** 2, axis=-1)))), float((dp * dt).sum() / (dt * dt).sum())
+
+
+def inner_rmse(points: np.ndarray, truth: np.ndarray, ok: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.sum((points[ok][:, INNER] - truth[ok][:, INNER]) ** 2, axis=-1))))
 
 
 def known_shapes(args, head, congealed: Refiner) -> None:
+    """Every sample held out once: the samples split into folds of about `args.held_out`, each
+    fold's frames tracked and refined against the other samples (`--folds` takes the first few);
+    the tables pool every fold's frames."""
     rng = np.random.default_rng(args.seed)
     everything = Refiner(head, reference="nearest")
-    held = rng.choice(len(everything.images), args.held_out, replace=False)
-    rest = np.setdiff1d(np.arange(len(everything.images)), held)
-    seen, truth = made_frames(everything, held, head, args, rng)
-    rows = dlib_rows(seen)
-    start, found, _ = rows["dlib, averaged (default)"]
-    print(f"Known shapes: {len(held)} held-out samples × {args.frames} frames, degraded as GRID's video; "
-          f"dlib found the face in {found.mean() * 100:.0f} %")  # fmt: skip
-    for reference in ("appearance", "nearest"):
-        refiner = Refiner(head, reference=reference, without=tuple(int(i) for i in held))
-        rows[f"refined ({reference})"] = refined_row(refiner, seen, start, found)
-    refiner = Refiner(head, without=tuple(int(i) for i in held), congeal=args.congeal)
-    rows[f"refined (appearance, congealed ×{args.congeal})"] = refined_row(refiner, seen, start, found)
-    table(rows, truth)
+    n = len(everything.images)
+    parts = np.array_split(rng.permutation(n), max(1, round(n / args.held_out)))[: args.folds]
+    first, second = Pooled(), Pooled()
+    congealed_row = f"refined (appearance, congealed ×{args.congeal})"
+    found_share = []
+    for held in parts:
+        without = tuple(int(i) for i in held)
+        rest = np.setdiff1d(np.arange(n), held)
+        seen, truth = made_frames(everything, held, head, args, rng)
+        rows = dlib_rows(seen)
+        start, found, _ = rows[AVERAGED]
+        found_share.append(found)
+        for reference in ("appearance", "nearest"):
+            refiner = Refiner(head, reference=reference, without=without)
+            rows[f"refined ({reference})"] = refined_row(refiner, seen, start, found)
+        refiner = Refiner(head, without=without, congeal=args.congeal)
+        rows[congealed_row] = refined_row(refiner, seen, start, found)
+        first.add(rows, truth)
 
-    # the samples' points congealed first, every sample's against the rest: the known points of a
-    # frame are then its sample's congealed ones
-    seen, truth = made_frames(congealed, held, head, args, rng)
-    rows = dlib_rows(seen)
-    start, found, _ = rows["dlib, averaged (default)"]
-    rows[f"refined (appearance, congealed ×{args.congeal})"] = refined_row(
-        congealed.subset(rest), seen, start, found
-    )
+        # the samples' points congealed first, every sample's against the rest: the known points
+        # of a frame are then its sample's congealed ones
+        seen, truth = made_frames(congealed, held, head, args, rng)
+        rows = dlib_rows(seen)
+        start, found, _ = rows[AVERAGED]
+        rows[congealed_row] = refined_row(congealed.subset(rest), seen, start, found)
+        second.add(rows, truth)
+    held_out, share = sum(len(h) for h in parts), np.concatenate(found_share).mean() * 100
+    print(f"Known shapes: {held_out} held-out samples in {len(parts)} folds × {args.frames} frames, "
+          f"degraded as GRID's video; dlib found the face in {share:.0f} %")  # fmt: skip
+    first.table(congealed_row, args.frames)
     print(f"\nThe same, the samples' points congealed ({args.congeal} rounds) and taken as the known ones:")
-    table(rows, truth)
+    second.table(congealed_row, args.frames)
 
 
 def still_frames(args, congealed: Refiner) -> None:
@@ -286,13 +357,15 @@ def real_video(args, head, congealed: Refiner) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--held-out", type=int, default=24, help="samples held out to make frames of")
+    ap.add_argument("--held-out", type=int, default=24, help="samples held out at once (a fold)")
+    ap.add_argument("--folds", type=int, default=None, help="the known shapes' first N folds (default: all)")
     ap.add_argument("--frames", type=int, default=8, help="frames per held-out sample")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--grid", help="GRID s1's folder (video/, align/): the real-video measures")
     ap.add_argument("--clips", type=int, default=8, help="held-out sentences of the real-video measures")
     ap.add_argument("--real-only", action="store_true", help="only the real-video measures")
     ap.add_argument("--still-only", action="store_true", help="only the still frames")
+    ap.add_argument("--known-only", action="store_true", help="only the known shapes")
     ap.add_argument("--congeal", type=int, default=2, help="rounds of congealing the samples' points")
     ap.add_argument("--temporal", type=float, default=1.0, help="the temporal pull's weight of one row")
     args = ap.parse_args()
@@ -302,6 +375,9 @@ def main() -> None:
     congealed = Refiner(head, congeal=args.congeal)
     if args.still_only:
         still_frames(args, congealed)
+        return
+    if args.known_only:
+        known_shapes(args, head, congealed)
         return
     if not args.real_only:
         known_shapes(args, head, congealed)
