@@ -23,8 +23,10 @@ head's recorded takes' postures, `jaxtalk.living.posed`, where the head has them
 ablations, each a change to what the classifier is shown, to find what
 gives the synthetic mouth away: the chosen samples unwarped; the samples mode with a two-frame fade
 where the choice changes; real frames warped onto the next frame's tracked shape (one resampling
-through the renderer's warp); real frames through the samples' JPEG (quality 95, 4:4:4); and the
-samples' recorded colour shift put back (colour matching undone).
+through the renderer's warp); real frames through the samples' JPEG (quality 95, 4:4:4); the
+samples' recorded colour shift put back (colour matching undone); and the default as a viewer of
+its mp4 sees it (the renderer's own H.264 writer, decoded as the real videos are), against the real
+frames as they are and against the real frames through the same mp4.
 
     python benchmarks/realism.py --grid ../shared/data/grid_s1 [--sentences 32] [--cache DIR]
 
@@ -206,6 +208,23 @@ def _jpeg(frame: np.ndarray) -> np.ndarray:
     return iio.imread(buf.getvalue(), extension=".jpg")
 
 
+def through_mp4(frames: np.ndarray, s: Sentence) -> np.ndarray:
+    """`frames` written with the sentence's audio by the renderer's own mp4 writer
+    (`jaxtalk.render.write_video`) and decoded as the real videos are (`read_frames`)."""
+    import tempfile
+
+    from jaxtalk.capture.clips import read_frames
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / f"{s.name}.mp4"
+        render.write_video(path, iter(frames), s.utt.audio, s.utt.sample_rate)
+        decoded, _ = read_frames(path)
+    out = np.stack(decoded)[: len(frames)]
+    if len(out) < len(frames):  # a short file: the last frame repeated, so the frames still line up
+        out = np.concatenate([out, np.repeat(out[-1:], len(frames) - len(out), axis=0)])
+    return out
+
+
 def warped_real(s: Sentence, head: Head) -> np.ndarray:
     """Each real frame warped from its tracked points onto the next frame's (`warp.warp_image`:
     one bilinear resampling): real appearance, resampled once more."""
@@ -288,6 +307,16 @@ def main() -> None:
         variants["ablation: real frames through the samples' JPEG"] = [
             np.stack([_jpeg(f) for f in s.real]) for s in sentences
         ]
+        # what a viewer of the renderer's mp4 gets, against the real frames as decoded, and against
+        # the real frames through the same mp4: the codec's mark, and the rendering without it
+        made = variants[next(iter(variants))]
+        delivered = [through_mp4(f, s) for f, s in zip(made, sentences, strict=True)]
+        variants["ablation: the default through its mp4 (H.264, CRF 18, 4:2:0)"] = delivered
+        real_mp4 = [through_mp4(s.real, s) for s in sentences]
+        variants["ablation: the default through its mp4, against the real frames through it too"] = (
+            delivered,
+            real_mp4,
+        )
 
     size = f"{xs.stop - xs.start}×{ys.stop - ys.start}"
     frames = sum(len(r["hog"]) for r in real)
@@ -305,9 +334,15 @@ def main() -> None:
                 k = min(len(a), len(b))
                 runs.append(_figures(a[:k], b[:k], [np.arange(0, k, 2), np.arange(1, k, 2)]))
             figs = {key: float(np.mean([r[key] for r in runs])) for key in runs[0]}
-        else:
+        else:  # the rendered frames, or (rendered, real) where the real frames are changed too
+            frames, against = frames if isinstance(frames, tuple) else (frames, None)
             synth = [speech_features(s, f) for s, f in zip(sentences, frames, strict=True)]
-            figs = _figures(real, synth, halves)
+            shown = (
+                real
+                if against is None
+                else [speech_features(s, f) for s, f in zip(sentences, against, strict=True)]
+            )
+            figs = _figures(shown, synth, halves)
         print(f"| {name} | " + " | ".join(f"{figs[k]:.3f}" for k in ("all", *FAMILIES, "appearance")) + " |")
     print()
     continuity(sentences, {"continuous": continuous, "whole": whole})
