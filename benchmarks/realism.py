@@ -283,7 +283,8 @@ def main() -> None:
         return [np.stack(list(synth.frames(p))) for p in plans]
 
     whole, continuous = (dataclasses.replace(head, face=f) for f in ("whole", "continuous"))
-    variants[f"samples (the default; this head's face is {head.face})"] = rendered("samples")
+    default = rendered("samples")
+    variants[f"samples (the default; this head's face is {head.face})"] = default
     if head.idle is not None and head.idle.posture is not None:
         variants["samples, in a recorded take's posture (living.posed)"] = rendered("samples", posture=True)
     other = continuous if head.face == "whole" else whole
@@ -309,8 +310,7 @@ def main() -> None:
         ]
         # what a viewer of the renderer's mp4 gets, against the real frames as decoded, and against
         # the real frames through the same mp4: the codec's mark, and the rendering without it
-        made = variants[next(iter(variants))]
-        delivered = [through_mp4(f, s) for f, s in zip(made, sentences, strict=True)]
+        delivered = [through_mp4(f, s) for f, s in zip(default, sentences, strict=True)]
         variants["ablation: the default through its mp4 (H.264, CRF 18, 4:2:0)"] = delivered
         real_mp4 = [through_mp4(s.real, s) for s in sentences]
         variants["ablation: the default through its mp4, against the real frames through it too"] = (

@@ -82,11 +82,14 @@ def degrade(frames: np.ndarray, rng: np.random.Generator, folder: Path) -> np.nd
 
 
 def score(points: np.ndarray, truth: np.ndarray, ok: np.ndarray) -> str:
-    p, t = points[ok], truth[ok]
-    inner = np.sqrt(np.mean(np.sum((p[:, INNER] - t[:, INNER]) ** 2, axis=-1)))
-    outer = np.sqrt(np.mean(np.sum((p[:, OUTER] - t[:, OUTER]) ** 2, axis=-1)))
-    gap = np.mean(np.abs(features.inner_gap(p) - features.inner_gap(t)))
+    inner, outer = rmse(points, truth, ok, INNER), rmse(points, truth, ok, OUTER)
+    gap = np.mean(np.abs(features.inner_gap(points[ok]) - features.inner_gap(truth[ok])))
     return f"{inner:9.3f} {outer:9.3f} {gap:9.3f}"
+
+
+def rmse(points: np.ndarray, truth: np.ndarray, ok: np.ndarray, which: slice = INNER) -> float:
+    """RMS distance (px) of the points `which` (the inner lips by default) in the frames `ok`."""
+    return float(np.sqrt(np.mean(np.sum((points[ok][:, which] - truth[ok][:, which]) ** 2, axis=-1))))
 
 
 def made_frames(refiner: Refiner, held, head, args, rng) -> tuple[np.ndarray, np.ndarray]:
@@ -154,7 +157,7 @@ class Pooled:
             entry[1].append(ok)
             entry[2] += int(ok.sum())
             entry[3] += ok.sum() / fps
-        self.folds.append({name: inner_rmse(pts, truth, both) for name, (pts, _, _) in rows.items()})
+        self.folds.append({name: rmse(pts, truth, both) for name, (pts, _, _) in rows.items()})
 
     def table(self, ratio_of: str, frames: int) -> None:
         """The pooled table, and `ratio_of`'s inner-lip RMSE over the averaged tracker's, by fold.
@@ -175,8 +178,8 @@ class Pooled:
         for name, (pts, _, fps) in rows.items():
             err, gain = motion(pts, truth, both, frames)
             print(f"{name:44} {score(pts, truth, both)} {err:10.3f} {gain:11.2f} {fps:9.1f}")
-        base = inner_rmse(rows[AVERAGED][0], truth, both)
-        pooled = inner_rmse(rows[ratio_of][0], truth, both) / base
+        base = rmse(rows[AVERAGED][0], truth, both)
+        pooled = rmse(rows[ratio_of][0], truth, both) / base
         by_fold = [f[ratio_of] / f[AVERAGED] for f in self.folds]
         print(
             f"{ratio_of}, inner-lip RMSE / the averaged tracker's: {pooled:.2f} pooled; by fold "
@@ -192,10 +195,6 @@ def motion(points: np.ndarray, truth: np.ndarray, ok: np.ndarray, frames: int) -
     t = truth.reshape(-1, frames, *truth.shape[1:])[keep][:, :, INNER]
     dp, dt = p - p.mean(axis=1, keepdims=True), t - t.mean(axis=1, keepdims=True)
     return float(np.sqrt(np.mean(np.sum((dp - dt) ** 2, axis=-1)))), float((dp * dt).sum() / (dt * dt).sum())
-
-
-def inner_rmse(points: np.ndarray, truth: np.ndarray, ok: np.ndarray) -> float:
-    return float(np.sqrt(np.mean(np.sum((points[ok][:, INNER] - truth[ok][:, INNER]) ** 2, axis=-1))))
 
 
 def known_shapes(args, head, congealed: Refiner) -> None:
