@@ -1,6 +1,7 @@
 """File IO at the edge: atomic writes (temporary files in the same folder, renamed at the end:
 an interrupted or failed command leaves no partial file and never destroys an existing one, and a
-command's outputs appear all together or not at all) and checked reads of ``.npz`` files.
+command's outputs appear all together or not at all), checked reads of ``.npz`` files, and a
+video's frames read with ffmpeg (`read_frames`).
 """
 
 from __future__ import annotations
@@ -11,6 +12,8 @@ import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+
+import numpy as np
 
 
 class Outputs:
@@ -187,3 +190,41 @@ def plain_warnings() -> None:
         print(f"warning: {message}", file=sys.stderr if file is None else file)
 
     warnings.showwarning = show
+
+
+#: How far before a clip's first frame `read_frames` seeks the file; it decodes the rest.
+SEEK_BEFORE = 2.0
+
+
+def read_frames(path: Path, first: int = 0, count: int | None = None) -> tuple[list[np.ndarray], float]:
+    """The frames of a video (and its frame rate): all of them, or `count` from frame `first` on
+    (ffmpeg seeks there rather than decoding the frames before)."""
+    import imageio.v2 as imageio
+
+    try:
+        reader = imageio.get_reader(str(path), "ffmpeg")
+        fps = float(reader.get_meta_data().get("fps", 25.0))
+        if first > 0:
+            reader.close()
+            # a tenth of a frame early, so that rounding cannot skip `first` (half a frame early
+            # would make ffmpeg's constant-rate output repeat it). ffmpeg seeks the file to
+            # SEEK_BEFORE earlier and decodes the rest: seeking the file right to the frame gives
+            # broken frames in MPEG program streams (GRID's .mpg: 8 frames of every 12)
+            t = (first - 0.1) / fps
+            before = max(0.0, t - SEEK_BEFORE)
+            seek = ["-ss", f"{before:.6f}"] if before else []
+            reader = imageio.get_reader(str(path), "ffmpeg", input_params=seek,
+                                        output_params=["-ss", f"{t - before:.6f}"])  # fmt: skip
+        frames = []
+        for f in reader:
+            frames.append(np.asarray(f))
+            if count is not None and len(frames) == count:
+                break
+        reader.close()
+    except Exception as err:
+        # imageio-ffmpeg appends ffmpeg's whole log; its first line says what is wrong
+        first_line = str(err).strip().splitlines()[0] if str(err).strip() else ""
+        raise ValueError(f"{path}: unreadable video ({type(err).__name__}: {first_line})") from None
+    if not frames:
+        raise ValueError(f"{path}: the video has no frames" + (f" from frame {first} on" if first else ""))
+    return frames, fps

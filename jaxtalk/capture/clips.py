@@ -12,6 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxtalk._io import SEEK_BEFORE as SEEK_BEFORE
+from jaxtalk._io import read_frames as read_frames
+
 
 @dataclasses.dataclass
 class Clip:
@@ -34,44 +37,6 @@ class Clip:
     descriptor: np.ndarray | None = None  # (128,) dlib's face descriptor of the first tracked frame
     first_frame: int = 0  # where the clip starts in its video (a `Segment` of a longer take)
     refined: np.ndarray | None = None  # (T,) bool: lips refined (`jaxtalk.capture.refine`), else dlib's
-
-
-#: How far before a clip's first frame `read_frames` seeks the file; it decodes the rest.
-SEEK_BEFORE = 2.0
-
-
-def read_frames(path: Path, first: int = 0, count: int | None = None) -> tuple[list[np.ndarray], float]:
-    """The frames of a video (and its frame rate): all of them, or `count` from frame `first` on
-    (ffmpeg seeks there rather than decoding the frames before)."""
-    import imageio.v2 as imageio
-
-    try:
-        reader = imageio.get_reader(str(path), "ffmpeg")
-        fps = float(reader.get_meta_data().get("fps", 25.0))
-        if first > 0:
-            reader.close()
-            # a tenth of a frame early, so that rounding cannot skip `first` (half a frame early
-            # would make ffmpeg's constant-rate output repeat it). ffmpeg seeks the file to
-            # SEEK_BEFORE earlier and decodes the rest: seeking the file right to the frame gives
-            # broken frames in MPEG program streams (GRID's .mpg: 8 frames of every 12)
-            t = (first - 0.1) / fps
-            before = max(0.0, t - SEEK_BEFORE)
-            seek = ["-ss", f"{before:.6f}"] if before else []
-            reader = imageio.get_reader(str(path), "ffmpeg", input_params=seek,
-                                        output_params=["-ss", f"{t - before:.6f}"])  # fmt: skip
-        frames = []
-        for f in reader:
-            frames.append(np.asarray(f))
-            if count is not None and len(frames) == count:
-                break
-        reader.close()
-    except Exception as err:
-        # imageio-ffmpeg appends ffmpeg's whole log; its first line says what is wrong
-        first_line = str(err).strip().splitlines()[0] if str(err).strip() else ""
-        raise ValueError(f"{path}: unreadable video ({type(err).__name__}: {first_line})") from None
-    if not frames:
-        raise ValueError(f"{path}: the video has no frames" + (f" from frame {first} on" if first else ""))
-    return frames, fps
 
 
 @functools.lru_cache(maxsize=1)
