@@ -31,7 +31,9 @@ BLOCKS = [
 
 # Commands that take minutes or need what a test cannot make (a corpus, a video of "me"): their
 # options are checked against --help instead of running them.
-LONG = ("jaxtalk.capture build", "jaxtalk.capture idle", "fitting", "pytest")
+LONG = ("jaxtalk.capture build", "jaxtalk.capture idle", "jaxtalk.capture footage", "fitting", "pytest")
+# Commands on the head the reader builds first (`my-head`): checked against --help too.
+BUILT = "my-head"
 # Commands that start a Dask cluster: tests/test_batch.py runs them (a cluster costs seconds to
 # start), so here their options are checked against --help.
 CLUSTER = ("--workers", "--scheduler")
@@ -62,7 +64,7 @@ def commands() -> list[str]:
 
 def module_of(cmd: str) -> str:
     words = shlex.split(cmd)[2:]
-    sub = [w for w in words[1:2] if not w.startswith("-") and w in ("build", "idle", "show")]
+    sub = [w for w in words[1:2] if not w.startswith("-") and w in ("build", "idle", "footage", "show")]
     return " ".join(words[:1] + sub)
 
 
@@ -108,7 +110,8 @@ def test_the_readme_has_commands_to_check():
 def test_command(cmd, inputs):
     mod = module_of(cmd)
     words = shlex.split(cmd)
-    if mod in LONG or mod.split()[0] in LONG + SERVERS or any(opt in words for opt in CLUSTER):
+    built = BUILT in words and mod != "jaxtalk.capture build"
+    if mod in LONG or mod.split()[0] in LONG + SERVERS or any(opt in words for opt in CLUSTER) or built:
         res = subprocess.run([sys.executable, "-m", *mod.split(), "--help"], capture_output=True, text=True)
         assert res.returncode == 0, res.stderr
         for opt in (w for w in words if w.startswith("--")):

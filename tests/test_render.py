@@ -73,7 +73,7 @@ def test_mouth_closed_at_bilabial_centres_from_an_alignment(tmp_path):
     assert sum(v is True for v in seen_open) >= 2 * len(opened) / 3, seen_open
 
 
-@pytest.mark.parametrize("mode", render.MODES)
+@pytest.mark.parametrize("mode", render.modes_of(render.load_head(None)))  # footage: test_footage.py
 def test_every_mode_renders(mode):
     utt = speech.say_text("mama")
     result = render.render_utterance(utt, mode=mode)
@@ -170,6 +170,10 @@ def test_gif_and_png_folder(tmp_path):
         (["--text", "hi", "-o", "x.mp4", "--head", "nohead"], "not a head folder"),
         (["--audio", "a.wav", "-o", "x.mp4"], "--audio needs exactly one of"),
         (["--text", "hi", "-o", "x.mp4", "--kernel", "cubic"], "--kernel: expected one of"),
+        (
+            ["--text", "hi", "-o", "x.mp4", "--mode", "footage"],
+            "mode footage: the head 'grid-s1' keeps no footage",
+        ),
         (["--text", "hi", "-o", "x.mp4", "--grid", "-3"], "--grid: expected a positive integer"),
         (
             ["--text", "hi", "-o", "x.mp4", "--params", "nothere.npz"],

@@ -1,6 +1,7 @@
 """``python -m jaxtalk.capture build``: a head folder and lip tracks from videos with transcripts;
 ``python -m jaxtalk.capture idle``: a head's blinks, head motion and takes' postures, measured on its
-videos.
+videos; ``python -m jaxtalk.capture footage``: a head's takes kept by reference, for the ``footage``
+mode.
 
 Examples::
 
@@ -15,6 +16,8 @@ Examples::
     python -m jaxtalk.capture build --video take.mp4 --script prompts.txt --out my-head
     # the blinks and head motion of an existing head, from the videos it was built from
     python -m jaxtalk.capture idle --head jaxtalk/data/heads/grid-s1 --grid ../shared/data/grid_s1
+    # keep a head's footage (its takes by reference) for the renderer's footage mode
+    python -m jaxtalk.capture footage --head my-head --video me1.mp4 --transcript "what I said first"
 """
 
 from __future__ import annotations
@@ -118,6 +121,20 @@ def main(argv: list[str] | None = None) -> int:
     i.add_argument("--allow-mixed", action="store_true", help="accept videos of another person")
     i.add_argument("--force", action="store_true", help="replace the head's idle.npz")
     i.add_argument("-q", "--quiet", action="store_true")
+    f = sub.add_parser(
+        "footage", help="keep every tracked frame of a head's videos by reference (writes footage.npz)"
+    )
+    f.add_argument("--head", required=True, type=Path, help="the head folder the videos are of")
+    f.add_argument("--grid", type=Path, help="a GRID speaker folder (video/*.mpg; transcripts from the ids)")
+    f.add_argument("--limit", type=int, help="use only the first N GRID videos")
+    f.add_argument("--video", action="append", default=[], help="a video of the person speaking (repeatable)")
+    f.add_argument("--transcript", action="append", default=[], help="what the matching --video says")
+    f.add_argument("--script", type=Path, help="the reading script every --video reads (one take)")
+    f.add_argument("--skip-held-out", action="store_true",
+                   help="leave out the videos of the sentences the head's fit holds out")  # fmt: skip
+    f.add_argument("--allow-mixed", action="store_true", help="accept videos of another person")
+    f.add_argument("--force", action="store_true", help="replace the head's footage.npz")
+    f.add_argument("-q", "--quiet", action="store_true")
     pr = sub.add_parser("prompts", help="write a reading script that covers every viseme")
     pr.add_argument("--out", required=True, type=Path, help="the script file to write")
     pr.add_argument("--minutes", type=float, help="fill the script up to about this reading time")
@@ -129,6 +146,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.command == "idle":
         return _idle(args, parser)
+    if args.command == "footage":
+        return _footage(args, parser)
     if args.command == "prompts":
         return _prompts(args, parser)
     if args.samples < 1:
@@ -414,6 +433,41 @@ def _idle(args, parser) -> int:
                    if measured.posture is not None else "")  # fmt: skip
         print(f"wrote {target}: {said}; head motion {st['rms_translation']:.2f} px, "
               f"{st['rms_rotation_deg']:.2f}° RMS over {clips}{posture}")  # fmt: skip
+    return 0
+
+
+def _footage(args, parser) -> int:
+    from jaxtalk.head import FOOTAGE, Head, HeadError
+
+    sources, _ = _sources(args, parser)
+    for path, _ in sources:
+        if not path.is_file():
+            print(f"error: {path}: video not found", file=sys.stderr)
+            return 2
+    target = args.head / FOOTAGE
+    if target.exists() and not args.force:
+        print(f"error: {target}: exists already (use --force to replace it)", file=sys.stderr)
+        return 2
+    try:
+        head = Head.load(args.head, fitted=args.skip_held_out, footage=False)
+        if args.skip_held_out:
+            if head.fitted is None:
+                parser.error(f"--skip-held-out: {args.head} has no fitted parameters, so no held-out list")
+            held = set(head.fitted.info.get("held_out", []))
+            sources = [(p, t) for p, t in sources if p.stem not in held]
+        from jaxtalk.capture.build import measure_footage
+
+        if args.script is not None:
+            sources, _ = _find_script(args.script, [p for p, _ in sources], args.quiet)
+        footage = measure_footage(sources, head, progress=not args.quiet and sys.stderr.isatty(),
+                                  allow_mixed=args.allow_mixed)  # fmt: skip
+        with _io.Outputs(overwrite=True) as out:
+            footage.save(out.file(target, "--head"))
+    except (ValueError, RuntimeError, HeadError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    if not args.quiet:
+        print(f"wrote {target}: {len(footage)} frames of {len(footage.videos)} takes, by reference")
     return 0
 
 

@@ -850,3 +850,54 @@ def _anchors(reference: np.ndarray, size: int, per_side: int = 5) -> np.ndarray:
 
     border = np.asarray(border_anchors(size, size, per_side=per_side), np.float64)
     return np.concatenate([reference, border]).astype(np.float32)
+
+
+def footage_of(clips: list[Clip], head: Head):
+    """The `jaxtalk.head.Footage` of tracked `clips` (tracked onto `head`'s layout, as
+    `measure_footage` does): every tracked frame by reference, with its points and outline by the
+    ears, and each take's posture."""
+    from jaxtalk.head import Footage
+
+    parts: dict[str, list] = {k: [] for k in ("clip", "frame", "matrices", "points", "outline")}
+    videos, first, rest = [], [], []
+    for c in clips:
+        finite = np.isfinite(c.points).all(axis=(1, 2)) & np.isfinite(c.outline).all(axis=(1, 2))
+        tracked = np.flatnonzero(c.tracked & finite)
+        if len(tracked) == 0:
+            continue
+        parts["clip"].append(np.full(len(tracked), len(videos)))
+        parts["frame"].append(tracked)
+        parts["matrices"].append(c.matrices[tracked])
+        parts["points"].append(c.points[tracked])
+        parts["outline"].append(c.outline[tracked])
+        # the take's rest: its frames before and after the speech (GRID's pauses), else all of it
+        spoken = [p for p in c.phones if p.label != _phones.SILENCE]
+        t = c.times[tracked]
+        still = (
+            (t < spoken[0].start - 0.04) | (t > spoken[-1].end + 0.04) if spoken else np.ones(len(t), bool)
+        )
+        rest.append(c.points[tracked][still if still.sum() >= 3 else slice(None)].mean(axis=0))
+        videos.append(Path(c.path).resolve())
+        first.append(c.first_frame)
+    if not videos:
+        raise ValueError("no tracked frame to keep as footage")
+    fps = float(np.median([c.fps for c in clips]))
+    cat = {k: np.concatenate(v) for k, v in parts.items()}
+    # the takes' usual outline: the head's images were warped onto the corpus' usual one
+    # (`pose_normalised_crop`), which the median over these frames estimates
+    usual = np.median(cat["outline"], axis=0)
+    posture = np.asarray(rest) - np.mean(rest, axis=0)
+    return Footage(tuple(videos), np.asarray(first, np.int64), fps, cat["clip"].astype(np.int64),
+                   cat["frame"].astype(np.int64), cat["matrices"].astype(np.float32),
+                   cat["points"].astype(np.float32), cat["outline"].astype(np.float32),
+                   usual.astype(np.float32), posture.astype(np.float32))  # fmt: skip
+
+
+def measure_footage(sources: Iterable[tuple[str | Path, str]], head: Head, *, progress: bool = False,
+                    allow_mixed: bool = False):  # fmt: skip
+    """The footage (`footage_of`) of (video, transcript) pairs for `head`: tracked and stabilised
+    onto the head's own layout (its first eight anchors are the reference points)."""
+    reference = np.asarray(head.anchors[: len(tracking.RIGID)], np.float64)
+    clips, _, _ = process_clips(sources, reference, head.size[0], CAVITY, progress=progress,
+                                allow_mixed=allow_mixed)  # fmt: skip
+    return footage_of(clips, head)

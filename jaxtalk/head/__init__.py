@@ -27,11 +27,15 @@
 - ``idle.npz`` (optional) — the speaker's blinks and head motion, measured on the recordings the
   head was built from (`jaxtalk.living`, written by ``python -m jaxtalk.capture idle`` and
   ``capture build``); without it the head neither blinks nor moves.
+- ``footage.npz`` (optional) — every tracked frame of the head's takes, by reference to their
+  videos, for the renderer's ``footage`` mode (`Footage`; written by ``python -m jaxtalk.capture
+  footage``).
 
 `Head.load` validates everything and fails with a `HeadError` naming the file. The PCA shape
 model (paper §5) is fitted on load from the visemes' points.
 
 The modules: `_model` (`Head` and its checks), `_folder` (the folder format, read and written),
+`_footage` (the footage and its videos),
 `_appearance` (the samples' appearance distances), `_sheet` (the contact sheet) and `_cli`
 (``python -m jaxtalk.head show``, `main`).
 """
@@ -46,6 +50,9 @@ from jaxtalk.head._folder import POINTS as POINTS
 from jaxtalk.head._folder import SAMPLES as SAMPLES
 from jaxtalk.head._folder import SAMPLES_FORMAT as SAMPLES_FORMAT
 from jaxtalk.head._folder import HeadError as HeadError
+from jaxtalk.head._footage import FOOTAGE as FOOTAGE
+from jaxtalk.head._footage import Footage as Footage
+from jaxtalk.head._footage import FootageError as FootageError
 from jaxtalk.head._model import MIN_SEPARATION as MIN_SEPARATION
 from jaxtalk.head._model import Head as Head
 from jaxtalk.head._model import default_head_path as default_head_path

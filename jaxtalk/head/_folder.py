@@ -12,6 +12,7 @@ import numpy as np
 from jaxtalk import living as _living
 from jaxtalk import phones as _phones
 from jaxtalk.coarticulation import FittedParams
+from jaxtalk.head import _footage
 
 MANIFEST = "head.toml"
 POINTS = "points.json"
@@ -92,10 +93,12 @@ def _load_samples(folder: Path, names, size: tuple[int, int], images: dict) -> d
     return out
 
 
-def read(path: str | Path, *, fitted: bool = True) -> tuple[dict, Path, np.ndarray | None]:
+def read(
+    path: str | Path, *, fitted: bool = True, footage: bool = True
+) -> tuple[dict, Path, np.ndarray | None]:
     """A head folder's contents, checked file by file: the `Head`'s fields, the points file (where
     the head's own checks say what is wrong) and the cached sample distances (None without them).
-    `fitted`: read ``coarticulation.npz`` too."""
+    `fitted`, `footage`: read ``coarticulation.npz`` and ``footage.npz`` too."""
     folder = Path(path)
     if not folder.is_dir():
         what = "a file, not a folder" if folder.exists() else "no such directory"
@@ -163,6 +166,12 @@ def read(path: str | Path, *, fitted: bool = True) -> tuple[dict, Path, np.ndarr
                 f"{folder / _living.IDLE}: posture_offsets: offsets of {idle.posture.shape[1]} points, "
                 f"the head has {len(names)}"
             )
+    kept = None
+    if footage and (folder / _footage.FOOTAGE).is_file():
+        try:
+            kept = _footage.load(folder / _footage.FOOTAGE, len(names))
+        except ValueError as err:
+            raise HeadError(str(err)) from None
     params = None
     if fitted and (folder / PARAMS).is_file():
         try:
@@ -184,6 +193,7 @@ def read(path: str | Path, *, fitted: bool = True) -> tuple[dict, Path, np.ndarr
         samples=samples,
         idle=idle,
         face=str(face),
+        footage=kept,
     )
     return fields, points_path, cached
 
@@ -243,3 +253,5 @@ def write(head, path: str | Path) -> None:
         head.fitted.save(folder / PARAMS)
     if head.idle is not None:
         head.idle.save(folder / _living.IDLE)
+    if head.footage is not None:
+        head.footage.save(folder / _footage.FOOTAGE)

@@ -15,6 +15,7 @@ from jaxtalk.coarticulation import FittedParams
 from jaxtalk.head import _folder
 from jaxtalk.head._appearance import sample_appearance
 from jaxtalk.head._folder import APPEARANCE, PARAMS, HeadError, to_uint8
+from jaxtalk.head._footage import Footage
 from jaxtalk.shape import ShapeModel
 
 #: Feature points closer than this (px) count as coincident.
@@ -54,6 +55,8 @@ class Head:
     - `face`: "whole" (the samples mode shows each chosen sample's whole face) or "continuous"
       (only the mouth, jaw and chin come from the chosen sample, inside `mouth_mask`; the rest of
       the face is the silence image's, still).
+    - `footage`: every tracked frame of the head's takes, by reference (`jaxtalk.head.Footage`,
+      the ``footage`` mode), or None.
     """
 
     name: str
@@ -69,6 +72,7 @@ class Head:
     samples: dict[str, list[tuple[np.ndarray, np.ndarray]]] = dataclasses.field(default_factory=dict)
     idle: _living.Idle | None = None
     face: str = "whole"
+    footage: Footage | None = None
 
     @property
     def size(self) -> tuple[int, int]:
@@ -127,8 +131,9 @@ class Head:
             for p, items in self.samples.items()
         }  # fmt: skip
         idle = self.idle.resized(s) if self.idle is not None else None
+        footage = self.footage.resized(s) if self.footage is not None else None
         return dataclasses.replace(
-            self, images=images, points=points, anchors=anchors, samples=samples, idle=idle
+            self, images=images, points=points, anchors=anchors, samples=samples, idle=idle, footage=footage
         )
 
     def mouth_mask(
@@ -275,13 +280,14 @@ class Head:
     # ------------------------------------------------------------------------------ IO
 
     @classmethod
-    def load(cls, path: str | Path, *, fitted: bool = True) -> Head:
+    def load(cls, path: str | Path, *, fitted: bool = True, footage: bool = True) -> Head:
         """Load and validate a head folder (see `jaxtalk.head`).
 
         With `fitted=False` its ``coarticulation.npz`` is not read: what refitting a head needs,
-        since a rebuilt head's parameter file belongs to its old shape model and is refused.
+        since a rebuilt head's parameter file belongs to its old shape model and is refused. With
+        `footage=False` its ``footage.npz`` is not read (what keeping the footage again needs).
         """
-        fields, points_path, cached = _folder.read(path, fitted=fitted)
+        fields, points_path, cached = _folder.read(path, fitted=fitted, footage=footage)
         head = cls(**fields)
         head.validate(points_path)
         folder, params = head.path, head.fitted

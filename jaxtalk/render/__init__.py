@@ -77,6 +77,7 @@ from jaxtalk.render._synth import CHUNK as CHUNK
 from jaxtalk.render._synth import DEFAULT_MODE as DEFAULT_MODE
 from jaxtalk.render._synth import MODES as MODES
 from jaxtalk.render._synth import Synthesiser as Synthesiser
+from jaxtalk.render._synth import modes_of as modes_of
 from jaxtalk.render._video import is_complete as is_complete
 from jaxtalk.render._video import write_video as write_video
 from jaxtalk.render._video import write_wav as write_wav
@@ -147,7 +148,7 @@ def _render(utterance, head, params, s: RenderSettings) -> Rendering:
     else:
         co = Coarticulation.resolve(head, params)
     p = plan(utterance, head, fps=s.fps, params=co)
-    made = _cache.synthesiser(head, s.mode, s.kernel, s.grid).frames(p)
-    frames, anim = living.living_frames(made, head.idle, utterance.phones, p.times, s.fps, motion=s.moving,
-                                      blinks=s.blinks, seed=s.seed)  # fmt: skip
+    frames, anim = _cache.synthesiser(head, s.mode, s.kernel, s.grid).living_frames(
+        p, utterance.phones, s.fps, motion=s.moving, blinks=s.blinks, seed=s.seed
+    )
     return Rendering(np.stack(list(frames)), utterance, p, s.fps, anim)

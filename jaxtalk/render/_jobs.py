@@ -7,7 +7,7 @@ import sys
 from collections.abc import Mapping
 from pathlib import Path
 
-from jaxtalk import _cli, _io, living, speech
+from jaxtalk import _cli, _io, speech
 from jaxtalk.head import Head
 from jaxtalk.plan import plan
 from jaxtalk.render import _cache
@@ -162,8 +162,8 @@ class Renderer:
             synth = _cache.synthesiser(head, s.mode, s.kernel, s.grid)
             p = plan(utt, head, fps=s.fps, params=_cache.coarticulation(head, s.params))
             _cli.check_interrupted()
-            frames, anim = living.living_frames(synth.frames(p), head.idle, utt.phones, p.times, s.fps,
-                                              motion=s.moving, blinks=s.blinks, seed=s.seed)  # fmt: skip
+            frames, anim = synth.living_frames(p, utt.phones, s.fps, motion=s.moving, blinks=s.blinks,
+                                               seed=s.seed)  # fmt: skip
             if not quiet and sys.stderr.isatty() and len(p.times) > 2 * s.fps:
                 frames = _progress(frames, len(p.times))
             write_video_to(video, _interruptible(frames), utt.audio, utt.sample_rate, fps=s.fps)

@@ -147,3 +147,83 @@ def select(
     join = switch + shape * shape_d + appearance * table.appearance
     np.fill_diagonal(join, 0.0)
     return viterbi(cost, candidates, join)
+
+
+# ------------------------------------------------------------------------- footage runs
+#: The ``footage`` mode's costs: a cut to another frame (or holding one) costs `RUN_SWITCH` plus
+#: `SHAPE` × the shape distance; going on to the next frame of the same take costs nothing.
+RUN_SWITCH = 40.0
+#: A frame of the take behind the mouth (the background take) costs `OWN` px² less: where one of
+#: its frames is nearly as near the target as another take's, the mouth and the face around it
+#: are then one recording (one light, colour, grain and moment), and the seam between them shows
+#: nothing of two takes.
+OWN = 10.0
+#: Each frame's candidates: its `NEAREST` nearest footage frames by target cost, and the
+#: successors of the previous frame's `KEEP` best paths (without them a run could only go on
+#: where the next frame of the take is also among the nearest).
+NEAREST, KEEP = 64, 128
+
+
+def select_runs(
+    points: np.ndarray, successors: np.ndarray, targets: np.ndarray, *, switch: float = RUN_SWITCH,
+    shape: float = SHAPE, opening: float = OPENING, nearest: int = NEAREST, keep: int = KEEP,
+    own: float = OWN, prefer: np.ndarray | None = None,
+) -> np.ndarray:  # fmt: skip
+    """The footage frame of every frame: runs of consecutive frames of the takes, as Video Rewrite
+    and MMM played their footage (`jaxtalk.head.Footage`).
+
+    **Arguments:**
+
+    - `points`: (N, n, 2) every footage frame's shape; `successors`: (N,) the frame that follows
+      each in its take, or −1 (`Footage.successors`).
+    - `targets`: (T, n, 2) each frame's coarticulated shape.
+    - `switch`, `shape`: a cut's cost (`RUN_SWITCH`); `opening`: the target cost's weight of the
+      inner-lip opening, as in `select`; `nearest`, `keep`: the candidates (`NEAREST`).
+    - `prefer`: (N,) bool, the frames of the background take, which cost `own` less (`OWN`).
+
+    **Returns:** (T,) the chosen footage frame of every frame.
+    """
+    from jaxtalk import features
+
+    pts = np.asarray(points, np.float64)
+    flat = pts.reshape(len(pts), -1)
+    sq = (flat**2).sum(axis=1)
+    gaps = features.inner_gap(pts)
+    wanted = features.inner_gap(np.asarray(targets, np.float64))
+    n = pts.shape[1]
+    lists, backs = [], []
+    total = None
+    for t, target in enumerate(np.asarray(targets, np.float64)):
+        tflat = target.reshape(-1)
+        cost = (
+            np.maximum(sq - 2.0 * flat @ tflat + tflat @ tflat, 0.0) / n + opening * (gaps - wanted[t]) ** 2
+        )
+        if prefer is not None:
+            cost = cost - own * prefer
+        near = np.argpartition(cost, min(nearest, len(cost) - 1))[:nearest]
+        if total is None:
+            cand = np.unique(near)
+            total = cost[cand]
+            lists.append(cand)
+            backs.append(np.zeros(len(cand), np.int64))
+            continue
+        prev = lists[-1]
+        best = prev[np.argsort(total)[:keep]]
+        follow = successors[best]
+        cand = np.unique(np.concatenate([near, follow[follow >= 0]]))
+        d = np.maximum(sq[prev][:, None] + sq[cand][None, :] - 2.0 * flat[prev] @ flat[cand].T, 0.0) / n
+        join = switch + shape * d
+        join[successors[prev][:, None] == cand[None, :]] = 0.0
+        step = total[:, None] + join
+        back = np.argmin(step, axis=0)
+        total = step[back, np.arange(len(cand))] + cost[cand]
+        lists.append(cand)
+        backs.append(back)
+    if total is None:
+        return np.zeros(0, np.int64)
+    path = np.empty(len(lists), np.int64)
+    col = int(np.argmin(total))
+    for t in range(len(lists) - 1, -1, -1):
+        path[t] = lists[t][col]
+        col = backs[t][col]
+    return path

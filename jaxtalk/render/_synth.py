@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 from collections.abc import Iterator
 
 import jax
@@ -15,10 +16,16 @@ from jaxtalk.head import Head
 from jaxtalk.plan import Plan
 from jaxtalk.render import _select
 
-MODES = ("samples", "coarticulated", "paper", "linear", "crossfade", "nearest")
+MODES = ("samples", "coarticulated", "paper", "linear", "crossfade", "nearest", "footage")
 #: The mode used unless another is asked for: the one nearest the recordings (docs/benchmarks.md).
 DEFAULT_MODE = "samples"
 CHUNK = 16
+
+
+def modes_of(head: Head) -> tuple[str, ...]:
+    """The modes `head` can render: every one of `MODES` but ``footage`` for a head that keeps no
+    footage (`jaxtalk.head.Footage`)."""
+    return tuple(m for m in MODES if m != "footage" or head.footage is not None)
 
 
 def _to_uint8(values: jax.Array) -> jax.Array:
@@ -35,7 +42,17 @@ class Synthesiser:
     blend. The ``paper`` mode's further warp is a second such pair. The ``samples`` mode warps the
     samples that unit selection chose (`jaxtalk.render._select`) as ``coarticulated`` warps the
     visemes; `selection` holds its costs (`jaxtalk.render._select.select`'s keywords) and
-    ``fade``, the frames of cross-fade where the chosen sample changes (0: a cut).
+    ``fade``, the frames of cross-fade where the chosen sample changes (0: a cut). The ``footage``
+    mode plays runs of the head's own takes (`jaxtalk.head.Footage`, chosen by
+    `jaxtalk.render._select.select_runs`, whose keywords `selection` then holds), as Video Rewrite
+    and MMM did, on a background take as theirs did: one recorded take, drawn by the seed, shows
+    the face around the mouth (played through, and back where the utterance is longer), and the
+    targets are moved into its posture (`shown`), so that the mouth sits as that take's face does.
+    Each frame's mouth is sampled once, bilinearly, straight from its video frame through the
+    stabilising matrix and the warp onto the target, as the stabilised crops of the recordings
+    are made, and keeps its take's colour; its outline by the ears is warped onto the background
+    frame's; the background take's own frames are preferred (`jaxtalk.render._select.OWN`). With
+    `still` the face around it is the silence image, still, as in the ``samples`` mode.
     """
 
     head: Head
@@ -50,6 +67,11 @@ class Synthesiser:
             raise ValueError(f"mode: expected one of {', '.join(MODES)}, got {self.mode!r}")
         if self.kernel not in warp.KERNELS:
             raise ValueError(f"kernel: expected one of {', '.join(warp.KERNELS)}, got {self.kernel!r}")
+        if self.mode == "footage" and self.head.footage is None:
+            raise ValueError(
+                f"mode footage: the head {self.head.name!r} keeps no footage (footage.npz; write it "
+                "with python -m jaxtalk.capture footage)"
+            )
         if self.mode == "samples":
             images, points, _ = self.head.stack_samples()
             self._table = _select.SampleTable.create(
@@ -74,12 +96,21 @@ class Synthesiser:
             shapes.append(np.asarray(model.reconstruct(jnp.asarray(self.head.fitted.targets))))
         region = warp.region_for(self._shape, stride, np.concatenate(shapes), anchors=self.head.anchors)
         self._options = warp.WarpOptions(self.kernel, stride, region)
+        if self.mode == "footage":
+            # the footage's warp takes each frame's outline by the ears onto the usual one as well
+            usual = self.head.footage.outline_target
+            both = [np.concatenate([s_, np.broadcast_to(usual, (len(s_), *usual.shape))], axis=1)
+                    for s_ in (x.reshape(-1, *x.shape[-2:]) for x in shapes)]  # fmt: skip
+            foot_region = warp.region_for(
+                self._shape, stride, np.concatenate(both), anchors=self.head.anchors
+            )
+            self._foot_options = warp.WarpOptions(self.kernel, stride, foot_region)
         self._anchors = jnp.asarray(self.head.anchors, jnp.float32)
         self._fields = jax.jit(jax.vmap(self._solve))
         self._draw = jax.jit(jax.vmap(self._one))
         self._fix_fields = jax.jit(jax.vmap(self._solve_fix))
         self._fix = jax.jit(jax.vmap(self._correct))
-        if self.mode == "samples":
+        if self.mode in ("samples", "footage"):
             margin = 8
             lo = np.floor(np.asarray(points).reshape(-1, 2).min(axis=0) - margin).astype(int).clip(min=0)
             hi = np.minimum(
@@ -89,7 +120,7 @@ class Synthesiser:
             # silence image, still (`Head.mouth_mask`); the cubic box then covers the whole mask,
             # and nothing outside it is sampled at all
             self._face = None
-            if self.head.face == "continuous":
+            if self.head.face == "continuous" or self.mode == "footage":
                 mask = self.head.mouth_mask()
                 rows_, cols_ = np.nonzero(mask > 0)
                 lo = np.minimum(lo, [cols_.min(), rows_.min()])
@@ -103,6 +134,12 @@ class Synthesiser:
             self._pair_fields_prog = jax.jit(jax.vmap(self._pair_fields))
             self._pair_maps = jax.jit(jax.vmap(self._maps))
             self._pair_draw_prog = jax.jit(jax.vmap(self._pair_draw))
+            self._foot_fields_prog = jax.jit(jax.vmap(self._foot_fields))
+            self._foot_maps = jax.jit(jax.vmap(self._foot_map))
+            self._foot_still_prog = jax.jit(jax.vmap(self._foot_still))
+            self._foot_take_prog = jax.jit(jax.vmap(self._foot_take))
+            ys, xs = np.mgrid[0:h, 0:w]
+            self._pixels = jnp.asarray(np.stack([xs, ys], axis=-1), jnp.float32)
 
     @property
     def _warps(self) -> bool:
@@ -221,6 +258,115 @@ class Synthesiser:
                     out[int(i)] = f
             yield from (out[int(i)] for i in span)
 
+    # ---------------------------------------------------------------- the footage mode
+    def _foot_fields(self, src, dst):
+        return warp.map_fields(src, dst, self._anchors, None, shape=self._shape, options=self._foot_options)
+
+    def _foot_map(self, fields):
+        return warp.maps_from_fields(fields, shape=self._shape, options=self._foot_options)[0]
+
+    def _foot_mouth(self, video, inverse, coords):
+        """A frame's mouth box (floats): the box's map (head layout) taken into the video frame by
+        `inverse` (head layout → video frame) and sampled there once, bilinearly, as the
+        stabilised crops of the recordings are made, so that its grain and blur are theirs."""
+        row, col, rows, cols = self._mouth
+        box = coords[row : row + rows, col : col + cols]
+        return warp.sample_bilinear(video, box @ inverse[:2, :2].T + inverse[:2, 2])
+
+    def _foot_still(self, video, inverse, coords):
+        """A frame's mouth box (uint8) on the still silence image, through the mask."""
+        return self._composed(self._face[1][:1, :1], self._foot_mouth(video, inverse, coords))[1]
+
+    def _foot_take(self, video, inverse, coords, back, back_inverse):
+        """A frame (uint8) of the background take, `back` taken into the head's layout by
+        `back_inverse`, and its mouth box with the chosen frame's mouth through the mask."""
+        row, col, rows, cols = self._mouth
+        base = warp.sample_bilinear(back, self._pixels @ back_inverse[:2, :2].T + back_inverse[:2, 2])
+        mouth = self._foot_mouth(video, inverse, coords)
+        b = base[row : row + rows, col : col + cols]
+        m = self._face[0][row : row + rows, col : col + cols]
+        return _to_uint8(base), _to_uint8(b + m * (mouth - b))
+
+    def background(self, p: Plan, seed: int = 0, still: bool = False) -> int | None:
+        """The ``footage`` mode's background take for `p` (an index of `Footage.videos`), drawn by
+        `seed` and the plan; None where the face is the still silence image (`still`, or another
+        mode)."""
+        if self.mode != "footage" or still:
+            return None
+        said = int.from_bytes(
+            hashlib.sha1(np.round(np.asarray(p.targets, np.float64), 1).tobytes()).digest()[:4]
+        )
+        rng = np.random.default_rng([int(seed), said, 5])
+        whole = self._whole_takes()
+        return int(whole[rng.integers(len(whole))])
+
+    def _whole_takes(self) -> np.ndarray:
+        """The takes tracked in every frame from their first tracked one to their last: behind the
+        mouth, a take with a frame lost would jump over it (all takes where none is whole)."""
+        if not hasattr(self, "_unbroken"):
+            footage = self.head.footage
+            last = np.r_[footage.clip[1:] != footage.clip[:-1], True]
+            broken = np.unique(footage.clip[(footage.successors() < 0) & ~last])
+            whole = np.setdiff1d(np.arange(len(footage.videos)), broken)
+            self._unbroken = whole if len(whole) else np.arange(len(footage.videos))
+        return self._unbroken
+
+    def shown(self, p: Plan, seed: int = 0, still: bool = False) -> np.ndarray:
+        """(T, n, 2) the shapes the frames of `p` show: its targets, in the ``footage`` mode moved
+        into the background take's posture (`jaxtalk.head.Footage.posture`)."""
+        take = self.background(p, seed, still)
+        if take is None:
+            return np.asarray(p.targets)
+        return (np.asarray(p.targets) + self.head.footage.posture[take]).astype(np.float32)
+
+    def _footage_frames(self, p: Plan, seed: int, still: bool) -> Iterator[np.ndarray]:
+        footage = self.head.footage
+        n = len(p.times)
+        back = self.background(p, seed, still)
+        targets = self.shown(p, seed, still)
+        path = self._runs(targets, back)
+        row, col, rows, cols = self._mouth
+        if back is None:
+            base = np.asarray(_to_uint8(self._face[1]))
+        else:
+            # the background take played through, and back where the utterance is longer
+            own = np.flatnonzero(footage.clip == back)
+            cycle = np.concatenate([own, own[-2:0:-1]]) if len(own) > 2 else own
+            behind = cycle[np.arange(n) % len(cycle)]
+        for a in range(0, n, self.chunk):
+            idx = np.arange(a, a + self.chunk).clip(max=n - 1)
+            chosen = path[idx]
+            inverse = np.linalg.inv(footage.matrices[chosen].astype(np.float64)).astype(np.float32)
+            # each frame's outline by the ears goes where the face behind it has its own
+            ears = footage.outline[behind[idx]] if back is not None else np.broadcast_to(
+                footage.outline_target, (len(idx), *footage.outline_target.shape))  # fmt: skip
+            src = np.concatenate([footage.points[chosen], footage.outline[chosen]], axis=1)
+            dst = np.concatenate([targets[idx], ears], axis=1)
+            coords = self._foot_maps(
+                self._foot_fields_prog(jnp.asarray(src, jnp.float32), jnp.asarray(dst, jnp.float32))
+            )
+            videos = jnp.asarray(footage.frames(chosen))
+            if back is None:
+                boxes = np.asarray(self._foot_still_prog(videos, jnp.asarray(inverse), coords))
+                fulls = [base] * len(idx)
+            else:
+                b_inv = np.linalg.inv(footage.matrices[behind[idx]].astype(np.float64)).astype(np.float32)
+                b_frames = jnp.asarray(footage.frames(behind[idx]))
+                fulls, boxes = self._foot_take_prog(videos, jnp.asarray(inverse), coords, b_frames,
+                                                    jnp.asarray(b_inv))  # fmt: skip
+                fulls, boxes = np.asarray(fulls), np.asarray(boxes)
+            for full, box in list(zip(fulls, boxes, strict=True))[: min(self.chunk, n - a)]:
+                frame = np.array(full)
+                frame[row : row + rows, col : col + cols] = box
+                yield frame
+
+    def _runs(self, targets: np.ndarray, back: int | None) -> np.ndarray:
+        footage = self.head.footage
+        prefer = None if back is None else footage.clip == back
+        return _select.select_runs(
+            footage.points, footage.successors(), targets, prefer=prefer, **self.selection
+        )
+
     def _solve_fix(self, v0, v1, weight, target):
         return self._map_fields(self._linear(v0, v1, weight), target)
 
@@ -229,9 +375,16 @@ class Synthesiser:
         (coords,) = self._maps(fields)
         return _to_uint8(warp.sample_bilinear(image, coords))
 
-    def select(self, p: Plan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def select(
+        self, p: Plan, seed: int = 0, still: bool = False
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The samples mode's (a, b, w) per frame: the two samples each frame blends and b's
-        weight (`jaxtalk.render._select`); the plan's own visemes and weights in other modes."""
+        weight (`jaxtalk.render._select`); in the ``footage`` mode the footage frame of each frame
+        (as a and b, w 0; `seed` and `still` as in `frames`); the plan's own visemes and weights in
+        other modes."""
+        if self.mode == "footage":
+            path = self._runs(self.shown(p, seed, still), self.background(p, seed, still))
+            return path, path, np.zeros(len(path), np.float32)
         if self.mode != "samples":
             return p.v0, p.v1, p.weight
         costs = dict(self.selection)
@@ -249,7 +402,23 @@ class Synthesiser:
             out = self._fix(out, v0, v1, weight, target, self._fix_fields(v0, v1, weight, target))
         return out
 
-    def frames(self, p: Plan, *, window: int = 8 * CHUNK) -> Iterator[np.ndarray]:
+    def living_frames(self, p: Plan, phones, fps: float, *, motion: bool = True, blinks: bool = True,
+                      seed: int = 0, window: int = 8 * CHUNK):  # fmt: skip
+        """The frames of `p` with the head's blinks and motion (`jaxtalk.living.living_frames`,
+        `phones` the utterance's), and the `Animation`: what every way of rendering shows. A still
+        head without blinks is a still face in the ``footage`` mode too; a background take blinks
+        of its own, so none are composited on it."""
+        from jaxtalk import living
+
+        still = not motion and not blinks
+        made = self.frames(p, window=window, seed=seed, still=still)
+        blinks = blinks and self.background(p, seed, still) is None
+        return living.living_frames(made, self.head.idle, phones, p.times, fps, motion=motion, blinks=blinks,
+                                    seed=seed)  # fmt: skip
+
+    def frames(
+        self, p: Plan, *, window: int = 8 * CHUNK, seed: int = 0, still: bool = False
+    ) -> Iterator[np.ndarray]:
         """uint8 (H, W, 3) frames of `p`, made `chunk` at a time.
 
         The next chunk is dispatched before this one is handed over, so that synthesis runs while
@@ -257,9 +426,15 @@ class Synthesiser:
         first chunk `window` at a time (the frames that show one sample, and those that cross-fade
         two, each in chunks of their own): a larger window pads fewer chunks, a smaller one hands
         frames over sooner (a live stream takes one chunk). The frames are the same either way.
+
+        The ``footage`` mode shows its mouths on a background take drawn by `seed` (`background`),
+        or with `still` on the still silence image.
         """
         if self.mode == "samples":
             yield from self._samples_frames(p, max(int(window), 1))
+            return
+        if self.mode == "footage":
+            yield from self._footage_frames(p, seed, still)
             return
         n = len(p.times)
         chosen = self.select(p)

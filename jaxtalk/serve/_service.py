@@ -17,18 +17,17 @@ import threading
 from collections.abc import AsyncIterator, Callable
 from pathlib import Path
 
-from jaxtalk import living
 from jaxtalk.head import Head
 from jaxtalk.render import (
     CHUNK,
     DEFAULT_FPS,
     DEFAULT_MODE,
-    MODES,
     RenderSettings,
     SourceError,
     Synthesiser,
     coarticulation,
     load_head,
+    modes_of,
     plan,
     source_kind,
     synthesiser,
@@ -131,10 +130,9 @@ class Prepared:
     def frames(self, window: int = 8 * CHUNK):
         """The frames, living (`jaxtalk.living`), made `window` at a time (`Synthesiser.frames`)."""
         p = self.plan
-        made = self.synth.frames(p, window=window)
         s = self.settings
-        frames, _ = living.living_frames(made, self.head.idle, self.utterance.phones, p.times, DEFAULT_FPS,
-                                       motion=s.moving, blinks=s.blinks, seed=s.seed)  # fmt: skip
+        frames, _ = self.synth.living_frames(p, self.utterance.phones, DEFAULT_FPS, motion=s.moving,
+                                             blinks=s.blinks, seed=s.seed, window=window)  # fmt: skip
         return frames
 
 
@@ -187,10 +185,10 @@ class Service:
         return {
             "heads": [{"name": name, "size": list(h.size), "visemes": len(h.images),
                        "samples": sum(len(s) for s in h.samples.values()), "living": h.idle is not None,
-                       "attribution": h.attribution}
+                       "attribution": h.attribution, "modes": list(modes_of(h))}
                       for name, h in self.heads.items()],
             "default": self.default_head,
-            "modes": list(MODES),
+            "modes": list(modes_of(self.heads[self.default_head])),
             "default_mode": DEFAULT_MODE,
         }  # fmt: skip
 
@@ -225,8 +223,11 @@ class Service:
         if head not in self.heads:
             raise FieldError("head", f"head: expected one of {', '.join(self.heads)}, got {head!r}")
         mode = _text_field(fields, "mode") or DEFAULT_MODE
-        if mode not in MODES:
-            raise FieldError("mode", f"mode: expected one of {', '.join(MODES)}, got {mode!r}")
+        modes = modes_of(self.heads[head])
+        if mode not in modes:
+            raise FieldError(
+                "mode", f"mode: expected one of {', '.join(modes)} for head {head!r}, got {mode!r}"
+            )
         voice = _text_field(fields, "voice") or DEFAULT_VOICE
         if voice not in self._voice:
             raise FieldError("voice", f"voice: expected one of {', '.join(self._voice)}, got {voice!r}")
