@@ -64,6 +64,13 @@ ROWS = (  # (name, mode, params, context correction, triphone units, articulatio
     ("nearest", "nearest", None, False, False, False, False),
 )
 # fmt: on
+#: The rows of a head that keeps its footage (``capture footage``): its takes played in runs, on a
+#: background take in that take's posture (the footage mode), or on the still face; the last
+#: field is `still`.
+FOOTAGE_ROWS = (
+    ("footage, on a background take, in its posture", "footage", None, True, True, True, False, False),
+    ("footage, on the still face", "footage", None, True, True, True, False, True),
+)
 
 
 def shapes_of(mode: str, p: render.Plan, points: np.ndarray) -> np.ndarray:
@@ -105,16 +112,17 @@ def main() -> None:
     reference = np.asarray(head.anchors[: len(tracking.RIGID)], np.float64)
     stack = head.stack_points()
     rows_y, cols_x = mouth_box(head)
-    synths = {mode: render.Synthesiser(head, mode=mode) for mode in {r[1] for r in ROWS}}
+    rows = ROWS + (FOOTAGE_ROWS if head.footage is not None else ())
+    synths = {mode: render.Synthesiser(head, mode=mode) for mode in {r[1] for r in rows}}
     keys = ("ssim", "mse", "px", "gap", "gap_real", "sharp")
-    scores = {name: {key: [] for key in keys} for name, *_ in ROWS}
+    scores = {name: {key: [] for key in keys} for name, *_ in rows}
     away = np.ones(head.size, bool)
     wide_y, wide_x = mouth_box(head, margin=30)
     away[wide_y, wide_x] = False
     # the upper face: from below the eyes to the nose's tip, between the outer eye corners
     eyes, nose = head.anchors[:4], head.anchors[4:8]
     upper = (slice(int(eyes[:, 1].max()) + 6, int(nose[:, 1].max())), slice(int(eyes[0, 0]), int(eyes[3, 0])))
-    steady = {name: [] for name in ("real", *(r for r, *_ in ROWS))}  # per-pair mean changes
+    steady = {name: [] for name in ("real", *(r for r, *_ in rows))}  # per-pair mean changes
     flicker = {name: {"upper": [], "mouth": []} for name in steady}
     real_sharp = []
     args.out.mkdir(parents=True, exist_ok=True)
@@ -134,12 +142,15 @@ def main() -> None:
                 steady["real"].append(_change(real[i - 1], real[i], away))
         _flicker(flicker["real"], [r for r in real if r is not None], upper, (rows_y, cols_x))
         real_sharp += [_sharpness(real[i], (rows_y, cols_x)) for i in range(len(real)) if speech[i]]
-        for row, mode, params, context, units, restore, posture in ROWS:
+        for row, mode, params, context, units, restore, posture, *still in rows:
             p = render.plan(utt, head, params=params, context=context, units=units, articulation=restore)
             if posture:  # as `render_utterance` does with the head moving: the seed is the sentence's
                 p = living.posed(p, head.idle, utt.phones, seed=k)
-            synth = np.stack(list(synths[mode].frames(p)))
-            shown = shapes_of(mode, p, stack)
+            still = bool(still and still[0])
+            synth = np.stack(list(synths[mode].frames(p, seed=k, still=still)))
+            shown = (
+                synths[mode].shown(p, seed=k, still=still) if mode == "footage" else shapes_of(mode, p, stack)
+            )
             n = min(len(synth), len(real))
             steady[row] += [_change(synth[i - 1], synth[i], away) for i in range(1, len(synth))]
             _flicker(flicker[row], list(synth), upper, (rows_y, cols_x))
@@ -166,7 +177,7 @@ def main() -> None:
     print("| synthesis | SSIM | PSNR dB | lip points RMSE px | opening r | gain | mean opening | sharpness |")
     print("|---|---|---|---|---|---|---|---|")
     sharp_real = float(np.mean(real_sharp))
-    for row, *_ in ROWS:
+    for row, *_ in rows:
         s = scores[row]
         psnr = 10 * np.log10(255.0**2 / np.mean(s["mse"]))  # pooled: a frame can equal its image exactly
         gap, gap_real = np.array(s["gap"]), np.array(s["gap_real"])

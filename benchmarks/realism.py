@@ -19,7 +19,9 @@ score it on other sentences:
   (trained on half of each half), averaged over five random halvings; it must sit near 0.5.
 
 Rows: the modes (the samples mode also as the living face renders it, each sentence in one of the
-head's recorded takes' postures, `jaxtalk.living.posed`, where the head has them), then the
+head's recorded takes' postures, `jaxtalk.living.posed`, where the head has them; for a head that
+keeps its footage, ``capture footage --skip-held-out``, the footage mode on its background take
+and on the still face), then the
 ablations, each a change to what the classifier is shown, to find what
 gives the synthetic mouth away: the chosen samples unwarped; the samples mode with a two-frame fade
 where the choice changes; real frames warped onto the next frame's tracked shape (one resampling
@@ -28,7 +30,7 @@ samples' recorded colour shift put back (colour matching undone); and the defaul
 its mp4 sees it (the renderer's own H.264 writer, decoded as the real videos are), against the real
 frames as they are and against the real frames through the same mp4.
 
-    python benchmarks/realism.py --grid ../shared/data/grid_s1 [--sentences 32] [--cache DIR]
+    python benchmarks/realism.py --grid ../shared/data/grid_s1 [--sentences 32] [--cache DIR] [--head H]
 
 ``--cache`` keeps each sentence's tracked crops (about 3 MB each), so that a second run skips the
 tracking and alignment. Needs the capture extra (dlib).
@@ -274,13 +276,14 @@ def main() -> None:
 
     variants: dict[str, list] = {}
 
-    def rendered(mode: str, h: Head = head, posture: bool = False, **selection) -> list[np.ndarray]:
+    def rendered(mode: str, h: Head = head, posture: bool = False, still: bool = False,
+                 **selection) -> list[np.ndarray]:  # fmt: skip
         synth = render.Synthesiser(h, mode=mode, selection=selection)
         plans = [render.plan(s.utt, h) for s in sentences]
         if posture:  # as `render_utterance` does with the head moving; the seed is the sentence's number
             pairs = enumerate(zip(plans, sentences, strict=True))
             plans = [living.posed(p, h.idle, s.utt.phones, seed=k) for k, (p, s) in pairs]
-        return [np.stack(list(synth.frames(p))) for p in plans]
+        return [np.stack(list(synth.frames(p, seed=k, still=still))) for k, p in enumerate(plans)]
 
     whole, continuous = (dataclasses.replace(head, face=f) for f in ("whole", "continuous"))
     default = rendered("samples")
@@ -289,6 +292,9 @@ def main() -> None:
         variants["samples, in a recorded take's posture (living.posed)"] = rendered("samples", posture=True)
     other = continuous if head.face == "whole" else whole
     variants[f"samples, face {other.face}"] = rendered("samples", other)
+    if head.footage is not None:  # a head that keeps its takes (capture footage)
+        variants["footage, on a background take, in its posture (the footage mode)"] = rendered("footage")
+        variants["footage, on the still face (still)"] = rendered("footage", still=True)
     variants["coarticulated"] = rendered("coarticulated")
     variants["nearest (viseme images, unwarped)"] = rendered("nearest")
     if not args.quick:
@@ -346,16 +352,18 @@ def main() -> None:
         print(f"| {name} | " + " | ".join(f"{figs[k]:.3f}" for k in ("all", *FAMILIES, "appearance")) + " |")
     print()
     continuity(sentences, {"continuous": continuous, "whole": whole})
+    if head.footage is not None:
+        continuity(sentences, {"footage, still": head}, mode="footage")
     print(f"\n{time.perf_counter() - t0:.0f} s in all")
 
 
-def continuity(sentences: list[Sentence], heads: dict[str, Head]) -> None:
+def continuity(sentences: list[Sentence], heads: dict[str, Head], mode: str = "samples") -> None:
     """The face away from the mouth: still, blinks off. Prints, for each face, the frame-to-frame
     change outside the mouth's mask (mean over frames, and the largest frame's mean) and the
     gradient along the mask's border over the real frames' at the same place (speech frames)."""
     from scipy import ndimage
 
-    mask = heads["continuous"].mouth_mask()
+    mask = next(iter(heads.values())).mouth_mask()
     away = mask <= 0.0
     ring = (mask > 0.2) & (mask < 0.8)
 
@@ -376,7 +384,7 @@ def continuity(sentences: list[Sentence], heads: dict[str, Head]) -> None:
     for name, head in heads.items():
         changes, grads = [], []
         for s in sentences:
-            made = render.render_utterance(s.utt, head, motion="still", blinks=False).frames
+            made = render.render_utterance(s.utt, head, mode=mode, motion="still", blinks=False).frames
             changes += [float(np.abs(made[t].astype(np.float32) - made[t - 1])[away].mean())
                         for t in range(1, len(made))]  # fmt: skip
             grads += [gradient(made[t]) for t in range(min(len(made), len(s.real))) if s.speech[t]]

@@ -86,7 +86,7 @@ def warm_synthesis(head, utt) -> None:
     p = render.plan(utt, head)
     print(f"\nwarm synthesis, head {head.name!r} at {head.size[1]}×{head.size[0]}, {len(p.times)} frames, "
           f"chunks of {render.CHUNK}:")  # fmt: skip
-    for mode in render.MODES:
+    for mode in render.modes_of(head):
         synth = render.Synthesiser(head, mode=mode)
         next(synth.frames(p))  # compile
         t = time.perf_counter()
