@@ -129,7 +129,9 @@ def test_a_killed_worker_loses_no_row_and_a_row_that_kills_twice_fails(tmp_path)
                 if len(killed[name]) == want[name]:
                     continue
                 temps = {p.name for p in out.glob(f".{name}.mp4.*")} - seen[name]
-                if temps:  # a new attempt at the row has begun writing its video
+                # a new attempt at the row has begun writing its video; the first kill waits until
+                # the scheduler has been seen holding rows, so that `held` is measured before it
+                if temps and held:
                     pid = kill_worker_of(client, f"jobs.csv:{line[name]} ")
                     if pid is not None:
                         killed[name].append(pid)
