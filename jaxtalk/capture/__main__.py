@@ -112,27 +112,15 @@ def main(argv: list[str] | None = None) -> int:
         "idle",
         help="measure a head's blinks, head motion and takes' postures on its videos (writes idle.npz)",
     )
-    i.add_argument("--head", required=True, type=Path, help="the head folder the videos built")
-    i.add_argument("--grid", type=Path, help="a GRID speaker folder (video/*.mpg; transcripts from the ids)")
-    i.add_argument("--limit", type=int, help="use only the first N GRID videos")
-    i.add_argument("--video", action="append", default=[], help="a video of the person speaking (repeatable)")
-    i.add_argument("--transcript", action="append", default=[], help="what the matching --video says")
-    i.add_argument("--script", type=Path, help="the reading script every --video reads (one take)")
-    i.add_argument("--allow-mixed", action="store_true", help="accept videos of another person")
+    _head_videos(i, "the head folder the videos built")
     i.add_argument("--force", action="store_true", help="replace the head's idle.npz")
     i.add_argument("-q", "--quiet", action="store_true")
     f = sub.add_parser(
         "footage", help="keep every tracked frame of a head's videos by reference (writes footage.npz)"
     )
-    f.add_argument("--head", required=True, type=Path, help="the head folder the videos are of")
-    f.add_argument("--grid", type=Path, help="a GRID speaker folder (video/*.mpg; transcripts from the ids)")
-    f.add_argument("--limit", type=int, help="use only the first N GRID videos")
-    f.add_argument("--video", action="append", default=[], help="a video of the person speaking (repeatable)")
-    f.add_argument("--transcript", action="append", default=[], help="what the matching --video says")
-    f.add_argument("--script", type=Path, help="the reading script every --video reads (one take)")
+    _head_videos(f, "the head folder the videos are of")
     f.add_argument("--skip-held-out", action="store_true",
                    help="leave out the videos of the sentences the head's fit holds out")  # fmt: skip
-    f.add_argument("--allow-mixed", action="store_true", help="accept videos of another person")
     f.add_argument("--force", action="store_true", help="replace the head's footage.npz")
     f.add_argument("-q", "--quiet", action="store_true")
     pr = sub.add_parser("prompts", help="write a reading script that covers every viseme")
@@ -396,18 +384,38 @@ def _script_cover(found: dict, report: dict) -> None:
     found["would_cover"] = suggestions
 
 
-def _idle(args, parser) -> int:
-    from jaxtalk import living
-    from jaxtalk.head import Head, HeadError
+def _head_videos(p, head_help: str) -> None:
+    """The options of a command that measures an existing head's videos (``idle``, ``footage``)."""
+    p.add_argument("--head", required=True, type=Path, help=head_help)
+    p.add_argument("--grid", type=Path, help="a GRID speaker folder (video/*.mpg; transcripts from the ids)")
+    p.add_argument("--limit", type=int, help="use only the first N GRID videos")
+    p.add_argument("--video", action="append", default=[], help="a video of the person speaking (repeatable)")
+    p.add_argument("--transcript", action="append", default=[], help="what the matching --video says")
+    p.add_argument("--script", type=Path, help="the reading script every --video reads (one take)")
+    p.add_argument("--allow-mixed", action="store_true", help="accept videos of another person")
 
+
+def _sources_into(args, parser, target: Path) -> list[tuple[Path, str]] | None:
+    """The videos a command measures for a file of an existing head (`target`): None, said on
+    stderr, where a video is missing or `target` exists without --force."""
     sources, _ = _sources(args, parser)
     for path, _ in sources:
         if not path.is_file():
             print(f"error: {path}: video not found", file=sys.stderr)
-            return 2
-    target = args.head / living.IDLE
+            return None
     if target.exists() and not args.force:
         print(f"error: {target}: exists already (use --force to replace it)", file=sys.stderr)
+        return None
+    return sources
+
+
+def _idle(args, parser) -> int:
+    from jaxtalk import living
+    from jaxtalk.head import Head, HeadError
+
+    target = args.head / living.IDLE
+    sources = _sources_into(args, parser, target)
+    if sources is None:
         return 2
     try:
         head = Head.load(args.head, fitted=False)
@@ -439,14 +447,9 @@ def _idle(args, parser) -> int:
 def _footage(args, parser) -> int:
     from jaxtalk.head import FOOTAGE, Head, HeadError
 
-    sources, _ = _sources(args, parser)
-    for path, _ in sources:
-        if not path.is_file():
-            print(f"error: {path}: video not found", file=sys.stderr)
-            return 2
     target = args.head / FOOTAGE
-    if target.exists() and not args.force:
-        print(f"error: {target}: exists already (use --force to replace it)", file=sys.stderr)
+    sources = _sources_into(args, parser, target)
+    if sources is None:
         return 2
     try:
         head = Head.load(args.head, fitted=args.skip_held_out, footage=False)
