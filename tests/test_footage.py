@@ -87,7 +87,7 @@ def test_a_run_goes_on_through_frames_that_are_not_among_the_nearest():
 
 
 # ------------------------------------------------------------------------------ the file
-def _small(folder: Path, video: Path) -> Footage:
+def _small(video: Path) -> Footage:
     rng = np.random.default_rng(1)
     n = 6
     return Footage(
@@ -102,7 +102,7 @@ def test_footage_round_trip_keeps_videos_relative_and_names_what_is_wrong(tmp_pa
     video = tmp_path / "takes" / "a.mpg"
     video.parent.mkdir()
     shutil.copy(CLIP, video)
-    f = _small(tmp_path, video)
+    f = _small(video)
     f.save(tmp_path / FOOTAGE)
     stored = np.load(tmp_path / FOOTAGE)
     assert str(stored["videos"][0]) == "takes/a.mpg"  # relative: the folder can move with its takes

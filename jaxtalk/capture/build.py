@@ -852,8 +852,8 @@ def _anchors(reference: np.ndarray, size: int, per_side: int = 5) -> np.ndarray:
     return np.concatenate([reference, border]).astype(np.float32)
 
 
-def footage_of(clips: list[Clip], head: Head):
-    """The `jaxtalk.head.Footage` of tracked `clips` (tracked onto `head`'s layout, as
+def footage_of(clips: list[Clip]):
+    """The `jaxtalk.head.Footage` of tracked `clips` (tracked onto a head's layout, as
     `measure_footage` does): every tracked frame by reference, with its points and outline by the
     ears, and each take's posture."""
     from jaxtalk.head import Footage
@@ -900,4 +900,4 @@ def measure_footage(sources: Iterable[tuple[str | Path, str]], head: Head, *, pr
     reference = np.asarray(head.anchors[: len(tracking.RIGID)], np.float64)
     clips, _, _ = process_clips(sources, reference, head.size[0], CAVITY, progress=progress,
                                 allow_mixed=allow_mixed)  # fmt: skip
-    return footage_of(clips, head)
+    return footage_of(clips)

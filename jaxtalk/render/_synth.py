@@ -314,7 +314,9 @@ class Synthesiser:
     def shown(self, p: Plan, seed: int = 0, still: bool = False) -> np.ndarray:
         """(T, n, 2) the shapes the frames of `p` show: its targets, in the ``footage`` mode moved
         into the background take's posture (`jaxtalk.head.Footage.posture`)."""
-        take = self.background(p, seed, still)
+        return self._posed(p, self.background(p, seed, still))
+
+    def _posed(self, p: Plan, take: int | None) -> np.ndarray:
         if take is None:
             return np.asarray(p.targets)
         return (np.asarray(p.targets) + self.head.footage.posture[take]).astype(np.float32)
@@ -323,7 +325,7 @@ class Synthesiser:
         footage = self.head.footage
         n = len(p.times)
         back = self.background(p, seed, still)
-        targets = self.shown(p, seed, still)
+        targets = self._posed(p, back)
         path = self._runs(targets, back)
         row, col, rows, cols = self._mouth
         if back is None:
@@ -383,7 +385,8 @@ class Synthesiser:
         (as a and b, w 0; `seed` and `still` as in `frames`); the plan's own visemes and weights in
         other modes."""
         if self.mode == "footage":
-            path = self._runs(self.shown(p, seed, still), self.background(p, seed, still))
+            back = self.background(p, seed, still)
+            path = self._runs(self._posed(p, back), back)
             return path, path, np.zeros(len(path), np.float32)
         if self.mode != "samples":
             return p.v0, p.v1, p.weight
