@@ -162,6 +162,8 @@ OWN = 10.0
 #: successors of the previous frame's `KEEP` best paths (without them a run could only go on
 #: where the next frame of the take is also among the nearest).
 NEAREST, KEEP = 64, 128
+#: Frames whose target costs `select_runs` computes at once.
+BLOCK = 128
 
 
 def select_runs(
@@ -191,16 +193,17 @@ def select_runs(
     gaps = features.inner_gap(pts)
     wanted = features.inner_gap(np.asarray(targets, np.float64))
     n = pts.shape[1]
+    tflat = np.asarray(targets, np.float64).reshape(len(wanted), -1)
+    bonus = 0.0 if prefer is None else own * np.asarray(prefer, np.float64)
     lists, backs = [], []
     total = None
-    for t, target in enumerate(np.asarray(targets, np.float64)):
-        tflat = target.reshape(-1)
-        cost = (
-            np.maximum(sq - 2.0 * flat @ tflat + tflat @ tflat, 0.0) / n + opening * (gaps - wanted[t]) ** 2
-        )
-        if prefer is not None:
-            cost = cost - own * prefer
-        near = np.argpartition(cost, min(nearest, len(cost) - 1))[:nearest]
+    for t in range(len(tflat)):
+        if t % BLOCK == 0:  # the target costs of a block of frames at once: one product, not many
+            block = tflat[t : t + BLOCK]
+            costs = np.maximum(sq - 2.0 * block @ flat.T + (block**2).sum(axis=1)[:, None], 0.0) / n
+            costs += opening * (gaps - wanted[t : t + BLOCK, None]) ** 2 - bonus
+            nears = np.argpartition(costs, min(nearest, len(sq) - 1), axis=1)[:, :nearest]
+        cost, near = costs[t % BLOCK], nears[t % BLOCK]
         if total is None:
             cand = np.unique(near)
             total = cost[cand]
