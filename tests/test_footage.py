@@ -229,6 +229,27 @@ def test_the_footage_mode_shows_the_mouth_on_a_background_take_that_blinks_of_it
     assert on_take.blinks == [] and len(on_still.blinks) >= 1
 
 
+def test_a_head_that_keeps_footage_renders_it_by_default_and_the_shipped_head_samples(footage_head):
+    """``auto``, the default everywhere, is the head's own best mode: ``footage`` where the head
+    keeps its takes, ``samples`` where it does not; the settings take it, and it renders the same
+    frames as the mode it stands for."""
+    from jaxtalk.render import RenderSettings, default_mode
+
+    shipped = Head.load(default_head_path())
+    assert default_mode(footage_head) == "footage" and default_mode(shipped) == "samples"
+    assert RenderSettings.create({}).mode == render.DEFAULT_MODE == "auto"
+    assert render.Synthesiser(footage_head).mode == "footage"
+    assert render.Synthesiser(shipped, mode="auto").mode == "samples"
+    f = footage_head.footage
+    plan = _own_plan(f, np.arange(20, 36))
+    auto = np.stack(list(render.Synthesiser(footage_head, mode="auto").frames(plan, seed=2)))
+    named = np.stack(list(render.Synthesiser(footage_head, mode="footage").frames(plan, seed=2)))
+    np.testing.assert_array_equal(auto, named)
+    # and a head's footage is not what the samples mode shows: the check can fail
+    samples = np.stack(list(render.Synthesiser(footage_head, mode="samples").frames(plan)))
+    assert np.abs(auto.astype(float) - samples).mean() > 1.0
+
+
 def test_a_head_with_footage_resizes_it_and_saves_it(footage_head, tmp_path):
     small = footage_head.resized(128)
     np.testing.assert_allclose(small.footage.points, footage_head.footage.points * 0.5, rtol=1e-6)

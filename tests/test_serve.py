@@ -157,7 +157,7 @@ LONG = "word " * 61  # 305 characters, over the test server's 300
         ({"text": "hi", "voice": "klingon"}, "voice", "expected one of en-us"),
         ({"text": "hi", "head": "nobody"}, "head", "expected one of grid-s1"),
         ({"text": "hi", "head": "/etc/passwd"}, "head", "expected one of grid-s1"),
-        ({"text": "hi", "mode": "cartoon"}, "mode", "expected one of samples"),
+        ({"text": "hi", "mode": "cartoon"}, "mode", "expected one of auto, samples"),
         ({"text": "hi", "rate": 20}, "rate", "80 … 450"),
         ({"text": "hi", "rate": "fast"}, "rate", "whole number"),
         ({"text": "hi", "motion": "dance"}, "motion", "natural, still"),

@@ -12,7 +12,7 @@ def test_defaults_and_what_not_set_means():
     blank = {"head": "", "size": 0, "params": "", "fps": None, "mode": "", "grid": "", "seed": None}
     assert RenderSettings.create(blank) == RenderSettings()
     s = RenderSettings()
-    assert (s.mode, s.kernel, s.grid, s.fps, s.motion, s.blinks, s.seed) == ("samples", "imq", "auto", 25.0,
+    assert (s.mode, s.kernel, s.grid, s.fps, s.motion, s.blinks, s.seed) == ("auto", "imq", "auto", 25.0,
                                                                              "natural", True, 0)  # fmt: skip
 
 
@@ -34,7 +34,7 @@ def test_strings_and_numbers_alike():
         ({"fps": 1000}, r"--fps: expected a rate in \(0, 240\], got 1000"),
         ({"fps": "fast"}, r"--fps: expected a rate"),
         ({"fps": True}, r"--fps: expected a rate"),
-        ({"mode": "psychedelic"}, "--mode: expected one of samples, coarticulated"),
+        ({"mode": "psychedelic"}, "--mode: expected one of auto, samples, coarticulated"),
         ({"kernel": "cubic"}, "--kernel: expected one of"),
         ({"grid": "-3"}, "--grid: expected a positive integer or auto, got '-3'"),
         ({"grid": 2.5}, "--grid: expected a positive integer or auto"),

@@ -77,7 +77,9 @@ from jaxtalk.render._synth import CHUNK as CHUNK
 from jaxtalk.render._synth import DEFAULT_MODE as DEFAULT_MODE
 from jaxtalk.render._synth import MODES as MODES
 from jaxtalk.render._synth import Synthesiser as Synthesiser
+from jaxtalk.render._synth import default_mode as default_mode
 from jaxtalk.render._synth import modes_of as modes_of
+from jaxtalk.render._synth import resolve_mode as resolve_mode
 from jaxtalk.render._video import is_complete as is_complete
 from jaxtalk.render._video import write_video as write_video
 from jaxtalk.render._video import write_wav as write_wav

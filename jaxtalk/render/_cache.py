@@ -28,7 +28,7 @@ from pathlib import Path
 from jaxtalk.coarticulation import FittedParams
 from jaxtalk.head import Head, default_head_path, load_default
 from jaxtalk.plan import Coarticulation
-from jaxtalk.render._synth import Synthesiser
+from jaxtalk.render._synth import Synthesiser, resolve_mode
 
 #: The synthesisers kept at most (each holds its head's images on the device).
 MAX_SYNTHESISERS = 8
@@ -97,6 +97,7 @@ def coarticulation(head: Head, file: str | os.PathLike | None = None) -> Coartic
 
 def synthesiser(head: Head, mode: str, kernel: str = "imq", grid: int | str = "auto") -> Synthesiser:
     """The `Synthesiser` of `head`, `mode`, `kernel` and `grid`, made (and so compiled) once."""
+    mode = resolve_mode(head, mode)  # "auto" and the mode it stands for share one synthesiser
     key = (id(head), mode, kernel, grid)
     with _lock:
         synth = _synths.get(key)

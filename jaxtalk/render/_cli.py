@@ -44,7 +44,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--rate", type=int, help="speaking rate, words per minute (default 175)")
     p.add_argument("--fps", type=float, help="frames per second (default 25)")
     p.add_argument("--size", type=int, help="video height in pixels (default: the head's own, 256)")
-    p.add_argument("--mode", help=f"frame synthesis: {', '.join(MODES)} (default {DEFAULT_MODE})")
+    p.add_argument("--mode", help=f"frame synthesis: {DEFAULT_MODE} (default: footage for a head that keeps "
+                   f"its takes, else samples), {', '.join(MODES)}")  # fmt: skip
     p.add_argument("--kernel", help="RBF kernel: imq (default), gaussian, tps")
     p.add_argument("--grid", help="coarse-grid stride in pixels, or auto (default)")
     p.add_argument("--params", help="coarticulation parameter file (python -m fitting), or 'uniform' "

@@ -173,7 +173,8 @@ class Renderer:
                 write_wav(wav, utt.audio, utt.sample_rate, overwrite=True)
             _cli.check_interrupted()  # not one output appears after a Ctrl-C
         line = (f"wrote {job.out}: {len(p.times)} frames at {s.fps:g} fps, {utt.duration:.2f} s, "
-                f"{len(utt.phones)} phones, head {head.name!r}, mode {s.mode}{_living(anim)}")  # fmt: skip
+                f"{len(utt.phones)} phones, head {head.name!r}, "
+                f"mode {synth.mode}{_living(anim)}")  # fmt: skip
         return line, len(p.times)
 
 

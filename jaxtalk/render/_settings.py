@@ -88,7 +88,7 @@ class RenderSettings:
             out["size"] = _whole(size, name["size"], low=1, what="a height in pixels")
         if _given(values, "fps") is not None:
             out["fps"] = check_fps(values["fps"], name["fps"])
-        for key, known in (("mode", MODES), ("kernel", warp.KERNELS), ("motion", MOTIONS)):
+        for key, known in (("mode", (DEFAULT_MODE, *MODES)), ("kernel", warp.KERNELS), ("motion", MOTIONS)):
             value = _given(values, key)
             if value is not None:
                 if value not in known:

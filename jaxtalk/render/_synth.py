@@ -17,8 +17,8 @@ from jaxtalk.plan import Plan
 from jaxtalk.render import _select
 
 MODES = ("samples", "coarticulated", "paper", "linear", "crossfade", "nearest", "footage")
-#: The mode used unless another is asked for: the one nearest the recordings (docs/benchmarks.md).
-DEFAULT_MODE = "samples"
+#: The mode used unless another is asked for: each head's own best (`default_mode`).
+DEFAULT_MODE = "auto"
 CHUNK = 16
 
 
@@ -26,6 +26,18 @@ def modes_of(head: Head) -> tuple[str, ...]:
     """The modes `head` can render: every one of `MODES` but ``footage`` for a head that keeps no
     footage (`jaxtalk.head.Footage`)."""
     return tuple(m for m in MODES if m != "footage" or head.footage is not None)
+
+
+def default_mode(head: Head) -> str:
+    """The mode ``auto`` renders `head` in: the one whose frames a classifier finds hardest to tell
+    from the recordings (docs/benchmarks.md, *Realism*). That is ``footage`` for a head that keeps
+    its takes (``python -m jaxtalk.capture footage``), and ``samples`` for every other."""
+    return "footage" if head.footage is not None else "samples"
+
+
+def resolve_mode(head: Head, mode: str) -> str:
+    """`mode`, with ``auto`` made `head`'s own default (`default_mode`)."""
+    return default_mode(head) if mode == DEFAULT_MODE else mode
 
 
 def _to_uint8(values: jax.Array) -> jax.Array:
@@ -63,8 +75,9 @@ class Synthesiser:
     selection: dict = dataclasses.field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        self.mode = resolve_mode(self.head, self.mode)
         if self.mode not in MODES:
-            raise ValueError(f"mode: expected one of {', '.join(MODES)}, got {self.mode!r}")
+            raise ValueError(f"mode: expected one of {DEFAULT_MODE}, {', '.join(MODES)}, got {self.mode!r}")
         if self.kernel not in warp.KERNELS:
             raise ValueError(f"kernel: expected one of {', '.join(warp.KERNELS)}, got {self.kernel!r}")
         if self.mode == "footage" and self.head.footage is None:
@@ -327,40 +340,48 @@ class Synthesiser:
         back = self.background(p, seed, still)
         targets = self._posed(p, back)
         path = self._runs(targets, back)
-        row, col, rows, cols = self._mouth
-        if back is None:
-            base = np.asarray(_to_uint8(self._face[1]))
-        else:
+        behind = None
+        if back is not None:
             # the background take played through, and back where the utterance is longer
             own = np.flatnonzero(footage.clip == back)
             cycle = np.concatenate([own, own[-2:0:-1]]) if len(own) > 2 else own
             behind = cycle[np.arange(n) % len(cycle)]
+        row, col, rows, cols = self._mouth
+        base = np.asarray(_to_uint8(self._face[1])) if back is None else None
+        # the next chunk is dispatched (its takes decoded) while this one is computed
+        pending = self._foot_chunk(path, targets, behind, 0) if n else None
         for a in range(0, n, self.chunk):
-            idx = np.arange(a, a + self.chunk).clip(max=n - 1)
-            chosen = path[idx]
-            inverse = np.linalg.inv(footage.matrices[chosen].astype(np.float64)).astype(np.float32)
-            # each frame's outline by the ears goes where the face behind it has its own
-            ears = footage.outline[behind[idx]] if back is not None else np.broadcast_to(
-                footage.outline_target, (len(idx), *footage.outline_target.shape))  # fmt: skip
-            src = np.concatenate([footage.points[chosen], footage.outline[chosen]], axis=1)
-            dst = np.concatenate([targets[idx], ears], axis=1)
-            coords = self._foot_maps(
-                self._foot_fields_prog(jnp.asarray(src, jnp.float32), jnp.asarray(dst, jnp.float32))
-            )
-            videos = jnp.asarray(footage.frames(chosen))
-            if back is None:
-                boxes = np.asarray(self._foot_still_prog(videos, jnp.asarray(inverse), coords))
-                fulls = [base] * len(idx)
-            else:
-                b_inv = np.linalg.inv(footage.matrices[behind[idx]].astype(np.float64)).astype(np.float32)
-                b_frames = jnp.asarray(footage.frames(behind[idx]))
-                fulls, boxes = self._foot_take_prog(videos, jnp.asarray(inverse), coords, b_frames,
-                                                    jnp.asarray(b_inv))  # fmt: skip
-                fulls, boxes = np.asarray(fulls), np.asarray(boxes)
+            current = pending
+            pending = self._foot_chunk(path, targets, behind, a + self.chunk) if a + self.chunk < n else None
+            fulls, boxes = current
+            boxes = np.asarray(boxes)
+            fulls = [base] * len(boxes) if fulls is None else np.asarray(fulls)
             for full, box in list(zip(fulls, boxes, strict=True))[: min(self.chunk, n - a)]:
                 frame = np.array(full)
                 frame[row : row + rows, col : col + cols] = box
                 yield frame
+
+    def _foot_chunk(self, path: np.ndarray, targets: np.ndarray, behind: np.ndarray | None, a: int):
+        """The chunk of frames from `a` dispatched: (whole frames of the background take, or None
+        on the still face; mouth boxes), device arrays."""
+        footage = self.head.footage
+        idx = np.arange(a, a + self.chunk).clip(max=len(path) - 1)  # pad the last chunk
+        chosen = path[idx]
+        inverse = np.linalg.inv(footage.matrices[chosen].astype(np.float64)).astype(np.float32)
+        # each frame's outline by the ears goes where the face behind it has its own
+        ears = footage.outline[behind[idx]] if behind is not None else np.broadcast_to(
+            footage.outline_target, (len(idx), *footage.outline_target.shape))  # fmt: skip
+        src = np.concatenate([footage.points[chosen], footage.outline[chosen]], axis=1)
+        dst = np.concatenate([targets[idx], ears], axis=1)
+        coords = self._foot_maps(
+            self._foot_fields_prog(jnp.asarray(src, jnp.float32), jnp.asarray(dst, jnp.float32))
+        )
+        videos = jnp.asarray(footage.frames(chosen))
+        if behind is None:
+            return None, self._foot_still_prog(videos, jnp.asarray(inverse), coords)
+        b_inv = np.linalg.inv(footage.matrices[behind[idx]].astype(np.float64)).astype(np.float32)
+        b_frames = jnp.asarray(footage.frames(behind[idx]))
+        return self._foot_take_prog(videos, jnp.asarray(inverse), coords, b_frames, jnp.asarray(b_inv))
 
     def _runs(self, targets: np.ndarray, back: int | None) -> np.ndarray:
         footage = self.head.footage

@@ -26,9 +26,11 @@ from jaxtalk.render import (
     SourceError,
     Synthesiser,
     coarticulation,
+    default_mode,
     load_head,
     modes_of,
     plan,
+    resolve_mode,
     source_kind,
     synthesiser,
 )
@@ -185,11 +187,12 @@ class Service:
         return {
             "heads": [{"name": name, "size": list(h.size), "visemes": len(h.images),
                        "samples": sum(len(s) for s in h.samples.values()), "living": h.idle is not None,
-                       "attribution": h.attribution, "modes": list(modes_of(h))}
+                       "attribution": h.attribution, "modes": list(modes_of(h)),
+                       "default_mode": default_mode(h)}
                       for name, h in self.heads.items()],
             "default": self.default_head,
             "modes": list(modes_of(self.heads[self.default_head])),
-            "default_mode": DEFAULT_MODE,
+            "default_mode": default_mode(self.heads[self.default_head]),
         }  # fmt: skip
 
     def synthesiser(self, head: str, mode: str) -> Synthesiser:
@@ -222,11 +225,12 @@ class Service:
         head = _text_field(fields, "head") or self.default_head
         if head not in self.heads:
             raise FieldError("head", f"head: expected one of {', '.join(self.heads)}, got {head!r}")
-        mode = _text_field(fields, "mode") or DEFAULT_MODE
         modes = modes_of(self.heads[head])
+        mode = resolve_mode(self.heads[head], _text_field(fields, "mode") or DEFAULT_MODE)
         if mode not in modes:
             raise FieldError(
-                "mode", f"mode: expected one of {', '.join(modes)} for head {head!r}, got {mode!r}"
+                "mode",
+                f"mode: expected one of {DEFAULT_MODE}, {', '.join(modes)} for head {head!r}, got {mode!r}",
             )
         voice = _text_field(fields, "voice") or DEFAULT_VOICE
         if voice not in self._voice:
