@@ -113,7 +113,7 @@ def selection_mismatches(got: dict, want: dict) -> list[str]:
             f"{want['w'][k]:.4f}" for k in np.flatnonzero(~ok)]  # fmt: skip
 
 
-# the default head keeps no footage (its takes are GRID's videos): tests/test_footage.py has that mode
+# the footage mode's frames: tests/test_footage.py, against a plain scikit-image resampling
 CASES = [("old-format", m) for m in OLD_MODES] + [("default", m) for m in render.MODES if m != "footage"]
 SELECTION = PINS / "selection-samples.json"
 

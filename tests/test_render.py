@@ -12,6 +12,8 @@ import pytest
 from jaxtalk import features, render, speech
 from jaxtalk.head import default_head_path
 
+OLD_HEAD = Path(__file__).parent / "data" / "heads" / "grid-s1-96"  # one image a viseme, no footage
+
 pytestmark = pytest.mark.skipif(
     not (default_head_path() / "head.toml").exists(), reason="default head not built"
 )
@@ -67,9 +69,13 @@ def test_mouth_closed_at_bilabial_centres_from_an_alignment(tmp_path):
     ratio = features.inner_gap_ratio(p.targets)
     assert np.all(ratio[closed] < 0.10), ratio[closed]
     assert ratio[opened].mean() > ratio[closed].mean() + 0.03
-    shut = [tracking.mouth_is_open(result.frames[i], p.targets[i]) for i in closed]
+    # where the frames show the lips: in the default head's footage mode, moved into its take's
+    # posture, whose inner lips open as the targets do (their ratios are the targets')
+    shown = render.Synthesiser(render.load_head(None)).shown(p)
+    np.testing.assert_allclose(features.inner_gap(shown), features.inner_gap(p.targets), atol=1e-3)
+    shut = [tracking.mouth_is_open(result.frames[i], shown[i]) for i in closed]
     assert shut == [False] * len(closed), shut
-    seen_open = [tracking.mouth_is_open(result.frames[i], p.targets[i]) for i in opened]
+    seen_open = [tracking.mouth_is_open(result.frames[i], shown[i]) for i in opened]
     assert sum(v is True for v in seen_open) >= 2 * len(opened) / 3, seen_open
 
 
@@ -171,7 +177,7 @@ def test_gif_and_png_folder(tmp_path):
         (["--audio", "a.wav", "-o", "x.mp4"], "--audio needs exactly one of"),
         (["--text", "hi", "-o", "x.mp4", "--kernel", "cubic"], "--kernel: expected one of"),
         (
-            ["--text", "hi", "-o", "x.mp4", "--mode", "footage"],
+            ["--text", "hi", "-o", "x.mp4", "--mode", "footage", "--head", str(OLD_HEAD)],
             "mode footage: the head 'grid-s1' keeps no footage",
         ),
         (["--text", "hi", "-o", "x.mp4", "--grid", "-3"], "--grid: expected a positive integer"),

@@ -39,6 +39,7 @@ def test_health_heads_and_voices(server):
     (head,) = heads["heads"]
     assert head["size"] == [256, 256] and head["visemes"] >= 20 and head["samples"] > head["visemes"]
     assert head["living"] is True and "path" not in head  # a head is a name, never a folder
+    assert "footage" not in head["modes"] and head["default_mode"] == "samples"  # it keeps no footage
     voices = httpx.get(f"{url}/api/voices").json()
     ids = [v["id"] for v in voices["voices"]]
     assert ids[0] == voices["default"] == "en-us" and "en" in ids

@@ -164,12 +164,16 @@ OWN = 10.0
 NEAREST, KEEP = 64, 128
 #: Frames whose target costs `select_runs` computes at once.
 BLOCK = 128
+#: Inside a bilabial a footage frame whose lips are apart by more than `SHUT` of the mouth's width
+#: (the recordings' closures sit near 0.025) costs `CLOSURE` px² more: warped shut, a real open
+#: frame still shows its cavity, so the lips must close on B, P and M in a frame that closed them.
+SHUT, CLOSURE = 0.05, 1000.0
 
 
 def select_runs(
     points: np.ndarray, successors: np.ndarray, targets: np.ndarray, *, switch: float = RUN_SWITCH,
     shape: float = SHAPE, opening: float = OPENING, nearest: int = NEAREST, keep: int = KEEP,
-    own: float = OWN, prefer: np.ndarray | None = None,
+    own: float = OWN, prefer: np.ndarray | None = None, closed: np.ndarray | None = None,
 ) -> np.ndarray:  # fmt: skip
     """The footage frame of every frame: runs of consecutive frames of the takes, as Video Rewrite
     and MMM played their footage (`jaxtalk.head.Footage`).
@@ -182,6 +186,8 @@ def select_runs(
     - `switch`, `shape`: a cut's cost (`RUN_SWITCH`); `opening`: the target cost's weight of the
       inner-lip opening, as in `select`; `nearest`, `keep`: the candidates (`NEAREST`).
     - `prefer`: (N,) bool, the frames of the background take, which cost `own` less (`OWN`).
+    - `closed`: (T,) bool, the frames inside a bilabial, where open footage frames cost more
+      (`SHUT`).
 
     **Returns:** (T,) the chosen footage frame of every frame.
     """
@@ -195,6 +201,8 @@ def select_runs(
     n = pts.shape[1]
     tflat = np.asarray(targets, np.float64).reshape(len(wanted), -1)
     bonus = 0.0 if prefer is None else own * np.asarray(prefer, np.float64)
+    apart = CLOSURE * (features.inner_gap_ratio(pts) > SHUT)
+    shut = np.zeros(len(tflat), bool) if closed is None else np.asarray(closed, bool)
     lists, backs = [], []
     total = None
     for t in range(len(tflat)):
@@ -202,6 +210,7 @@ def select_runs(
             block = tflat[t : t + BLOCK]
             costs = np.maximum(sq - 2.0 * block @ flat.T + (block**2).sum(axis=1)[:, None], 0.0) / n
             costs += opening * (gaps - wanted[t : t + BLOCK, None]) ** 2 - bonus
+            costs[shut[t : t + BLOCK]] += apart
             nears = np.argpartition(costs, min(nearest, len(sq) - 1), axis=1)[:, :nearest]
         cost, near = costs[t % BLOCK], nears[t % BLOCK]
         if total is None:

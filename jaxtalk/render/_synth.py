@@ -59,7 +59,9 @@ class Synthesiser:
     `jaxtalk.render._select.select_runs`, whose keywords `selection` then holds), as Video Rewrite
     and MMM did, on a background take as theirs did: one recorded take, drawn by the seed, shows
     the face around the mouth (played through, and back where the utterance is longer), and the
-    targets are moved into its posture (`shown`), so that the mouth sits as that take's face does.
+    targets are moved into its posture (`shown`), so that the mouth sits as that take's face does
+    but opens as the target does; inside a bilabial the runs close the lips in a frame that closed
+    them (`jaxtalk.render._select.SHUT`).
     Each frame's mouth is sampled once, bilinearly, straight from its video frame through the
     stabilising matrix and the warp onto the target, as the stabilised crops of the recordings
     are made, and keeps its take's colour; its outline by the ears is warped onto the background
@@ -332,14 +334,27 @@ class Synthesiser:
     def _posed(self, p: Plan, take: int | None) -> np.ndarray:
         if take is None:
             return np.asarray(p.targets)
-        return (np.asarray(p.targets) + self.head.footage.posture[take]).astype(np.float32)
+        return (np.asarray(p.targets) + self._lips_kept(self.head.footage.posture[take])).astype(np.float32)
+
+    def _lips_kept(self, posture: np.ndarray) -> np.ndarray:
+        """A take's posture as the targets are moved by it: the inner lips' upper and lower points
+        (2.2 and 2.3, 2.6 and 2.8, 2.7 and 2.9) moved alike, by the mean of theirs, so that the
+        mouth sits where the take's does but opens as the target does. A take that rests with its
+        lips apart would otherwise part them at every /b/, /p/ and /m/."""
+        names = self.head.point_names
+        out = np.array(posture, np.float32)
+        for upper, lower in (("2.2", "2.3"), ("2.6", "2.8"), ("2.7", "2.9")):
+            if upper in names and lower in names:
+                i, j = names.index(upper), names.index(lower)
+                out[[i, j]] = 0.5 * (out[i] + out[j])
+        return out
 
     def _footage_frames(self, p: Plan, seed: int, still: bool) -> Iterator[np.ndarray]:
         footage = self.head.footage
         n = len(p.times)
         back = self.background(p, seed, still)
         targets = self._posed(p, back)
-        path = self._runs(targets, back)
+        path = self._runs(p, targets, back)
         behind = None
         if back is not None:
             # the background take played through, and back where the utterance is longer
@@ -383,11 +398,16 @@ class Synthesiser:
         b_frames = jnp.asarray(footage.frames(behind[idx]))
         return self._foot_take_prog(videos, jnp.asarray(inverse), coords, b_frames, jnp.asarray(b_inv))
 
-    def _runs(self, targets: np.ndarray, back: int | None) -> np.ndarray:
+    def _runs(self, p: Plan, targets: np.ndarray, back: int | None) -> np.ndarray:
         footage = self.head.footage
         prefer = None if back is None else footage.clip == back
+        # inside a bilabial, or nearer its centre than the next viseme's (a /b/ shorter than a frame)
+        lips = [_phones.VISEME_INDEX[b] for b in ("B", "P", "M")]
+        w = np.asarray(p.weight)
+        near = (np.isin(p.v0, lips) & (w < 0.5)) | (np.isin(p.v1, lips) & (w >= 0.5))
+        closed = np.isin(p.nearest, lips) | near
         return _select.select_runs(
-            footage.points, footage.successors(), targets, prefer=prefer, **self.selection
+            footage.points, footage.successors(), targets, prefer=prefer, closed=closed, **self.selection
         )
 
     def _solve_fix(self, v0, v1, weight, target):
@@ -407,7 +427,7 @@ class Synthesiser:
         other modes."""
         if self.mode == "footage":
             back = self.background(p, seed, still)
-            path = self._runs(self._posed(p, back), back)
+            path = self._runs(p, self._posed(p, back), back)
             return path, path, np.zeros(len(path), np.float32)
         if self.mode != "samples":
             return p.v0, p.v1, p.weight
