@@ -10,10 +10,18 @@ import contextlib
 import os
 import shutil
 import tempfile
+import warnings
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
+
+# `read_frames` runs ffmpeg through imageio-ffmpeg, whose Popen has a preexec_fn, so CPython runs
+# its fork hooks and JAX's hook warns that a fork may deadlock. A fork that execs at once (all that
+# the subprocess module does) cannot: the warning is silenced for subprocess's spawns alone, so
+# rendering from footage, which decodes its takes while JAX runs, prints nothing.
+warnings.filterwarnings("ignore", message=r"os\.fork\(\) was called", category=RuntimeWarning,
+                        module="subprocess")  # fmt: skip
 
 
 class Outputs:

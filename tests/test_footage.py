@@ -132,15 +132,16 @@ def test_a_head_without_footage_says_how_to_keep_it():
     with pytest.raises(
         ValueError, match=r"mode footage: the head 'grid-s1' keeps no footage .*capture footage"
     ):
-        render.Synthesiser(Head.load(default_head_path()), mode="footage")
+        render.Synthesiser(Head.load(default_head_path(), footage=False), mode="footage")
 
 
 # ------------------------------------------------------------------------ a real take
 @pytest.fixture(scope="module")
-def footage_head(tmp_path_factory):
+def footage_folder(tmp_path_factory) -> Path:
     pytest.importorskip("dlib")
     folder = tmp_path_factory.mktemp("footage") / "head"
-    shutil.copytree(default_head_path(), folder)
+    # the shipped head without its own footage, so that the command writes this take's
+    shutil.copytree(default_head_path(), folder, ignore=shutil.ignore_patterns("footage*"))
     cmd = [sys.executable, "-m", "jaxtalk.capture", "footage", "--head", str(folder),
            "--video", str(CLIP), "--transcript", TRANSCRIPT]  # fmt: skip
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
@@ -148,7 +149,12 @@ def footage_head(tmp_path_factory):
     assert "frames of 1 takes, by reference" in done.stdout
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert again.returncode == 2 and "footage.npz: exists already (use --force" in again.stderr
-    return Head.load(folder)
+    return folder
+
+
+@pytest.fixture(scope="module")
+def footage_head(footage_folder):
+    return Head.load(footage_folder)
 
 
 def test_the_footage_keeps_every_tracked_frame_of_the_take(footage_head):
@@ -231,8 +237,8 @@ def test_the_footage_mode_shows_the_mouth_on_a_background_take_that_blinks_of_it
 
 def test_a_head_that_keeps_footage_renders_it_by_default_and_the_shipped_head_samples(footage_head):
     """``auto``, the default everywhere, is the head's own best mode: ``footage`` where the head
-    keeps its takes, ``samples`` where it does not; the settings take it, and it renders the same
-    frames as the mode it stands for."""
+    keeps its takes, ``samples`` where it does not (the shipped head: GRID's videos are not in the
+    package); the settings take it, and it renders the same frames as the mode it stands for."""
     from jaxtalk.render import RenderSettings, default_mode
 
     shipped = Head.load(default_head_path())
@@ -279,3 +285,62 @@ def test_a_take_with_a_frame_lost_is_never_the_one_behind_the_mouth(tmp_path):
     plan = _own_plan(f, np.arange(4))
     drawn = {synth.background(plan, seed=k) for k in range(40)}
     assert drawn == {0, 2}
+
+
+def test_inside_a_bilabial_the_runs_close_the_lips_in_a_frame_that_closed_them():
+    """A frame nearly shut is nearer a half-closed target than a shut one is; inside a bilabial
+    (`closed`) the shut one is chosen, since an open real frame warped shut still shows its
+    cavity."""
+    from jaxtalk import features
+
+    head = Head.load(default_head_path(), footage=False)
+    shut, opened = head.shape("M").astype(np.float64), head.shape("AA").astype(np.float64)
+    ajar = shut + 0.25 * (opened - shut)  # lips apart by more than SHUT of the width
+    assert features.inner_gap_ratio(ajar) > _select.SHUT > features.inner_gap_ratio(shut)
+    pts = np.stack([ajar, shut])
+    target = (shut + 0.18 * (opened - shut))[None]
+    lone = np.array([-1, -1])
+    assert _select.select_runs(pts, lone, target).tolist() == [0]
+    assert _select.select_runs(pts, lone, target, closed=np.array([True])).tolist() == [1]
+
+
+def test_takes_are_decoded_alike_from_many_threads_at_once(monkeypatch):
+    """The server renders on several threads from one head's footage: its decoded takes are
+    shared, kept to `DECODED`, and every thread gets each take's own frames (four takes here,
+    stretches of the test clip from frames 0, 10, 20 and 30)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from jaxtalk._io import read_frames
+    from jaxtalk.head import _footage
+
+    monkeypatch.setattr(_footage, "DECODED", 2)
+    n = 4
+    f = Footage(
+        (CLIP,) * 4, np.array([0, 10, 20, 30]), 25.0, np.repeat(np.arange(4), n), np.tile(np.arange(n), 4),
+        np.tile(np.eye(3, dtype=np.float32), (4 * n, 1, 1)), np.zeros((4 * n, 22, 2), np.float32),
+        np.zeros((4 * n, 6, 2), np.float32), np.zeros((6, 2), np.float32), np.zeros((4, 22, 2), np.float32),
+    )  # fmt: skip
+    takes = [0, 1, 2, 3] * 6
+    with ThreadPoolExecutor(6) as pool:
+        got = list(pool.map(lambda c: f.take(c)[2].copy(), takes))
+    whole, _ = read_frames(CLIP)
+    firsts = {c: whole[10 * c + 2] for c in range(4)}
+    assert all(np.array_equal(g, firsts[c]) for g, c in zip(got, takes, strict=True))
+    assert len(f._decoded) <= 2 and not f.take(3).flags.writeable
+    assert not np.array_equal(firsts[0], firsts[1])  # the takes differ: the check can fail
+
+
+def test_the_command_renders_a_footage_head_in_footage_by_default_and_warns_of_nothing(
+    footage_folder, tmp_path
+):
+    """`python -m jaxtalk.render` on a head that keeps its takes: the footage mode, unasked, and a
+    video that ffmpeg plays; decoding the takes while JAX runs prints no fork warning."""
+    from jaxtalk.render import is_complete
+
+    out = tmp_path / "x.mp4"
+    cmd = [sys.executable, "-m", "jaxtalk.render", "--head", str(footage_folder), "--text", "Bin blue.",
+           "-o", str(out)]  # fmt: skip
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert "mode footage" in done.stdout + done.stderr and "Warning" not in done.stderr, done.stderr
+    assert is_complete(out)

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import threading
 from collections import OrderedDict
 from pathlib import Path
 
@@ -58,6 +59,8 @@ class Footage:
     outline_target: np.ndarray
     posture: np.ndarray
     _decoded: OrderedDict = dataclasses.field(default_factory=OrderedDict, repr=False)
+    # the server renders on several threads at once, all from one head's footage
+    _lock: threading.Lock = dataclasses.field(default_factory=threading.Lock, repr=False)
 
     def __len__(self) -> int:
         return len(self.clip)
@@ -71,10 +74,12 @@ class Footage:
         return nxt
 
     def take(self, clip: int) -> np.ndarray:
-        """(T, H, W, 3) uint8: the decoded frames of take `clip` (the last `DECODED` kept)."""
-        if clip in self._decoded:
-            self._decoded.move_to_end(clip)
-            return self._decoded[clip]
+        """(T, H, W, 3) uint8: the decoded frames of take `clip` (the last `DECODED` kept; safe to
+        call from several threads at once)."""
+        with self._lock:
+            if clip in self._decoded:
+                self._decoded.move_to_end(clip)
+                return self._decoded[clip]
         from jaxtalk._io import read_frames
 
         path = self.videos[clip]
@@ -90,9 +95,12 @@ class Footage:
                 f"{path}: {len(frames)} frames from frame {self.first[clip]}, the footage needs {last}"
             )
         out = np.stack(frames)
-        self._decoded[clip] = out
-        while len(self._decoded) > DECODED:
-            self._decoded.popitem(last=False)
+        out.flags.writeable = False  # shared by every rendering that shows the take
+        with self._lock:  # decoded outside the lock: two threads may both decode a take, once each
+            self._decoded[clip] = out
+            self._decoded.move_to_end(clip)
+            while len(self._decoded) > DECODED:
+                self._decoded.popitem(last=False)
         return out
 
     def frames(self, index: np.ndarray) -> np.ndarray:
@@ -103,9 +111,8 @@ class Footage:
         """The footage for the head scaled by `scale` (`Head.resized`)."""
         s = np.diag([scale, scale, 1.0]).astype(np.float32)
         scaled = {k: (getattr(self, k) * scale).astype(np.float32) for k in _SCALED}
-        return dataclasses.replace(
-            self, matrices=(s @ self.matrices).astype(np.float32), **scaled, _decoded=OrderedDict()
-        )
+        return dataclasses.replace(self, matrices=(s @ self.matrices).astype(np.float32), **scaled,
+                                   _decoded=OrderedDict(), _lock=threading.Lock())  # fmt: skip
 
     def save(self, path: str | Path) -> None:
         """Write ``footage.npz`` at `path` (the video paths relative to its folder where they lie
