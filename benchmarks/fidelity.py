@@ -9,7 +9,8 @@ one, on the speech frames (from the first spoken phone to the last, tracked): SS
 metric, averaged over frames), PSNR (from the mean squared error pooled over all frames: the
 head's images are frames of this corpus, so a frame can equal one exactly and a per-frame PSNR
 would be infinite), the RMS distance between the rendered lip points and the tracked ones (22
-points, pixels, no offset removed); the articulation gain (the standard deviation of the rendered
+points, pixels, no offset removed, and again less each sentence's mean error: how the lips move,
+whatever their posture); the articulation gain (the standard deviation of the rendered
 inner-lip opening over the speaker's) and the mean-opening ratio; the mouth's sharpness (variance
 over the box of the frame's Laplacian of grey levels) over the real frames'; and the colour
 flicker: the mean change of the mean colour (the largest of R, G, B, 0–255) from one frame to the
@@ -114,7 +115,7 @@ def main() -> None:
     rows_y, cols_x = mouth_box(head)
     rows = ROWS + (FOOTAGE_ROWS if head.footage is not None else ())
     synths = {mode: render.Synthesiser(head, mode=mode) for mode in {r[1] for r in rows}}
-    keys = ("ssim", "mse", "px", "gap", "gap_real", "sharp")
+    keys = ("ssim", "mse", "px", "px_own", "gap", "gap_real", "sharp")
     scores = {name: {key: [] for key in keys} for name, *_ in rows}
     away = np.ones(head.size, bool)
     wide_y, wide_x = mouth_box(head, margin=30)
@@ -152,6 +153,7 @@ def main() -> None:
                 synths[mode].shown(p, seed=k, still=still) if mode == "footage" else shapes_of(mode, p, stack)
             )
             n = min(len(synth), len(real))
+            errors = []  # the speech frames' point errors, for the error about the sentence's own mean
             steady[row] += [_change(synth[i - 1], synth[i], away) for i in range(1, len(synth))]
             _flicker(flicker[row], list(synth), upper, (rows_y, cols_x))
             for i in range(n):
@@ -162,9 +164,13 @@ def main() -> None:
                 scores[row]["mse"].append(np.mean((a.astype(np.float64) - b) ** 2))
                 d = np.linalg.norm(shown[i] - clip.points[i], axis=-1)
                 scores[row]["px"].append(np.sqrt(np.mean(d**2)))
+                errors.append(shown[i] - clip.points[i])
                 scores[row]["gap"].append(float(features.inner_gap(shown[i])))
                 scores[row]["gap_real"].append(float(features.inner_gap(clip.points[i])))
                 scores[row]["sharp"].append(_sharpness(synth[i], (rows_y, cols_x)))
+            if errors:  # less the sentence's mean error: how the lips move, whatever their posture
+                e = np.stack(errors) - np.mean(errors, axis=0)
+                scores[row]["px_own"] += list(np.sqrt(np.mean(np.sum(e**2, axis=-1), axis=-1)))
             if not example_written and row == ROWS[0][0] and clip.tracked.all():
                 write_examples(args.out, real[:n], synth[:n], utt)
                 example_written = name
@@ -174,15 +180,17 @@ def main() -> None:
     print(f"\n{len(names)} held-out sentences, {len(scores[ROWS[0][0]]['ssim'])} speech frames each row, "
           f"{time.perf_counter() - t0:.0f} s; mouth region {box} px")  # fmt: skip
     print()
-    print("| synthesis | SSIM | PSNR dB | lip points RMSE px | opening r | gain | mean opening | sharpness |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| synthesis | SSIM | PSNR dB | lip points RMSE px | the same, less each sentence's mean "
+          "| opening r | gain | mean opening | sharpness |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|")
     sharp_real = float(np.mean(real_sharp))
     for row, *_ in rows:
         s = scores[row]
         psnr = 10 * np.log10(255.0**2 / np.mean(s["mse"]))  # pooled: a frame can equal its image exactly
         gap, gap_real = np.array(s["gap"]), np.array(s["gap_real"])
         r = np.corrcoef(gap, gap_real)[0, 1]
-        print(f"| {row} | {np.mean(s['ssim']):.3f} | {psnr:.2f} | {np.mean(s['px']):.2f} | {r:.3f} "
+        print(f"| {row} | {np.mean(s['ssim']):.3f} | {psnr:.2f} | {np.mean(s['px']):.2f} "
+              f"| {np.mean(s['px_own']):.2f} | {r:.3f} "
               f"| {gap.std() / gap_real.std():.2f} | {gap.mean() / gap_real.mean():.2f} "
               f"| {np.mean(s['sharp']) / sharp_real:.2f} |")  # fmt: skip
     print("\ncolour flicker: mean change of the region's mean colour from frame to frame (0–255)")

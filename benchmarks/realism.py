@@ -287,13 +287,14 @@ def main() -> None:
 
     whole, continuous = (dataclasses.replace(head, face=f) for f in ("whole", "continuous"))
     default = rendered("samples")
-    variants[f"samples (the default; this head's face is {head.face})"] = default
+    said = " (the default)" if render.default_mode(head) == "samples" else ""
+    variants[f"samples{said}; this head's face is {head.face}"] = default
     if head.idle is not None and head.idle.posture is not None:
         variants["samples, in a recorded take's posture (living.posed)"] = rendered("samples", posture=True)
     other = continuous if head.face == "whole" else whole
     variants[f"samples, face {other.face}"] = rendered("samples", other)
     if head.footage is not None:  # a head that keeps its takes (capture footage)
-        variants["footage, on a background take, in its posture (the footage mode)"] = rendered("footage")
+        variants["footage (the default), on a background take, in its posture"] = rendered("footage")
         variants["footage, on the still face (still)"] = rendered("footage", still=True)
     variants["coarticulated"] = rendered("coarticulated")
     variants["nearest (viseme images, unwarped)"] = rendered("nearest")

@@ -6,7 +6,7 @@
    length (what a new text costs once the cache is warm); and the phases of such a process
    (imports, TTS, head load + compile, synthesis + encoding), from timestamps a child prints.
 2. Warm throughput of frame synthesis (frames per second and × real time at 25 fps), per mode,
-   and of the default render's living face (the samples mode with blinks and head motion), for
+   and of the default render's living face (the head's default mode with blinks and head motion), for
    the shipped head and each ``--head`` (for example one built with ``capture build --size 512``).
 3. Peak RSS of a full render to mp4 of a 1-minute and a 10-minute utterance, each in a fresh
    process (`resource.getrusage` of the child).
@@ -101,7 +101,7 @@ def warm_synthesis(head, utt) -> None:
         t = time.perf_counter()
         n = sum(1 for _ in living.apply(synth.frames(p), anim, head.idle, 25.0))
         dt = time.perf_counter() - t
-        print(f"  {'samples, living':14s} {n / dt:7.1f} frames/s = {n / dt / 25:5.2f}× real time "
+        print(f"  {synth.mode + ', living':14s} {n / dt:7.1f} frames/s = {n / dt / 25:5.2f}× real time "
               f"(motion and {len(anim.blinks)} blinks)")  # fmt: skip
 
 
