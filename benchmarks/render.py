@@ -7,7 +7,9 @@
    (imports, TTS, head load + compile, synthesis + encoding), from timestamps a child prints.
 2. Warm throughput of frame synthesis (frames per second and × real time at 25 fps), per mode,
    and of the default render's living face (the head's default mode with blinks and head motion), for
-   the shipped head and each ``--head`` (for example one built with ``capture build --size 512``).
+   the shipped head and each ``--head`` (for example one built with ``capture build --size 512``,
+   or one that keeps its footage, ``capture footage``: its mode's takes decoded as it goes and
+   decoded already).
 3. Peak RSS of a full render to mp4 of a 1-minute and a 10-minute utterance, each in a fresh
    process (`resource.getrusage` of the child).
 
@@ -93,6 +95,8 @@ def warm_synthesis(head, utt) -> None:
         n = sum(1 for _ in synth.frames(p))
         dt = time.perf_counter() - t
         print(f"  {mode:14s} {n / dt:7.1f} frames/s = {n / dt / 25:5.2f}× real time")
+    if head.footage is not None:
+        footage_speed(head, p)
     # the default render adds the living face: blinks composited, every frame moved by its pose
     if head.idle is not None:
         synth = render.Synthesiser(head)
@@ -103,6 +107,33 @@ def warm_synthesis(head, utt) -> None:
         dt = time.perf_counter() - t
         print(f"  {synth.mode + ', living':14s} {n / dt:7.1f} frames/s = {n / dt / 25:5.2f}× real time "
               f"(motion and {len(anim.blinks)} blinks)")  # fmt: skip
+
+
+def footage_speed(head, p, repeats: int = 3) -> None:
+    """The ``footage`` mode's frames per second (best of `repeats`), on a background take and on
+    the still face, with the takes decoded as it goes (none decoded, no background frame made:
+    a sentence's first render) and decoded already (the same sentence again)."""
+    from jaxtalk import render
+
+    synth = render.Synthesiser(head, mode="footage")
+    for still in (False, True):
+        next(synth.frames(p, still=still))  # compile
+        rates = {}
+        for fresh in (True, False):
+            best = 0.0
+            for _ in range(repeats):
+                if fresh:
+                    head.footage._decoded.clear()
+                    synth._backs.clear()
+                t = time.perf_counter()
+                n = sum(1 for _ in synth.frames(p, still=still))
+                best = max(best, n / (time.perf_counter() - t))
+            rates[fresh] = best
+        where = "on the still face " if still else "on a background take"
+        print(
+            f"  footage, {where}: {rates[True]:6.1f} frames/s = {rates[True] / 25:5.2f}× real time "
+            f"decoding as it goes, {rates[False]:6.1f} = {rates[False] / 25:5.2f}× decoded already"
+        )
 
 
 def main() -> None:

@@ -236,3 +236,38 @@ def read_frames(path: Path, first: int = 0, count: int | None = None) -> tuple[l
     if not frames:
         raise ValueError(f"{path}: the video has no frames" + (f" from frame {first} on" if first else ""))
     return frames, fps
+
+
+def decode_frames(path: Path, first: int, count: int, fps: float) -> np.ndarray:
+    """(count or fewer, H, W, 3) uint8: the frames `read_frames(path, first, count)` gives, from
+    one ffmpeg process of raw frames and no probing of the file beforehand (a third of the time
+    for a short clip, which is mostly ffmpeg starting); `fps` is the video's frame rate."""
+    import re
+    import subprocess
+
+    import imageio_ffmpeg
+
+    seek_in, seek_out = [], []
+    if first > 0:  # as `read_frames` seeks
+        t = (first - 0.1) / fps
+        before = max(0.0, t - SEEK_BEFORE)
+        seek_in = ["-ss", f"{before:.6f}"] if before else []
+        seek_out = ["-ss", f"{t - before:.6f}"]
+    cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-nostdin", *seek_in, "-i", str(path),
+           "-pix_fmt", "rgb24", "-vcodec", "rawvideo", "-f", "image2pipe", *seek_out,
+           "-frames:v", str(int(count)), "-"]  # fmt: skip
+    try:
+        done = subprocess.run(cmd, capture_output=True, timeout=600)
+    except (OSError, subprocess.TimeoutExpired) as err:
+        raise ValueError(f"{path}: unreadable video ({type(err).__name__}: {err})") from None
+    log = done.stderr.decode("utf-8", "replace")
+    # the size of the raw frames, from the output stream's line of ffmpeg's log
+    size = re.search(r"Output #0.*?Stream #\S+.*?Video: rawvideo.*?(\d{2,5})x(\d{2,5})", log, re.S)
+    if done.returncode != 0 or size is None:
+        lines = [ln for ln in log.strip().splitlines() if ln.strip()]
+        raise ValueError(f"{path}: unreadable video (ffmpeg: {lines[-1] if lines else done.returncode})")
+    w, h = int(size.group(1)), int(size.group(2))
+    frames = np.frombuffer(done.stdout, np.uint8)
+    if frames.size == 0 or frames.size % (h * w * 3):
+        raise ValueError(f"{path}: the video has no frames" + (f" from frame {first} on" if first else ""))
+    return frames.reshape(-1, h, w, 3)

@@ -94,7 +94,6 @@ def _small(video: Path) -> Footage:
         (video,), np.array([0]), 25.0, np.zeros(n, np.int64), np.arange(n), np.tile(np.eye(3, dtype=np.float32), (n, 1, 1)),
         rng.normal(100, 5, (n, 22, 2)).astype(np.float32), rng.normal(100, 5, (n, 6, 2)).astype(np.float32),
         np.zeros((6, 2), np.float32), np.zeros((1, 22, 2), np.float32),
-        np.array([[150, 120, 90], [10, 9, 8]], np.float32),
     )  # fmt: skip
 
 
@@ -344,3 +343,56 @@ def test_the_command_renders_a_footage_head_in_footage_by_default_and_warns_of_n
     assert done.returncode == 0, done.stderr
     assert "mode footage" in done.stdout + done.stderr and "Warning" not in done.stderr, done.stderr
     assert is_complete(out)
+
+
+def test_a_take_is_decoded_once_however_many_ask_and_a_failed_prefetch_says_so_when_asked(
+    tmp_path, monkeypatch
+):
+    """`prefetch` decodes takes ahead on threads of its own; `take` waits for a take under way
+    rather than decoding it again, and gets the frames `read_frames` reads; a take whose video is
+    gone fails when it is asked for, naming the video, not on the prefetching thread."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from jaxtalk._io import decode_frames, read_frames
+
+    video = tmp_path / "a.mpg"
+    shutil.copy(CLIP, video)
+    f = dataclasses.replace(_small(video), first=np.array([10]))  # a stretch from frame 10
+    decodes = []
+    real = Footage._decode
+    monkeypatch.setattr(Footage, "_decode", lambda self, clip: decodes.append(clip) or real(self, clip))
+    f.prefetch([0, 0])
+    with ThreadPoolExecutor(4) as pool:
+        got = list(pool.map(lambda _: f.take(0), range(8)))
+    assert decodes == [0] and all(g is got[0] for g in got)
+    whole, fps = read_frames(CLIP, 10, 6)
+    np.testing.assert_array_equal(got[0], np.stack(whole))
+    np.testing.assert_array_equal(decode_frames(CLIP, 10, 6, fps), got[0])
+    assert not np.array_equal(got[0][0], read_frames(CLIP, 0, 1)[0][0])  # the stretch, not the start
+    gone = _small(tmp_path / "gone.mpg")
+    gone.prefetch([0])
+    with pytest.raises(FootageError, match=r"gone\.mpg: the head's footage video is missing"):
+        gone.take(0)
+    with pytest.raises(ValueError, match=r"README\.md: unreadable video"):
+        decode_frames(Path(__file__).parents[1] / "README.md", 0, 5, 25.0)
+
+
+def test_a_background_take_is_stabilised_once_and_the_frames_do_not_depend_on_it(footage_head):
+    """The frames behind the mouth are sampled once per take and kept (`render._synth.BACKS`):
+    an utterance longer than the take plays it back and forth from them, and the frames are the
+    same whether they were made already, and whatever the chunk."""
+    f = footage_head.footage
+    plan = _own_plan(f, np.arange(100) % len(f))  # longer than the take: it plays back
+    synth = render.Synthesiser(footage_head, mode="footage")
+    first = np.stack(list(synth.frames(plan, seed=1)))
+    entry = synth._backs[synth.background(plan, seed=1)]
+    assert entry.done.all() and len(entry.own) == len(f)
+    again = np.stack(list(synth.frames(plan, seed=1)))
+    other = np.stack(list(render.Synthesiser(footage_head, mode="footage", chunk=7).frames(plan, seed=1)))
+    np.testing.assert_array_equal(first, again)
+    np.testing.assert_array_equal(first, other)
+    mask = footage_head.mouth_mask() == 0
+    # played back: frame len(f) shows take frame len(f) − 2 behind the mouth, not frame 0
+    n = len(f)
+    assert np.abs(first[n][mask].astype(float) - first[n - 2][mask]).mean() < 0.01
+    assert np.abs(first[n][mask].astype(float) - first[0][mask]).mean() > 1.0

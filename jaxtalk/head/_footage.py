@@ -30,6 +30,7 @@ import dataclasses
 import os
 import threading
 from collections import OrderedDict
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +39,20 @@ FOOTAGE = "footage.npz"
 #: Takes whose decoded frames the renderer keeps at once (a GRID take of 75 frames at 360 × 288
 #: is 23 MB).
 DECODED = 24
+#: Takes decoded at once ahead of the renderer (`Footage.prefetch`): each is an ffmpeg process
+#: that spends most of its ~0.1 s starting and probing the file, not decoding.
+DECODERS = 4
+
+_decoders: ThreadPoolExecutor | None = None
+_decoders_lock = threading.Lock()
+
+
+def _pool() -> ThreadPoolExecutor:
+    global _decoders
+    with _decoders_lock:
+        if _decoders is None:
+            _decoders = ThreadPoolExecutor(DECODERS, thread_name_prefix="jaxtalk-footage")
+        return _decoders
 
 
 class FootageError(ValueError):
@@ -58,9 +73,11 @@ class Footage:
     outline: np.ndarray
     outline_target: np.ndarray
     posture: np.ndarray
-    _decoded: OrderedDict = dataclasses.field(default_factory=OrderedDict, repr=False)
+    _decoded: OrderedDict = dataclasses.field(default_factory=OrderedDict, init=False, repr=False)
+    # takes being decoded now, each by one thread: the others wait for its frames
+    _decoding: dict = dataclasses.field(default_factory=dict, init=False, repr=False)
     # the server renders on several threads at once, all from one head's footage
-    _lock: threading.Lock = dataclasses.field(default_factory=threading.Lock, repr=False)
+    _lock: threading.Lock = dataclasses.field(default_factory=threading.Lock, init=False, repr=False)
 
     def __len__(self) -> int:
         return len(self.clip)
@@ -75,32 +92,65 @@ class Footage:
 
     def take(self, clip: int) -> np.ndarray:
         """(T, H, W, 3) uint8: the decoded frames of take `clip` (the last `DECODED` kept; safe to
-        call from several threads at once)."""
+        call from several threads at once, and a take is decoded once however many ask for it)."""
         with self._lock:
             if clip in self._decoded:
                 self._decoded.move_to_end(clip)
                 return self._decoded[clip]
-        from jaxtalk._io import read_frames
+            pending = self._decoding.get(clip)
+            mine = pending is None
+            if mine:
+                pending = self._decoding[clip] = Future()
+        if not mine:
+            return pending.result()
+        try:
+            out = self._decode(clip)
+            with self._lock:
+                self._decoded[clip] = out
+                self._decoded.move_to_end(clip)
+                while len(self._decoded) > DECODED:
+                    self._decoded.popitem(last=False)
+        except BaseException as err:
+            pending.set_exception(err)  # every thread waiting for the take gets the error
+            raise
+        else:
+            pending.set_result(out)
+        finally:
+            with self._lock:
+                del self._decoding[clip]
+        return out
+
+    def prefetch(self, clips) -> None:
+        """Start decoding takes `clips` on `DECODERS` threads, so that `take` finds them decoded
+        or under way; what fails is raised by `take` when it is asked for."""
+        with self._lock:
+            asked = dict.fromkeys(int(c) for c in clips)
+            wanted = [c for c in asked if c not in self._decoded and c not in self._decoding]
+        for clip in wanted:
+            _pool().submit(self._quiet_take, clip)
+
+    def _quiet_take(self, clip: int) -> None:
+        try:
+            self.take(clip)
+        except Exception:  # take raises it again, with its message, when the renderer asks
+            pass
+
+    def _decode(self, clip: int) -> np.ndarray:
+        from jaxtalk._io import decode_frames
 
         path = self.videos[clip]
         if not path.is_file():
             raise FootageError(f"{path}: the head's footage video is missing (take {clip} of {FOOTAGE})")
         last = int(self.frame[self.clip == clip].max()) + 1
         try:
-            frames, _ = read_frames(path, int(self.first[clip]), last)
+            out = decode_frames(path, int(self.first[clip]), last, self.fps)
         except ValueError as err:
             raise FootageError(str(err)) from None
-        if len(frames) < last:
+        if len(out) < last:
             raise FootageError(
-                f"{path}: {len(frames)} frames from frame {self.first[clip]}, the footage needs {last}"
+                f"{path}: {len(out)} frames from frame {self.first[clip]}, the footage needs {last}"
             )
-        out = np.stack(frames)
         out.flags.writeable = False  # shared by every rendering that shows the take
-        with self._lock:  # decoded outside the lock: two threads may both decode a take, once each
-            self._decoded[clip] = out
-            self._decoded.move_to_end(clip)
-            while len(self._decoded) > DECODED:
-                self._decoded.popitem(last=False)
         return out
 
     def frames(self, index: np.ndarray) -> np.ndarray:
@@ -111,8 +161,8 @@ class Footage:
         """The footage for the head scaled by `scale` (`Head.resized`)."""
         s = np.diag([scale, scale, 1.0]).astype(np.float32)
         scaled = {k: (getattr(self, k) * scale).astype(np.float32) for k in _SCALED}
-        return dataclasses.replace(self, matrices=(s @ self.matrices).astype(np.float32), **scaled,
-                                   _decoded=OrderedDict(), _lock=threading.Lock())  # fmt: skip
+        # a copy decodes afresh: its decoded takes, like its lock, are its own (fields not in init)
+        return dataclasses.replace(self, matrices=(s @ self.matrices).astype(np.float32), **scaled)
 
     def save(self, path: str | Path) -> None:
         """Write ``footage.npz`` at `path` (the video paths relative to its folder where they lie

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import threading
+from collections import OrderedDict
 from collections.abc import Iterator
 
 import jax
@@ -20,6 +22,12 @@ MODES = ("samples", "coarticulated", "paper", "linear", "crossfade", "nearest", 
 #: The mode used unless another is asked for: each head's own best (`default_mode`).
 DEFAULT_MODE = "auto"
 CHUNK = 16
+#: Background takes whose frames the ``footage`` mode keeps stabilised into the head's layout, per
+#: synthesiser (a GRID take of 75 frames at 256² is 15 MB): each frame behind the mouth is then
+#: sampled from its video once, however often the take plays through or is drawn again.
+BACKS = 4
+#: Distinct takes the ``footage`` mode has decoded ahead of the frames it is making.
+AHEAD = 8
 
 
 def modes_of(head: Head) -> tuple[str, ...]:
@@ -66,7 +74,9 @@ class Synthesiser:
     stabilising matrix and the warp onto the target, as the stabilised crops of the recordings
     are made, and keeps its take's colour; its outline by the ears is warped onto the background
     frame's; the background take's own frames are preferred (`jaxtalk.render._select.OWN`). With
-    `still` the face around it is the silence image, still, as in the ``samples`` mode.
+    `still` the face around it is the silence image, still, as in the ``samples`` mode. The
+    background take's frames are sampled into the head's layout once and kept (`BACKS` takes),
+    and the takes the runs cut to are decoded ahead on threads of their own (`AHEAD`).
     """
 
     head: Head
@@ -153,6 +163,9 @@ class Synthesiser:
             self._foot_maps = jax.jit(jax.vmap(self._foot_map))
             self._foot_still_prog = jax.jit(jax.vmap(self._foot_still))
             self._foot_take_prog = jax.jit(jax.vmap(self._foot_take))
+            self._foot_behind_prog = jax.jit(jax.vmap(self._foot_behind))
+            self._backs: OrderedDict[int, _Behind] = OrderedDict()
+            self._backs_lock = threading.Lock()
             ys, xs = np.mgrid[0:h, 0:w]
             self._pixels = jnp.asarray(np.stack([xs, ys], axis=-1), jnp.float32)
 
@@ -292,15 +305,49 @@ class Synthesiser:
         """A frame's mouth box (uint8) on the still silence image, through the mask."""
         return self._composed(self._face[1][:1, :1], self._foot_mouth(video, inverse, coords))[1]
 
-    def _foot_take(self, video, inverse, coords, back, back_inverse):
+    def _foot_behind(self, back, back_inverse):
         """A frame (uint8) of the background take, `back` taken into the head's layout by
-        `back_inverse`, and its mouth box with the chosen frame's mouth through the mask."""
+        `back_inverse`, sampled once from its video frame as the stabilised crops are made."""
+        coords = self._pixels @ back_inverse[:2, :2].T + back_inverse[:2, 2]
+        return _to_uint8(warp.sample_bilinear(back, coords))
+
+    def _foot_take(self, video, inverse, coords, behind):
+        """A frame's mouth box (uint8): the chosen frame's mouth through the mask on `behind`, the
+        background frame's box (uint8)."""
         row, col, rows, cols = self._mouth
-        base = warp.sample_bilinear(back, self._pixels @ back_inverse[:2, :2].T + back_inverse[:2, 2])
         mouth = self._foot_mouth(video, inverse, coords)
-        b = base[row : row + rows, col : col + cols]
+        b = behind.astype(jnp.float32)
         m = self._face[0][row : row + rows, col : col + cols]
-        return _to_uint8(base), _to_uint8(b + m * (mouth - b))
+        return _to_uint8(b + m * (mouth - b))
+
+    def _behind(self, back: int) -> _Behind:
+        """Take `back`'s frames stabilised into the head's layout, made as they are needed."""
+        with self._backs_lock:
+            entry = self._backs.get(back)
+            if entry is None:
+                own = np.flatnonzero(self.head.footage.clip == back)
+                h, w = self._shape
+                entry = self._backs[back] = _Behind(own, np.empty((len(own), h, w, 3), np.uint8))
+                while len(self._backs) > BACKS:
+                    self._backs.popitem(last=False)
+            self._backs.move_to_end(back)
+        return entry
+
+    def _stabilised(self, entry: _Behind, local: np.ndarray) -> np.ndarray:
+        """The frames `local` (indices of `entry.own`) of a background take, in the head's layout:
+        those not yet made are made now, `chunk` at a time."""
+        footage = self.head.footage
+        with entry.lock:
+            todo = np.unique(local[~entry.done[local]])
+            for k in range(0, len(todo), self.chunk):
+                part = todo[k : k + self.chunk]
+                pad = np.concatenate([part, np.full(self.chunk - len(part), part[-1])])
+                index = entry.own[pad]
+                inverse = np.linalg.inv(footage.matrices[index].astype(np.float64)).astype(np.float32)
+                made = self._foot_behind_prog(jnp.asarray(footage.frames(index)), jnp.asarray(inverse))
+                entry.frames[part] = np.asarray(made)[: len(part)]
+                entry.done[part] = True
+        return entry.frames[local]
 
     def background(self, p: Plan, seed: int = 0, still: bool = False) -> int | None:
         """The ``footage`` mode's background take for `p` (an index of `Footage.videos`), drawn by
@@ -358,34 +405,46 @@ class Synthesiser:
         behind = None
         if back is not None:
             # the background take played through, and back where the utterance is longer
-            own = np.flatnonzero(footage.clip == back)
+            entry = self._behind(back)
+            own = np.arange(len(entry.own))
             cycle = np.concatenate([own, own[-2:0:-1]]) if len(own) > 2 else own
-            behind = cycle[np.arange(n) % len(cycle)]
+            behind = (entry, cycle[np.arange(n) % len(cycle)])
+        # the takes the runs cut to, in the order they are first shown, decoded ahead of the frames
+        takes = footage.clip[path]
+        order, first = np.unique(takes, return_index=True)
+        order = order[np.argsort(first)]
+        first = np.sort(first)
+        footage.prefetch(order[:AHEAD])
         row, col, rows, cols = self._mouth
         base = np.asarray(_to_uint8(self._face[1])) if back is None else None
         # the next chunk is dispatched (its takes decoded) while this one is computed
         pending = self._foot_chunk(path, targets, behind, 0) if n else None
         for a in range(0, n, self.chunk):
             current = pending
+            footage.prefetch(order[np.searchsorted(first, a + self.chunk) :][:AHEAD])
             pending = self._foot_chunk(path, targets, behind, a + self.chunk) if a + self.chunk < n else None
             fulls, boxes = current
             boxes = np.asarray(boxes)
-            fulls = [base] * len(boxes) if fulls is None else np.asarray(fulls)
+            fulls = [base] * len(boxes) if fulls is None else fulls
             for full, box in list(zip(fulls, boxes, strict=True))[: min(self.chunk, n - a)]:
                 frame = np.array(full)
                 frame[row : row + rows, col : col + cols] = box
                 yield frame
 
-    def _foot_chunk(self, path: np.ndarray, targets: np.ndarray, behind: np.ndarray | None, a: int):
+    def _foot_chunk(self, path: np.ndarray, targets: np.ndarray, behind, a: int):
         """The chunk of frames from `a` dispatched: (whole frames of the background take, or None
-        on the still face; mouth boxes), device arrays."""
+        on the still face; mouth boxes, a device array). `behind`: the background take's
+        `_Behind` and the frame of it behind each frame, or None."""
         footage = self.head.footage
         idx = np.arange(a, a + self.chunk).clip(max=len(path) - 1)  # pad the last chunk
         chosen = path[idx]
         inverse = np.linalg.inv(footage.matrices[chosen].astype(np.float64)).astype(np.float32)
         # each frame's outline by the ears goes where the face behind it has its own
-        ears = footage.outline[behind[idx]] if behind is not None else np.broadcast_to(
-            footage.outline_target, (len(idx), *footage.outline_target.shape))  # fmt: skip
+        if behind is not None:
+            entry, local = behind[0], behind[1][idx]
+            ears = footage.outline[entry.own[local]]
+        else:
+            ears = np.broadcast_to(footage.outline_target, (len(idx), *footage.outline_target.shape))
         src = np.concatenate([footage.points[chosen], footage.outline[chosen]], axis=1)
         dst = np.concatenate([targets[idx], ears], axis=1)
         coords = self._foot_maps(
@@ -394,9 +453,10 @@ class Synthesiser:
         videos = jnp.asarray(footage.frames(chosen))
         if behind is None:
             return None, self._foot_still_prog(videos, jnp.asarray(inverse), coords)
-        b_inv = np.linalg.inv(footage.matrices[behind[idx]].astype(np.float64)).astype(np.float32)
-        b_frames = jnp.asarray(footage.frames(behind[idx]))
-        return self._foot_take_prog(videos, jnp.asarray(inverse), coords, b_frames, jnp.asarray(b_inv))
+        fulls = self._stabilised(entry, local)
+        row, col, rows, cols = self._mouth
+        boxes = jnp.asarray(fulls[:, row : row + rows, col : col + cols])
+        return fulls, self._foot_take_prog(videos, jnp.asarray(inverse), coords, boxes)
 
     def _runs(self, p: Plan, targets: np.ndarray, back: int | None) -> np.ndarray:
         footage = self.head.footage
@@ -487,3 +547,18 @@ class Synthesiser:
             current = pending
             pending = self._chunk(p, chosen, a + self.chunk) if a + self.chunk < n else None
             yield from np.asarray(current)[: min(self.chunk, n - a)]
+
+
+@dataclasses.dataclass(eq=False)
+class _Behind:
+    """A background take's frames stabilised into the head's layout (`Synthesiser._behind`):
+    `own`, its footage frames; `frames`, those of them made, where `done`."""
+
+    own: np.ndarray
+    frames: np.ndarray
+    done: np.ndarray = None
+    lock: threading.Lock = dataclasses.field(default_factory=threading.Lock)
+
+    def __post_init__(self) -> None:
+        if self.done is None:
+            self.done = np.zeros(len(self.own), bool)
