@@ -3,9 +3,11 @@
 
 import dataclasses
 import itertools
+import os
 import shutil
 import subprocess
 import sys
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -351,8 +353,6 @@ def test_a_take_is_decoded_once_however_many_ask_and_a_failed_prefetch_says_so_w
     """`prefetch` decodes takes ahead on threads of its own; `take` waits for a take under way
     rather than decoding it again, and gets the frames `read_frames` reads; a take whose video is
     gone fails when it is asked for, naming the video, not on the prefetching thread."""
-    from concurrent.futures import ThreadPoolExecutor
-
     from jaxtalk._io import decode_frames, read_frames
 
     video = tmp_path / "a.mpg"
@@ -369,6 +369,10 @@ def test_a_take_is_decoded_once_however_many_ask_and_a_failed_prefetch_says_so_w
     np.testing.assert_array_equal(got[0], np.stack(whole))
     np.testing.assert_array_equal(decode_frames(CLIP, 10, 6, fps), got[0])
     assert not np.array_equal(got[0][0], read_frames(CLIP, 0, 1)[0][0])  # the stretch, not the start
+    # a decode left under way by the parent of a forked process is decoded afresh, not waited for
+    forked = _small(video)
+    forked._decoding[0] = (os.getpid() + 1, Future())
+    np.testing.assert_array_equal(forked.take(0), np.stack(read_frames(CLIP, 0, 6)[0]))
     gone = _small(tmp_path / "gone.mpg")
     gone.prefetch([0])
     with pytest.raises(FootageError, match=r"gone\.mpg: the head's footage video is missing"):

@@ -43,16 +43,17 @@ DECODED = 24
 #: that spends most of its ~0.1 s starting and probing the file, not decoding.
 DECODERS = 4
 
-_decoders: ThreadPoolExecutor | None = None
+_decoders: tuple[int, ThreadPoolExecutor] | None = None
 _decoders_lock = threading.Lock()
 
 
 def _pool() -> ThreadPoolExecutor:
+    """The decoding threads of this process (a forked child has none of its parent's)."""
     global _decoders
     with _decoders_lock:
-        if _decoders is None:
-            _decoders = ThreadPoolExecutor(DECODERS, thread_name_prefix="jaxtalk-footage")
-        return _decoders
+        if _decoders is None or _decoders[0] != os.getpid():
+            _decoders = (os.getpid(), ThreadPoolExecutor(DECODERS, thread_name_prefix="jaxtalk-footage"))
+        return _decoders[1]
 
 
 class FootageError(ValueError):
@@ -97,10 +98,12 @@ class Footage:
             if clip in self._decoded:
                 self._decoded.move_to_end(clip)
                 return self._decoded[clip]
-            pending = self._decoding.get(clip)
-            mine = pending is None
+            # a decode under way in this process (one in the parent of a forked child never ends)
+            owner, pending = self._decoding.get(clip, (None, None))
+            mine = owner != os.getpid()
             if mine:
-                pending = self._decoding[clip] = Future()
+                pending = Future()
+                self._decoding[clip] = (os.getpid(), pending)
         if not mine:
             return pending.result()
         try:
@@ -117,7 +120,8 @@ class Footage:
             pending.set_result(out)
         finally:
             with self._lock:
-                del self._decoding[clip]
+                if self._decoding.get(clip, (None, None))[1] is pending:
+                    del self._decoding[clip]
         return out
 
     def prefetch(self, clips) -> None:
@@ -125,7 +129,8 @@ class Footage:
         or under way; what fails is raised by `take` when it is asked for."""
         with self._lock:
             asked = dict.fromkeys(int(c) for c in clips)
-            wanted = [c for c in asked if c not in self._decoded and c not in self._decoding]
+            here = os.getpid()
+            wanted = [c for c in asked if c not in self._decoded and self._decoding.get(c, (0,))[0] != here]
         for clip in wanted:
             _pool().submit(self._quiet_take, clip)
 
