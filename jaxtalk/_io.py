@@ -204,6 +204,17 @@ def plain_warnings() -> None:
 SEEK_BEFORE = 2.0
 
 
+def _seek(first: int, fps: float) -> tuple[list[str], list[str]]:
+    """ffmpeg's input and output options that start a video at frame `first` (> 0): a tenth of a
+    frame early, so that rounding cannot skip it (half a frame early would make ffmpeg's
+    constant-rate output repeat it). ffmpeg seeks the file to `SEEK_BEFORE` earlier and decodes
+    the rest: seeking the file right to the frame gives broken frames in MPEG program streams
+    (GRID's .mpg: 8 frames of every 12)."""
+    t = (first - 0.1) / fps
+    before = max(0.0, t - SEEK_BEFORE)
+    return (["-ss", f"{before:.6f}"] if before else []), ["-ss", f"{t - before:.6f}"]
+
+
 def read_frames(path: Path, first: int = 0, count: int | None = None) -> tuple[list[np.ndarray], float]:
     """The frames of a video (and its frame rate): all of them, or `count` from frame `first` on
     (ffmpeg seeks there rather than decoding the frames before)."""
@@ -214,15 +225,8 @@ def read_frames(path: Path, first: int = 0, count: int | None = None) -> tuple[l
         fps = float(reader.get_meta_data().get("fps", 25.0))
         if first > 0:
             reader.close()
-            # a tenth of a frame early, so that rounding cannot skip `first` (half a frame early
-            # would make ffmpeg's constant-rate output repeat it). ffmpeg seeks the file to
-            # SEEK_BEFORE earlier and decodes the rest: seeking the file right to the frame gives
-            # broken frames in MPEG program streams (GRID's .mpg: 8 frames of every 12)
-            t = (first - 0.1) / fps
-            before = max(0.0, t - SEEK_BEFORE)
-            seek = ["-ss", f"{before:.6f}"] if before else []
-            reader = imageio.get_reader(str(path), "ffmpeg", input_params=seek,
-                                        output_params=["-ss", f"{t - before:.6f}"])  # fmt: skip
+            seek_in, seek_out = _seek(first, fps)
+            reader = imageio.get_reader(str(path), "ffmpeg", input_params=seek_in, output_params=seek_out)
         frames = []
         for f in reader:
             frames.append(np.asarray(f))
@@ -247,12 +251,7 @@ def decode_frames(path: Path, first: int, count: int, fps: float) -> np.ndarray:
 
     import imageio_ffmpeg
 
-    seek_in, seek_out = [], []
-    if first > 0:  # as `read_frames` seeks
-        t = (first - 0.1) / fps
-        before = max(0.0, t - SEEK_BEFORE)
-        seek_in = ["-ss", f"{before:.6f}"] if before else []
-        seek_out = ["-ss", f"{t - before:.6f}"]
+    seek_in, seek_out = _seek(first, fps) if first > 0 else ([], [])
     cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-nostdin", *seek_in, "-i", str(path),
            "-pix_fmt", "rgb24", "-vcodec", "rawvideo", "-f", "image2pipe", *seek_out,
            "-frames:v", str(int(count)), "-"]  # fmt: skip
