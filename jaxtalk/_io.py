@@ -19,7 +19,8 @@ import numpy as np
 # `read_frames` runs ffmpeg through imageio-ffmpeg, whose Popen has a preexec_fn, so CPython runs
 # its fork hooks and JAX's hook warns that a fork may deadlock. A fork that execs at once (all that
 # the subprocess module does) cannot: the warning is silenced for subprocess's spawns alone, so
-# rendering from footage, which decodes its takes while JAX runs, prints nothing.
+# that the capture commands, which read their videos while JAX runs, print nothing of it.
+# (`decode_frames` passes no preexec_fn, so its spawns never run the hooks.)
 warnings.filterwarnings("ignore", message=r"os\.fork\(\) was called", category=RuntimeWarning,
                         module="subprocess")  # fmt: skip
 

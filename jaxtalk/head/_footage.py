@@ -27,6 +27,7 @@ mode does the same with a head's own takes: the head keeps, for every tracked fr
 from __future__ import annotations
 
 import dataclasses
+import functools
 import os
 import threading
 from collections import OrderedDict
@@ -82,6 +83,12 @@ class Footage:
 
     def __len__(self) -> int:
         return len(self.clip)
+
+    @functools.cached_property
+    def inverses(self) -> np.ndarray:
+        """(N, 3, 3) float32: each footage frame's head layout → video frame (`matrices`
+        inverted, in float64), made once."""
+        return np.linalg.inv(self.matrices.astype(np.float64)).astype(np.float32)
 
     def successors(self) -> np.ndarray:
         """(N,) the footage frame that follows each one in its take, or −1 (the take's last

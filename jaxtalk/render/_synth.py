@@ -327,7 +327,8 @@ class Synthesiser:
             if entry is None:
                 own = np.flatnonzero(self.head.footage.clip == back)
                 h, w = self._shape
-                entry = self._backs[back] = _Behind(own, np.empty((len(own), h, w, 3), np.uint8))
+                frames = np.empty((len(own), h, w, 3), np.uint8)
+                entry = self._backs[back] = _Behind(own, frames, np.zeros(len(own), bool))
                 while len(self._backs) > BACKS:
                     self._backs.popitem(last=False)
             self._backs.move_to_end(back)
@@ -343,7 +344,7 @@ class Synthesiser:
                 part = todo[k : k + self.chunk]
                 pad = np.concatenate([part, np.full(self.chunk - len(part), part[-1])])
                 index = entry.own[pad]
-                inverse = np.linalg.inv(footage.matrices[index].astype(np.float64)).astype(np.float32)
+                inverse = footage.inverses[index]
                 made = self._foot_behind_prog(jnp.asarray(footage.frames(index)), jnp.asarray(inverse))
                 entry.frames[part] = np.asarray(made)[: len(part)]
                 entry.done[part] = True
@@ -438,7 +439,7 @@ class Synthesiser:
         footage = self.head.footage
         idx = np.arange(a, a + self.chunk).clip(max=len(path) - 1)  # pad the last chunk
         chosen = path[idx]
-        inverse = np.linalg.inv(footage.matrices[chosen].astype(np.float64)).astype(np.float32)
+        inverse = footage.inverses[chosen]
         # each frame's outline by the ears goes where the face behind it has its own
         if behind is not None:
             entry, local = behind[0], behind[1][idx]
@@ -556,9 +557,5 @@ class _Behind:
 
     own: np.ndarray
     frames: np.ndarray
-    done: np.ndarray = None
+    done: np.ndarray
     lock: threading.Lock = dataclasses.field(default_factory=threading.Lock)
-
-    def __post_init__(self) -> None:
-        if self.done is None:
-            self.done = np.zeros(len(self.own), bool)
